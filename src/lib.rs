@@ -1,0 +1,13 @@
+//! mpcformer: the MPCFormer socially-aware planner (explicit social interaction dynamics learned
+//! by a Transformer encoder-decoder, planned with MPC) as a SUMO co-simulation controller.
+//!
+//! See ARCHITECTURE.md for the map of the layers and their invariants.
+
+pub mod tools;
+pub mod traci;
+pub mod road;
+pub mod dynamics;
+pub mod model;
+pub mod mpc;
+pub mod bench;
+pub mod cli;

@@ -1,0 +1,148 @@
+//! Where the external programs and libraries live: the real SUMO binaries, SUMO_HOME, the
+//! ONNX Runtime shared library and the project's Python.
+//!
+//! Everything is found by itself inside the project-local Python environment that
+//! `scripts/setup` creates (`.venv`), with environment variables to override each piece:
+//!
+//! | what | override | default |
+//! |---|---|---|
+//! | the environment | `MPCFORMER_VENV` | `.venv` in the working directory or any parent, else in the crate root |
+//! | `sumo` | `MPCFORMER_SUMO` | `<site-packages>/sumo/bin/sumo` (the real binary, not the pip wrapper) |
+//! | `netconvert` | `MPCFORMER_NETCONVERT` | `<site-packages>/sumo/bin/netconvert` |
+//! | SUMO_HOME | `SUMO_HOME` | `<site-packages>/sumo` |
+//! | libonnxruntime | `ORT_DYLIB_PATH` | `<site-packages>/onnxruntime/capi/libonnxruntime.so*` |
+//! | Python | `MPCFORMER_PYTHON` | `<venv>/bin/python` |
+
+use std::path::{Path, PathBuf};
+
+/// A required tool could not be located.
+#[derive(Debug, thiserror::Error)]
+pub enum ToolError {
+    #[error("no project Python environment found (looked for .venv from {searched_from} upwards and in {crate_root}); run scripts/setup or set MPCFORMER_VENV")]
+    NoVenv { searched_from: String, crate_root: String },
+    #[error("{what} not found at {path} (set {override_var} to override; scripts/setup installs it)")]
+    Missing { what: &'static str, path: PathBuf, override_var: &'static str },
+    #[error("no site-packages directory under {0}")]
+    NoSitePackages(PathBuf),
+}
+
+/// The project-local Python environment.
+pub fn venv() -> Result<PathBuf, ToolError> {
+    if let Some(v) = std::env::var_os("MPCFORMER_VENV") {
+        return Ok(PathBuf::from(v));
+    }
+    let cwd = std::env::current_dir().unwrap_or_else(|_| PathBuf::from("."));
+    for dir in cwd.ancestors() {
+        let candidate = dir.join(".venv");
+        if candidate.join("bin").is_dir() {
+            return Ok(candidate);
+        }
+    }
+    let crate_root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let candidate = crate_root.join(".venv");
+    if candidate.join("bin").is_dir() {
+        return Ok(candidate);
+    }
+    Err(ToolError::NoVenv {
+        searched_from: cwd.display().to_string(),
+        crate_root: crate_root.display().to_string(),
+    })
+}
+
+/// `<venv>/lib/pythonX.Y/site-packages`.
+pub fn site_packages() -> Result<PathBuf, ToolError> {
+    let venv = venv()?;
+    let lib = venv.join("lib");
+    let entries = std::fs::read_dir(&lib).map_err(|_| ToolError::NoSitePackages(venv.clone()))?;
+    let mut found: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok())
+        .map(|e| e.path().join("site-packages"))
+        .filter(|p| p.is_dir())
+        .collect();
+    found.sort();
+    found.pop().ok_or(ToolError::NoSitePackages(venv))
+}
+
+fn existing(what: &'static str, path: PathBuf, override_var: &'static str) -> Result<PathBuf, ToolError> {
+    if path.exists() {
+        Ok(path)
+    } else {
+        Err(ToolError::Missing { what, path, override_var })
+    }
+}
+
+fn tool_from_env_or(var: &'static str, what: &'static str, default: impl FnOnce() -> Result<PathBuf, ToolError>) -> Result<PathBuf, ToolError> {
+    match std::env::var_os(var) {
+        Some(p) => existing(what, PathBuf::from(p), var),
+        None => existing(what, default()?, var),
+    }
+}
+
+/// SUMO_HOME: the `sumo` package folder of the environment unless `SUMO_HOME` is set.
+pub fn sumo_home() -> Result<PathBuf, ToolError> {
+    tool_from_env_or("SUMO_HOME", "SUMO_HOME", || Ok(site_packages()?.join("sumo")))
+}
+
+/// The real `sumo` binary (never the pip wrapper script, which would outlive a kill).
+pub fn sumo_binary() -> Result<PathBuf, ToolError> {
+    tool_from_env_or("MPCFORMER_SUMO", "the sumo binary", || Ok(site_packages()?.join("sumo/bin/sumo")))
+}
+
+/// The real `netconvert` binary.
+pub fn netconvert_binary() -> Result<PathBuf, ToolError> {
+    tool_from_env_or("MPCFORMER_NETCONVERT", "the netconvert binary", || {
+        Ok(site_packages()?.join("sumo/bin/netconvert"))
+    })
+}
+
+/// The project's Python interpreter (the one with traci, libsumo and onnxruntime).
+pub fn python() -> Result<PathBuf, ToolError> {
+    tool_from_env_or("MPCFORMER_PYTHON", "the project Python", || Ok(venv()?.join("bin/python")))
+}
+
+/// The ONNX Runtime shared library from the `onnxruntime` wheel, for `ort`'s load-dynamic.
+pub fn onnxruntime_library() -> Result<PathBuf, ToolError> {
+    tool_from_env_or("ORT_DYLIB_PATH", "libonnxruntime", || {
+        let capi = site_packages()?.join("onnxruntime/capi");
+        let mut libs: Vec<PathBuf> = std::fs::read_dir(&capi)
+            .map(|rd| {
+                rd.filter_map(|e| e.ok())
+                    .map(|e| e.path())
+                    .filter(|p| {
+                        p.file_name()
+                            .and_then(|n| n.to_str())
+                            .is_some_and(|n| n.starts_with("libonnxruntime.so"))
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        libs.sort();
+        Ok(libs.pop().unwrap_or_else(|| capi.join("libonnxruntime.so")))
+    })
+}
+
+/// A command for a SUMO tool with SUMO_HOME set, so its data files are found.
+pub fn sumo_command(binary: &Path) -> Result<std::process::Command, ToolError> {
+    let mut cmd = std::process::Command::new(binary);
+    cmd.env("SUMO_HOME", sumo_home()?);
+    Ok(cmd)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finds_the_real_sumo_binary_not_the_wrapper() {
+        let sumo = sumo_binary().expect("scripts/setup must have installed SUMO");
+        // The pip wrapper is a Python script; the real binary is an ELF executable.
+        let head = std::fs::read(&sumo).unwrap();
+        assert_eq!(&head[..4], b"\x7fELF", "{} is not the real binary", sumo.display());
+    }
+
+    #[test]
+    fn finds_onnxruntime() {
+        let lib = onnxruntime_library().expect("scripts/setup must have installed onnxruntime");
+        assert!(lib.file_name().unwrap().to_str().unwrap().starts_with("libonnxruntime.so"));
+    }
+}
