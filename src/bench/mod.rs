@@ -1,1 +1,4 @@
-//! (being written)
+//! Benchmarks (`mpcformer bench ...`): each prints a ratio against a peer measured in the
+//! same run. Never timed tests.
+
+pub mod straight_road;

@@ -1,0 +1,233 @@
+//! Starts the real SUMO binary on a free port, connects with short bounded retries, captures
+//! its stderr, and kills it when dropped.
+//!
+//! Port choice is racy (another process may take the port between our probe and SUMO's bind).
+//! Launches inside one process are serialised, and a SUMO that exits because its port was
+//! taken, or that never accepts, is retried on a fresh port.
+
+use std::collections::VecDeque;
+use std::ffi::OsString;
+use std::io::{BufRead, BufReader};
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, TcpListener};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use super::client::Client;
+use super::connection::Connection;
+use super::error::{Result, TraciError};
+
+/// Lines of SUMO's stderr kept for error messages.
+const STDERR_LINES_KEPT: usize = 40;
+
+/// How to start SUMO.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    /// The real `sumo` (or `sumo-gui`) binary. Default: [`crate::tools::sumo_binary`].
+    pub binary: PathBuf,
+    /// Arguments besides `--remote-port` (e.g. `-n net.xml -r routes.xml --step-length 0.1`).
+    pub args: Vec<OsString>,
+    /// Working directory of SUMO (default: inherit).
+    pub working_dir: Option<PathBuf>,
+    /// Give up connecting to one SUMO after this long (default 10 s).
+    pub connect_timeout: Duration,
+    /// Pause between connection attempts (default 20 ms).
+    pub retry_interval: Duration,
+    /// Fresh ports tried when a port turns out to be taken (default 5).
+    pub port_attempts: u32,
+    /// Read timeout for every answer (default 60 s).
+    pub read_timeout: Duration,
+}
+
+impl LaunchOptions {
+    /// Options for the project's SUMO binary with the given arguments.
+    pub fn new(args: impl IntoIterator<Item = impl Into<OsString>>) -> std::result::Result<Self, crate::tools::ToolError> {
+        Ok(Self::with_binary(crate::tools::sumo_binary()?, args))
+    }
+    pub fn with_binary(binary: PathBuf, args: impl IntoIterator<Item = impl Into<OsString>>) -> Self {
+        Self {
+            binary,
+            args: args.into_iter().map(Into::into).collect(),
+            working_dir: None,
+            connect_timeout: Duration::from_secs(10),
+            retry_interval: Duration::from_millis(20),
+            port_attempts: 5,
+            read_timeout: Duration::from_secs(60),
+        }
+    }
+}
+
+/// A running SUMO child process. Killed (and reaped) on drop if still running.
+#[derive(Debug)]
+pub struct SumoProcess {
+    child: Child,
+    port: u16,
+    stderr: Arc<Mutex<VecDeque<String>>>,
+    exit_code: Option<Option<i32>>,
+}
+
+impl SumoProcess {
+    /// The TraCI port SUMO listens on.
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+    /// The OS process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+    /// The last lines SUMO wrote to stderr.
+    pub fn stderr_tail(&self) -> Vec<String> {
+        self.stderr.lock().map(|q| q.iter().cloned().collect()).unwrap_or_default()
+    }
+    /// Waits up to `limit` for SUMO to exit; its exit code (None if killed by a signal or still running).
+    pub fn wait_exit(&mut self, limit: Duration) -> Option<i32> {
+        if let Some(code) = self.exit_code {
+            return code;
+        }
+        let start = Instant::now();
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(status)) => {
+                    // Let the stderr reader drain the final lines.
+                    std::thread::sleep(Duration::from_millis(20));
+                    self.exit_code = Some(status.code());
+                    return status.code();
+                }
+                Ok(None) if start.elapsed() < limit => std::thread::sleep(Duration::from_millis(10)),
+                _ => return None,
+            }
+        }
+    }
+    /// Whether SUMO has exited.
+    pub fn has_exited(&mut self) -> bool {
+        self.exit_code.is_some() || matches!(self.child.try_wait(), Ok(Some(_)))
+    }
+    /// Kills SUMO (SIGKILL) and reaps it.
+    pub fn kill(&mut self) {
+        if self.exit_code.is_none() {
+            let _ = self.child.kill();
+            if let Ok(status) = self.child.wait() {
+                self.exit_code = Some(status.code());
+            }
+        }
+    }
+}
+
+impl Drop for SumoProcess {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Serialises port choice + spawn + connect within this process, so parallel workers never
+/// pick the same port.
+static LAUNCH_LOCK: Mutex<()> = Mutex::new(());
+
+fn free_port() -> std::io::Result<u16> {
+    let l = TcpListener::bind(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 0))?;
+    Ok(l.local_addr()?.port())
+}
+
+fn spawn(opts: &LaunchOptions, port: u16) -> Result<SumoProcess> {
+    let mut cmd = Command::new(&opts.binary);
+    if let Ok(home) = crate::tools::sumo_home() {
+        cmd.env("SUMO_HOME", home);
+    }
+    cmd.args(&opts.args)
+        .arg("--remote-port")
+        .arg(port.to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    if let Some(dir) = &opts.working_dir {
+        cmd.current_dir(dir);
+    }
+    let mut child = cmd.spawn().map_err(|e| TraciError::Launch {
+        binary: opts.binary.display().to_string(),
+        reason: e.to_string(),
+        stderr_tail: Vec::new(),
+    })?;
+    let stderr = Arc::new(Mutex::new(VecDeque::with_capacity(STDERR_LINES_KEPT)));
+    if let Some(pipe) = child.stderr.take() {
+        let sink = Arc::clone(&stderr);
+        std::thread::spawn(move || {
+            for line in BufReader::new(pipe).lines() {
+                let Ok(line) = line else { break };
+                if let Ok(mut q) = sink.lock() {
+                    if q.len() == STDERR_LINES_KEPT {
+                        q.pop_front();
+                    }
+                    q.push_back(line);
+                }
+            }
+        });
+    }
+    Ok(SumoProcess { child, port, stderr, exit_code: None })
+}
+
+enum Attempt {
+    Connected(Client),
+    /// The port was taken or SUMO never accepted: try another port.
+    Retry(String),
+}
+
+fn try_port(opts: &LaunchOptions, port: u16) -> Result<Attempt> {
+    let mut process = spawn(opts, port)?;
+    let addr = SocketAddr::V4(SocketAddrV4::new(Ipv4Addr::LOCALHOST, port));
+    let start = Instant::now();
+    loop {
+        if process.has_exited() {
+            let code = process.wait_exit(Duration::from_millis(100));
+            let tail = process.stderr_tail();
+            let port_taken = tail.iter().any(|l| l.contains("Address already in use") || l.contains("bind"));
+            if port_taken {
+                return Ok(Attempt::Retry(format!("port {port} taken")));
+            }
+            return Err(TraciError::Launch {
+                binary: opts.binary.display().to_string(),
+                reason: format!("SUMO exited before accepting a connection (exit code {code:?})"),
+                stderr_tail: tail,
+            });
+        }
+        match Connection::connect(addr, opts.read_timeout) {
+            Ok(conn) => {
+                // SUMO accepts before it loads its inputs: a handshake surfaces load errors here,
+                // with SUMO's own message, instead of at the first step.
+                let mut client = Client::with_process(conn, process);
+                return match client.version() {
+                    Ok(_) => Ok(Attempt::Connected(client)),
+                    Err(TraciError::SumoExited { exit_code, stderr_tail }) => Err(TraciError::Launch {
+                        binary: opts.binary.display().to_string(),
+                        reason: format!("SUMO exited while loading (exit code {exit_code:?})"),
+                        stderr_tail,
+                    }),
+                    Err(e) => Err(e),
+                };
+            }
+            Err(_) if start.elapsed() < opts.connect_timeout => std::thread::sleep(opts.retry_interval),
+            Err(e) => {
+                process.kill();
+                return Ok(Attempt::Retry(format!("no connection on port {port} within {:?}: {e}", opts.connect_timeout)));
+            }
+        }
+    }
+}
+
+/// Starts SUMO and connects to it. The returned client owns the process.
+pub fn launch(opts: &LaunchOptions) -> Result<Client> {
+    let _guard = LAUNCH_LOCK.lock().unwrap_or_else(|p| p.into_inner());
+    let mut reasons = Vec::new();
+    for _ in 0..opts.port_attempts.max(1) {
+        let port = free_port().map_err(|e| TraciError::io("finding a free port", e))?;
+        match try_port(opts, port)? {
+            Attempt::Connected(client) => return Ok(client),
+            Attempt::Retry(why) => reasons.push(why),
+        }
+    }
+    Err(TraciError::Launch {
+        binary: opts.binary.display().to_string(),
+        reason: format!("gave up after {} ports: {}", reasons.len(), reasons.join("; ")),
+        stderr_tail: Vec::new(),
+    })
+}

@@ -1,0 +1,99 @@
+//! The simulation domain: time, step length, vehicle id lists, collisions.
+
+use super::client::{typed, Client, GetDecoder};
+use super::codec::Value;
+use super::constants::{domain::SIMULATION, var};
+use super::error::{DecodeError, Result, TraciError};
+
+/// One collision as SUMO reports it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Collision {
+    pub collider: String,
+    pub victim: String,
+    pub collider_type: String,
+    pub victim_type: String,
+    /// m/s.
+    pub collider_speed: f64,
+    /// m/s.
+    pub victim_speed: f64,
+    /// "collision", "frontal", "junction", ...
+    pub kind: String,
+    pub lane: String,
+    /// m on the lane.
+    pub pos: f64,
+}
+
+impl Client {
+    /// Current simulation time (s).
+    pub fn time(&mut self) -> Result<f64> {
+        self.get_as(SIMULATION, var::CURRENT_TIME, "", &[])
+    }
+    /// Step length (s).
+    pub fn step_length(&mut self) -> Result<f64> {
+        self.get_as(SIMULATION, var::DELTA_T, "", &[])
+    }
+    /// Vehicles that departed in the last step.
+    pub fn departed_ids(&mut self) -> Result<Vec<String>> {
+        self.get_as(SIMULATION, var::DEPARTED_VEHICLES_IDS, "", &[])
+    }
+    /// Vehicles that arrived (left the network) in the last step.
+    pub fn arrived_ids(&mut self) -> Result<Vec<String>> {
+        self.get_as(SIMULATION, var::ARRIVED_VEHICLES_IDS, "", &[])
+    }
+    /// Vehicles loaded in the last step.
+    pub fn loaded_ids(&mut self) -> Result<Vec<String>> {
+        self.get_as(SIMULATION, var::LOADED_VEHICLES_IDS, "", &[])
+    }
+    /// Vehicles involved in a collision in the last step.
+    pub fn colliding_ids(&mut self) -> Result<Vec<String>> {
+        self.get_as(SIMULATION, var::COLLIDING_VEHICLES_IDS, "", &[])
+    }
+    /// Vehicles that started teleporting in the last step.
+    pub fn teleport_starting_ids(&mut self) -> Result<Vec<String>> {
+        self.get_as(SIMULATION, var::TELEPORT_STARTING_VEHICLES_IDS, "", &[])
+    }
+    /// Vehicles in the network plus those still waiting to depart.
+    pub fn min_expected(&mut self) -> Result<i32> {
+        self.get_as(SIMULATION, var::MIN_EXPECTED_VEHICLES, "", &[])
+    }
+    /// Collisions of the last step with their details.
+    pub fn collisions(&mut self) -> Result<Vec<Collision>> {
+        let v = self.get_decoded(SIMULATION, var::COLLISIONS, "", &[], GetDecoder::Collisions)?;
+        parse_collisions(v)
+    }
+}
+
+/// `Compound([Int(n), 9n typed items])` as the collisions decoder produces it.
+pub(crate) fn parse_collisions(v: Value) -> Result<Vec<Collision>> {
+    let items = match v {
+        Value::Compound(items) => items,
+        other => return Err(TraciError::WrongType { what: "collisions".into(), expected: "compound", found: other.kind() }),
+    };
+    let bad = |what: String| TraciError::Malformed(DecodeError { offset: 0, what });
+    let mut it = items.into_iter();
+    let n = match it.next() {
+        Some(Value::Int(n)) if n >= 0 => n as usize,
+        other => return Err(bad(format!("collisions: expected a count, found {other:?}"))),
+    };
+    let rest: Vec<Value> = it.collect();
+    if rest.len() != 9 * n {
+        return Err(bad(format!("collisions: {n} collisions need {} items, found {}", 9 * n, rest.len())));
+    }
+    let s = |v: &Value| typed::<String>(v.clone(), || "collision field".into());
+    let d = |v: &Value| typed::<f64>(v.clone(), || "collision field".into());
+    rest.chunks(9)
+        .map(|c| {
+            Ok(Collision {
+                collider: s(&c[0])?,
+                victim: s(&c[1])?,
+                collider_type: s(&c[2])?,
+                victim_type: s(&c[3])?,
+                collider_speed: d(&c[4])?,
+                victim_speed: d(&c[5])?,
+                kind: s(&c[6])?,
+                lane: s(&c[7])?,
+                pos: d(&c[8])?,
+            })
+        })
+        .collect()
+}

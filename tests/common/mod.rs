@@ -1,0 +1,24 @@
+//! Helpers shared by the integration tests: small real networks and real SUMO processes.
+#![allow(dead_code)]
+
+use mpcformer::bench::straight_road::{BuiltScenario, StraightRoad};
+use mpcformer::traci::{launch, Client, LaunchOptions};
+
+/// Builds a straight road into a fresh temporary directory.
+pub fn build(road: &StraightRoad) -> (tempfile::TempDir, BuiltScenario) {
+    let dir = tempfile::tempdir().unwrap();
+    let built = road.build(dir.path()).expect("netconvert must build the test road");
+    (dir, built)
+}
+
+/// A road with no background flow.
+pub fn empty_road(lanes: u32, length_m: f64) -> StraightRoad {
+    StraightRoad { lanes, length_m, speed_limit: 30.0, flow_veh_h: 0.0, flow_end_s: 0.0 }
+}
+
+/// Starts real SUMO on `built` with extra arguments.
+pub fn start(built: &BuiltScenario, seed: u64, extra: &[&str]) -> Client {
+    let mut args = built.sumo_args(seed);
+    args.extend(extra.iter().map(|s| s.to_string()));
+    launch(&LaunchOptions::new(args).unwrap()).expect("SUMO must start")
+}
