@@ -2,3 +2,4 @@
 //! same run. Never timed tests.
 
 pub mod straight_road;
+pub mod traci;

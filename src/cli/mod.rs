@@ -1,7 +1,37 @@
-//! Command-line interface (clap). Subcommands only; each calls into the library.
+//! Command-line interface (clap). Subcommands only; each calls into the library. Errors are
+//! printed once, with their cause chain, here at the top.
+
 use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod bench;
+
+/// MPCFormer socially-aware planning as a SUMO co-simulation controller.
+#[derive(Debug, Parser)]
+#[command(name = "mpcformer", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Benchmarks that print a ratio against a peer measured in the same run.
+    Bench(bench::BenchArgs),
+}
 
 /// Entry point of the binary.
 pub fn main() -> ExitCode {
-    ExitCode::SUCCESS
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Bench(args) => bench::run(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -94,13 +94,24 @@ pub struct Client {
     pub(crate) process: Option<SumoProcess>,
     pub(crate) batch: Batch,
     pub(crate) w: Writer,
+    /// Subscribe commands queued to travel with the next step (encoded) and their objects.
+    pub(crate) pending: Vec<u8>,
+    pub(crate) pending_objects: Vec<(u8, String, bool)>,
     closed: bool,
 }
 
 impl Client {
     /// A client over an existing connection (to a SUMO started elsewhere).
     pub fn from_connection(conn: Connection) -> Self {
-        Self { conn, process: None, batch: Batch::new(), w: Writer::new(), closed: false }
+        Self {
+            conn,
+            process: None,
+            batch: Batch::new(),
+            w: Writer::new(),
+            pending: Vec::new(),
+            pending_objects: Vec::new(),
+            closed: false,
+        }
     }
 
     pub(crate) fn with_process(conn: Connection, process: SumoProcess) -> Self {

@@ -44,6 +44,7 @@ pub mod domain {
     pub const VEHICLE: u8 = 0xA4;
     pub const VEHICLE_TYPE: u8 = 0xA5;
     pub const ROUTE: u8 = 0xA6;
+    pub const JUNCTION: u8 = 0xA9;
     pub const EDGE: u8 = 0xAA;
     pub const SIMULATION: u8 = 0xAB;
     pub const LANE_AREA: u8 = 0xAD;

@@ -43,13 +43,40 @@ impl Client {
 
     /// Advances the simulation by one step (`target_time_s` = 0) or up to a time (s), and
     /// decodes the subscription results into `out` (its buffers are reused).
+    ///
+    /// Subscriptions queued with [`Client::queue_vehicle_subscription`] travel in the same
+    /// message, ahead of the step, so they cost no extra round trip.
     pub fn step_into(&mut self, target_time_s: f64, out: &mut StepResults) -> Result<()> {
-        let mut w = Writer::new();
-        w.f64(target_time_s);
-        let body = self.control(cmd::SIMSTEP, w.as_bytes())?;
-        let mut r = Reader::new(&body);
+        let mut msg = std::mem::take(&mut self.pending);
+        let queued = std::mem::take(&mut self.pending_objects);
+        put_command(&mut msg, cmd::SIMSTEP, &target_time_s.to_be_bytes());
+        let res = self.conn.exchange(&msg);
+        msg.clear();
+        self.pending = msg;
+        let body = match res {
+            Ok(b) => b,
+            Err(e) => return Err(self.enrich(e)),
+        };
+        let mut r = Reader::new(body);
+        for (command, object, has_values) in &queued {
+            read_subscribe_reply(&mut r, *command, object, *has_values)?;
+        }
         check_status(&mut r, cmd::SIMSTEP, None)??;
         out.decode(&mut r)
+    }
+
+    /// Queues a vehicle variable subscription to be sent with the next step (saves a round
+    /// trip per subscription); its values arrive from that step on. SUMO errors (unknown
+    /// vehicle) surface from the step.
+    pub fn queue_vehicle_subscription(&mut self, vehicle: &str, vars: &[VehicleVar]) {
+        let mut w = Writer::new();
+        w.f64(INVALID_DOUBLE).f64(INVALID_DOUBLE).string(vehicle).u8(vars.len() as u8);
+        for v in vars {
+            w.u8(v.id());
+        }
+        let command = domain::subscribe(domain::VEHICLE);
+        put_command(&mut self.pending, command, w.as_bytes());
+        self.pending_objects.push((command, vehicle.to_string(), !vars.is_empty()));
     }
 
     /// One simulation step; subscription results are returned.
@@ -135,14 +162,20 @@ impl Client {
     /// `filters` narrow it (applied in order, right after). Results arrive in
     /// [`StepResults::contexts`].
     pub fn subscribe_vehicle_context(&mut self, ego: &str, range_m: f64, vars: &[VehicleVar], filters: &[ContextFilter]) -> Result<()> {
+        self.subscribe_context(domain::VEHICLE, ego, range_m, vars, filters)
+    }
+
+    /// Subscribes to the vehicles within `range_m` of `object` of the domain `domain_get` (e.g.
+    /// a junction: one subscription that delivers every vehicle of a small network each step).
+    pub fn subscribe_context(&mut self, domain_get: u8, object: &str, range_m: f64, vars: &[VehicleVar], filters: &[ContextFilter]) -> Result<()> {
         let mut w = Writer::new();
-        w.f64(INVALID_DOUBLE).f64(INVALID_DOUBLE).string(ego).u8(domain::VEHICLE).f64(range_m).u8(vars.len() as u8);
+        w.f64(INVALID_DOUBLE).f64(INVALID_DOUBLE).string(object).u8(domain::VEHICLE).f64(range_m).u8(vars.len() as u8);
         for v in vars {
             w.u8(v.id());
         }
-        let command = domain::context_subscribe(domain::VEHICLE);
+        let command = domain::context_subscribe(domain_get);
         let body = self.control(command, w.as_bytes())?;
-        read_subscribe_answer(&body, command, ego, !vars.is_empty())?;
+        read_subscribe_answer(&body, command, object, !vars.is_empty())?;
         for f in filters {
             let mut fw = Writer::new();
             f.encode(&mut fw);
@@ -156,13 +189,18 @@ impl Client {
 /// checked for shape and dropped (the next step delivers them again).
 fn read_subscribe_answer(body: &[u8], command: u8, object: &str, has_values: bool) -> Result<()> {
     let mut r = Reader::new(body);
-    check_status(&mut r, command, Some(object))??;
+    read_subscribe_reply(&mut r, command, object, has_values)?;
+    r.finish("the subscribe answer")?;
+    Ok(())
+}
+
+fn read_subscribe_reply(r: &mut Reader<'_>, command: u8, object: &str, has_values: bool) -> Result<()> {
+    check_status(r, command, Some(object))??;
     if has_values {
-        let (id, _content) = read_command(&mut r)?;
+        let (id, _content) = read_command(r)?;
         if id != command.wrapping_add(0x10) {
             return Err(TraciError::UnexpectedResponse { sent: command, received: id });
         }
     }
-    r.finish("the subscribe answer")?;
     Ok(())
 }
