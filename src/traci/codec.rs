@@ -413,7 +413,7 @@ mod tests {
     fn truncation_is_reported_with_its_offset() {
         let b = [0x0C, 0, 0, 0, 5, b'a'];
         let err = Reader::with_base(&b, 100).value().unwrap_err();
-        assert_eq!(err.offset, 100, "{err}");
+        assert_eq!(err.offset, 101, "the length field after the type byte: {err}");
         assert!(err.what.contains("exceeds"), "{err}");
         let b = [0x0B, 0x3F];
         let err = Reader::new(&b).value().unwrap_err();
