@@ -10,4 +10,5 @@ pub mod dynamics;
 pub mod model;
 pub mod mpc;
 pub mod bench;
+pub mod metrics;
 pub mod cli;

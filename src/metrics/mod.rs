@@ -1,0 +1,15 @@
+//! Per-episode and per-case measures of the paper's closed-loop evaluation (Section III.B.4):
+//! success / failure / collision, off-ramp duration, average speed, time headway and its
+//! spectrum, lane-change distance, speed distribution. Pure computation, no IO.
+
+pub mod case_stats;
+pub mod headway;
+pub mod lane_change;
+pub mod outcome;
+pub mod recorder;
+
+pub use case_stats::CaseStats;
+pub use headway::{HeadwaySpectrum, HeadwayStats};
+pub use lane_change::LaneChangeTracker;
+pub use outcome::{FailureReason, Outcome};
+pub use recorder::{EpisodeMetrics, EpisodeRecorder, MetricSettings};
