@@ -11,4 +11,5 @@ pub mod model;
 pub mod mpc;
 pub mod bench;
 pub mod metrics;
+pub mod sweep;
 pub mod cli;

@@ -1,0 +1,361 @@
+//! The append-only results file `episodes.jsonl`: one JSON object per finished episode.
+//!
+//! Schema (version [`SCHEMA_VERSION`]); every row has `schema`, `case`, `vc`, `style`,
+//! `planner`, `episode`, `seed`, `status` ("ok" or "error"), `attempts`, `wall_s`; "ok" rows add
+//! the metrics (`outcome` one of success / failure_missed_exit / failure_timeout / collision,
+//! `duration_s`, `offramp_duration_s`, `avg_speed_mps`, `headway_*`, `lane_change_distances_m`,
+//! `speed_samples_mps`, `planner_fallbacks`, `planner_ms_mean`); "error" rows add `error`.
+//! Values that do not exist (no headway sample, no success) are `null`. Units: s, m, m/s.
+//! A row is written with one `write` and flushed; a line cut short by a kill is dropped on the
+//! next open. Later rows for the same (case, planner, episode) supersede earlier ones.
+
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::job::JobKey;
+use crate::metrics::{EpisodeMetrics, HeadwayStats, Outcome};
+
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// One line of `episodes.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRow {
+    pub schema: u32,
+    pub case: String,
+    /// The case's v/c ratio.
+    pub vc: f64,
+    /// The case's driver style mix.
+    pub style: String,
+    pub planner: String,
+    pub episode: u32,
+    pub seed: u64,
+    /// "ok" or "error".
+    pub status: String,
+    pub attempts: u32,
+    /// Wall time of the episode (s).
+    pub wall_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outcome: Option<String>,
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    #[serde(default)]
+    pub offramp_duration_s: Option<f64>,
+    #[serde(default)]
+    pub avg_speed_mps: Option<f64>,
+    #[serde(default)]
+    pub headway_mean_s: Option<f64>,
+    #[serde(default)]
+    pub headway_mean_below_threshold_s: Option<f64>,
+    #[serde(default)]
+    pub headway_share_below_threshold: Option<f64>,
+    #[serde(default)]
+    pub headway_min_s: Option<f64>,
+    #[serde(default)]
+    pub headway_power_above_cutoff: Option<f64>,
+    #[serde(default)]
+    pub headway_band_power: Option<Vec<Option<f64>>>,
+    #[serde(default)]
+    pub lane_change_distances_m: Vec<f64>,
+    #[serde(default)]
+    pub speed_samples_mps: Vec<f64>,
+    #[serde(default)]
+    pub planner_fallbacks: Option<u32>,
+    #[serde(default)]
+    pub planner_ms_mean: Option<f64>,
+}
+
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+/// What a planner reports about itself over an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlannerStats {
+    /// Planning steps where the planner used its safe fallback.
+    pub fallbacks: u32,
+    /// Mean planning time per decision (ms).
+    pub ms_mean: f64,
+}
+
+/// Where and what a row is about.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RowContext {
+    pub case: String,
+    pub vc: f64,
+    pub style: String,
+    pub planner: String,
+    pub episode: u32,
+    pub seed: u64,
+    pub attempts: u32,
+    pub wall_s: f64,
+}
+
+impl EpisodeRow {
+    fn base(c: &RowContext, status: &str) -> Self {
+        Self {
+            schema: SCHEMA_VERSION,
+            case: c.case.clone(),
+            vc: c.vc,
+            style: c.style.clone(),
+            planner: c.planner.clone(),
+            episode: c.episode,
+            seed: c.seed,
+            status: status.into(),
+            attempts: c.attempts,
+            wall_s: c.wall_s,
+            error: None,
+            outcome: None,
+            duration_s: None,
+            offramp_duration_s: None,
+            avg_speed_mps: None,
+            headway_mean_s: None,
+            headway_mean_below_threshold_s: None,
+            headway_share_below_threshold: None,
+            headway_min_s: None,
+            headway_power_above_cutoff: None,
+            headway_band_power: None,
+            lane_change_distances_m: Vec::new(),
+            speed_samples_mps: Vec::new(),
+            planner_fallbacks: None,
+            planner_ms_mean: None,
+        }
+    }
+
+    /// A finished episode.
+    pub fn ok(c: &RowContext, m: &EpisodeMetrics, p: PlannerStats) -> Self {
+        let mut r = Self::base(c, "ok");
+        r.outcome = Some(m.outcome.name().into());
+        r.duration_s = finite(m.duration_s);
+        r.offramp_duration_s = m.offramp_duration_s;
+        r.avg_speed_mps = finite(m.avg_speed_mps);
+        r.headway_mean_s = finite(m.headway.mean_s);
+        r.headway_mean_below_threshold_s = finite(m.headway.mean_below_threshold_s);
+        r.headway_share_below_threshold = finite(m.headway.share_below_threshold);
+        r.headway_min_s = finite(m.headway.min_s);
+        r.headway_power_above_cutoff = finite(m.headway_power_above_cutoff);
+        r.headway_band_power = Some(m.headway_band_power.iter().map(|x| finite(*x)).collect());
+        r.lane_change_distances_m = m.lane_change_distances_m.clone();
+        r.speed_samples_mps = m.speed_samples_mps.clone();
+        r.planner_fallbacks = Some(p.fallbacks);
+        r.planner_ms_mean = finite(p.ms_mean);
+        r
+    }
+
+    /// An episode that could not be run (after its retries).
+    pub fn error(c: &RowContext, message: &str) -> Self {
+        let mut r = Self::base(c, "error");
+        r.error = Some(message.into());
+        r
+    }
+
+    pub fn key(&self) -> JobKey {
+        JobKey { case: self.case.clone(), planner: self.planner.clone(), episode: self.episode }
+    }
+
+    pub fn is_ok(&self) -> bool {
+        self.status == "ok"
+    }
+
+    /// The metrics of an "ok" row.
+    pub fn metrics(&self) -> Option<EpisodeMetrics> {
+        let outcome = Outcome::from_name(self.outcome.as_deref()?)?;
+        let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
+        let mut bands = [f64::NAN; 5];
+        if let Some(b) = &self.headway_band_power {
+            for (dst, src) in bands.iter_mut().zip(b) {
+                *dst = nan(*src);
+            }
+        }
+        Some(EpisodeMetrics {
+            outcome,
+            duration_s: nan(self.duration_s),
+            offramp_duration_s: self.offramp_duration_s,
+            avg_speed_mps: nan(self.avg_speed_mps),
+            headway: HeadwayStats {
+                mean_s: nan(self.headway_mean_s),
+                mean_below_threshold_s: nan(self.headway_mean_below_threshold_s),
+                share_below_threshold: nan(self.headway_share_below_threshold),
+                min_s: nan(self.headway_min_s),
+            },
+            headway_power_above_cutoff: nan(self.headway_power_above_cutoff),
+            headway_band_power: bands,
+            lane_change_distances_m: self.lane_change_distances_m.clone(),
+            speed_samples_mps: self.speed_samples_mps.clone(),
+        })
+    }
+}
+
+/// A problem with a results file.
+#[derive(Debug, thiserror::Error)]
+pub enum ResultsError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}:{line}: not a results row: {message}")]
+    BadRow { path: PathBuf, line: usize, message: String },
+    #[error("{path}:{line}: schema version {found}, this program reads {SCHEMA_VERSION}")]
+    Schema { path: PathBuf, line: usize, found: u32 },
+}
+
+/// Reads every row. A final line without its newline (cut by a kill) is ignored; any other
+/// malformed line is an error naming the line.
+pub fn read_rows(path: &Path) -> Result<Vec<EpisodeRow>, ResultsError> {
+    let io = |source| ResultsError::Io { path: path.into(), source };
+    let text = std::fs::read_to_string(path).map_err(io)?;
+    let complete = match text.rfind('\n') {
+        Some(i) => &text[..=i],
+        None => "",
+    };
+    let mut rows = Vec::new();
+    for (i, line) in complete.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_str(line)
+            .map_err(|e| ResultsError::BadRow { path: path.into(), line: i + 1, message: e.to_string() })?;
+        let found = v.get("schema").and_then(|s| s.as_u64()).unwrap_or(0) as u32;
+        if found != SCHEMA_VERSION {
+            return Err(ResultsError::Schema { path: path.into(), line: i + 1, found });
+        }
+        rows.push(serde_json::from_value(v).map_err(|e| ResultsError::BadRow { path: path.into(), line: i + 1, message: e.to_string() })?);
+    }
+    Ok(rows)
+}
+
+/// The latest row per key (later rows supersede earlier ones), in key order.
+pub fn latest_by_key(rows: Vec<EpisodeRow>) -> BTreeMap<JobKey, EpisodeRow> {
+    let mut m = BTreeMap::new();
+    for r in rows {
+        m.insert(r.key(), r);
+    }
+    m
+}
+
+/// An open results file for appending.
+#[derive(Debug)]
+pub struct ResultsWriter {
+    path: PathBuf,
+    file: File,
+}
+
+impl ResultsWriter {
+    /// Opens (creating) `path` for appending; a trailing partial line is cut off first.
+    pub fn open(path: &Path) -> Result<Self, ResultsError> {
+        let io = |source| ResultsError::Io { path: path.into(), source };
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        let mut file = OpenOptions::new().create(true).read(true).append(true).open(path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        if len > 0 {
+            let mut reader = BufReader::new(&mut file);
+            reader.seek(SeekFrom::Start(0)).map_err(io)?;
+            let mut good = 0u64;
+            let mut pos = 0u64;
+            let mut line = Vec::new();
+            loop {
+                line.clear();
+                let n = reader.read_until(b'\n', &mut line).map_err(io)?;
+                if n == 0 {
+                    break;
+                }
+                pos += n as u64;
+                if line.ends_with(b"\n") {
+                    good = pos;
+                }
+            }
+            if good < len {
+                file.set_len(good).map_err(io)?;
+            }
+        }
+        Ok(Self { path: path.into(), file })
+    }
+
+    /// Appends one row (one write, then flush and sync).
+    pub fn append(&mut self, row: &EpisodeRow) -> Result<(), ResultsError> {
+        let io = |source| ResultsError::Io { path: self.path.clone(), source };
+        let mut line = serde_json::to_string(row).expect("rows serialise");
+        line.push('\n');
+        self.file.write_all(line.as_bytes()).map_err(io)?;
+        self.file.flush().map_err(io)?;
+        self.file.sync_data().map_err(io)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::{EpisodeRecorder, MetricSettings};
+
+    fn ctx(ep: u32) -> RowContext {
+        RowContext { case: "case1".into(), vc: 0.4, style: "aggressive".into(), planner: "pas".into(), episode: ep, seed: 9, attempts: 1, wall_s: 1.5 }
+    }
+
+    fn metrics() -> EpisodeMetrics {
+        let mut r = EpisodeRecorder::new(MetricSettings::default());
+        for i in 0..50 {
+            r.push(i as f64, 10.0, if i % 2 == 0 { Some(5.0) } else { None }, 1, 0.0);
+        }
+        r.finish(Outcome::Success)
+    }
+
+    #[test]
+    fn rows_round_trip_through_the_file_and_keep_the_metrics() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("episodes.jsonl");
+        let mut w = ResultsWriter::open(&p).unwrap();
+        let m = metrics();
+        w.append(&EpisodeRow::ok(&ctx(0), &m, PlannerStats { fallbacks: 2, ms_mean: 0.5 })).unwrap();
+        w.append(&EpisodeRow::error(&ctx(1), "SUMO exited")).unwrap();
+        let rows = read_rows(&p).unwrap();
+        assert_eq!(rows.len(), 2);
+        let back = rows[0].metrics().unwrap();
+        assert_eq!(back.outcome, m.outcome);
+        assert_eq!(back.avg_speed_mps, m.avg_speed_mps);
+        assert_eq!(back.headway.mean_s, m.headway.mean_s);
+        assert_eq!(back.speed_samples_mps, m.speed_samples_mps);
+        assert_eq!(rows[1].error.as_deref(), Some("SUMO exited"));
+        assert!(rows[1].metrics().is_none());
+    }
+
+    #[test]
+    fn a_line_cut_by_a_kill_is_dropped_and_appending_continues_cleanly() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("episodes.jsonl");
+        let mut w = ResultsWriter::open(&p).unwrap();
+        w.append(&EpisodeRow::error(&ctx(0), "x")).unwrap();
+        drop(w);
+        let mut f = OpenOptions::new().append(true).open(&p).unwrap();
+        f.write_all(b"{\"schema\":1,\"case\":\"ca").unwrap();
+        drop(f);
+        assert_eq!(read_rows(&p).unwrap().len(), 1);
+        let mut w = ResultsWriter::open(&p).unwrap();
+        w.append(&EpisodeRow::error(&ctx(1), "y")).unwrap();
+        let rows = read_rows(&p).unwrap();
+        assert_eq!(rows.iter().map(|r| r.episode).collect::<Vec<_>>(), vec![0, 1]);
+    }
+
+    #[test]
+    fn a_corrupt_line_names_its_line_and_a_foreign_schema_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("e.jsonl");
+        std::fs::write(&p, "{\"schema\":1}\nnot json\n").unwrap();
+        let e = read_rows(&p).unwrap_err().to_string();
+        assert!(e.contains(":1:") || e.contains(":2:"), "{e}");
+        std::fs::write(&p, "{\"schema\":99}\n").unwrap();
+        assert!(matches!(read_rows(&p), Err(ResultsError::Schema { found: 99, .. })));
+    }
+
+    #[test]
+    fn later_rows_supersede_earlier_ones() {
+        let rows = vec![EpisodeRow::error(&ctx(0), "x"), EpisodeRow::ok(&ctx(0), &metrics(), PlannerStats::default())];
+        let m = latest_by_key(rows);
+        assert_eq!(m.len(), 1);
+        assert!(m.values().next().unwrap().is_ok());
+    }
+}
