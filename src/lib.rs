@@ -6,6 +6,7 @@
 pub mod tools;
 pub mod traci;
 pub mod road;
+pub mod traffic;
 pub mod dynamics;
 pub mod model;
 pub mod mpc;

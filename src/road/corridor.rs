@@ -169,6 +169,7 @@ impl Corridor {
             .map_err(|source| RoadError::Io { file: spec_file.to_path_buf(), source })?;
         let spec: CorridorSpec = toml::from_str(&text)
             .map_err(|e| RoadError::Spec { file: spec_file.to_path_buf(), message: e.to_string() })?;
+        let spec_file = &spec_file.canonicalize().map_err(|source| RoadError::Io { file: spec_file.to_path_buf(), source })?;
         let net_file = spec_file.parent().unwrap_or(Path::new(".")).join(&spec.net);
         let net = Network::load(&net_file)?;
         Self::build(spec, spec_file.to_path_buf(), net)

@@ -1,0 +1,366 @@
+//! The world scenario file (`scenarios/us101_world.toml`): network, origin-destination demand at
+//! the reference v/c, driver styles as parameter distributions, the cases (v/c x style mix),
+//! and the calibrated overrides file written by `mpcformer calibrate --search`.
+//!
+//! Two stages (STYLE.md 8): [`WorldSpec`] is the file as written (serde), [`World::load`]
+//! validates it into a [`World`] whose every error names the file and the field.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::road::{Corridor, RoadError};
+
+/// A world file could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum WorldError {
+    #[error("cannot read {file}: {source}")]
+    Io { file: PathBuf, source: std::io::Error },
+    #[error("{file}: {message}")]
+    Parse { file: PathBuf, message: String },
+    #[error("{file}: field `{field}`: {message}")]
+    Field { file: PathBuf, field: String, message: String },
+    #[error("network of {file}: {source}")]
+    Road { file: PathBuf, source: RoadError },
+}
+
+/// Origin-destination flows (veh/h).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OdFlows {
+    /// Main line in, main line out.
+    pub main_main: f64,
+    /// Main line in, off-ramp out (must weave right into the aux lane or use lane 0).
+    pub main_off: f64,
+    /// On-ramp in, main line out (must leave the aux lane to the left).
+    pub on_main: f64,
+    /// On-ramp in, off-ramp out (stays in the aux lane).
+    pub on_off: f64,
+}
+
+impl OdFlows {
+    pub fn scaled(&self, factor: f64) -> OdFlows {
+        OdFlows {
+            main_main: self.main_main * factor,
+            main_off: self.main_off * factor,
+            on_main: self.on_main * factor,
+            on_off: self.on_off * factor,
+        }
+    }
+
+    pub fn total(&self) -> f64 {
+        self.main_main + self.main_off + self.on_main + self.on_off
+    }
+
+    /// (name, flow) in a fixed order.
+    pub fn entries(&self) -> [(&'static str, f64); 4] {
+        [("main_main", self.main_main), ("main_off", self.main_off), ("on_main", self.on_main), ("on_off", self.on_off)]
+    }
+}
+
+/// How departures are drawn within each demand interval.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Arrivals {
+    /// Poisson arrivals (exponential headways) at the OD rate.
+    Poisson,
+    /// The rounded expected count per interval, at uniformly random times within it (a Poisson
+    /// process conditioned on its count; Vissim's "exact" vehicle input).
+    ExactCount,
+}
+
+/// `[demand]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DemandSpec {
+    /// The v/c at which `od_vph` applies (NGSIM = 0.6 in the paper's Table 8).
+    pub reference_vc: f64,
+    /// OD flows at `reference_vc` (veh/h).
+    pub od_vph: OdFlows,
+    pub arrivals: Arrivals,
+    /// Length of a demand interval for `exact_count` (s).
+    pub interval_s: f64,
+    /// SUMO departLane for main-line entries (e.g. "free", "random", "best").
+    pub main_depart_lane: String,
+    /// SUMO departSpeed for all entries (e.g. "max", "desired", "avg").
+    pub depart_speed: String,
+}
+
+/// A truncated normal distribution of one vType parameter.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParamDist {
+    pub mean: f64,
+    #[serde(default)]
+    pub sd: f64,
+    #[serde(default = "neg_inf")]
+    pub min: f64,
+    #[serde(default = "pos_inf")]
+    pub max: f64,
+}
+
+fn neg_inf() -> f64 {
+    f64::NEG_INFINITY
+}
+fn pos_inf() -> f64 {
+    f64::INFINITY
+}
+
+/// `[styles.<name>]`: a driver population.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StyleSpec {
+    /// Number of vTypes sampled for the population.
+    pub types: usize,
+    /// Car-following model (SUMO carFollowModel), e.g. "Krauss", "IDM".
+    pub car_follow_model: String,
+    /// Lane-change model (SUMO laneChangeModel), e.g. "LC2013".
+    pub lane_change_model: String,
+    /// vType attribute -> distribution.
+    pub params: BTreeMap<String, ParamDist>,
+}
+
+/// `[[cases]]`: one test case.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CaseSpec {
+    pub name: String,
+    /// Demand as a fraction of capacity; the OD flows scale by vc / reference_vc.
+    pub vc: f64,
+    /// Style name -> share of the vehicles (normalised).
+    pub mix: BTreeMap<String, f64>,
+}
+
+/// The overrides file written by the calibration search (all fields optional).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibratedSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub od_vph: Option<OdFlows>,
+    /// style -> parameter -> mean.
+    #[serde(default)]
+    pub style_means: BTreeMap<String, BTreeMap<String, f64>>,
+    /// Free-form provenance (command, objective, date).
+    #[serde(default)]
+    pub provenance: BTreeMap<String, String>,
+}
+
+/// The world file as written.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldSpec {
+    /// corridor.toml of the network, relative to this file.
+    pub corridor: String,
+    /// The calibration targets file, relative to this file.
+    pub calibration_targets: String,
+    /// The calibrated overrides file (relative); absent file = no overrides.
+    pub calibrated: String,
+    /// The case the calibration runs.
+    pub calibration_case: String,
+    /// SUMO step (s).
+    pub step_length_s: f64,
+    /// Simulated time before measuring (s).
+    pub warmup_s: f64,
+    pub demand: DemandSpec,
+    pub styles: BTreeMap<String, StyleSpec>,
+    pub cases: Vec<CaseSpec>,
+    /// What `mpcformer calibrate --search` tunes.
+    #[serde(default)]
+    pub search: Option<SearchSpec>,
+}
+
+/// `[search]`: the parameter vector of the calibration search.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SearchSpec {
+    pub params: Vec<SearchParam>,
+}
+
+/// One searched parameter: `style.<style>.<vType attribute>` (the distribution's mean) or
+/// `od.on_off_share` (share of the on-ramp flow that leaves by the off-ramp, keeping the four
+/// entrance/exit totals).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SearchParam {
+    pub path: String,
+    /// Initial simplex step.
+    pub step: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// vType attributes a style may set (SUMO names).
+pub const STYLE_PARAMETERS: &[&str] = &[
+    "accel", "decel", "emergencyDecel", "apparentDecel", "tau", "minGap", "sigma", "desiredMaxSpeed", "maxSpeed",
+    "speedFactor", "length", "width", "actionStepLength", "delta", "stepping", "lcStrategic", "lcCooperative",
+    "lcSpeedGain", "lcKeepRight", "lcAssertive", "lcLookaheadLeft", "lcSpeedGainRight", "lcOvertakeRight",
+    "lcSpeedGainLookahead", "lcCooperativeSpeed", "lcStrategicLookahead", "lcMaxSpeedLatStanding", "lcSigma", "jmIgnoreFoeProb",
+];
+
+/// The validated world.
+#[derive(Debug, Clone)]
+pub struct World {
+    pub file: PathBuf,
+    pub spec: WorldSpec,
+    pub corridor: Corridor,
+    pub targets_file: PathBuf,
+    pub calibrated_file: PathBuf,
+    /// Whether the calibrated file existed and was applied.
+    pub calibrated_applied: bool,
+}
+
+/// `<repo>/scenarios/us101_world.toml`.
+pub fn us101_world_file() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/us101_world.toml")
+}
+
+impl World {
+    /// Reads, applies the calibrated overrides and validates a world file.
+    pub fn load(file: &Path) -> Result<Self, WorldError> {
+        let text = std::fs::read_to_string(file).map_err(|source| WorldError::Io { file: file.to_path_buf(), source })?;
+        let mut spec: WorldSpec =
+            toml::from_str(&text).map_err(|e| WorldError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
+        // Absolute, so SUMO (run in its own folder) finds the files.
+        let file = &file.canonicalize().map_err(|source| WorldError::Io { file: file.to_path_buf(), source })?;
+        let dir = file.parent().unwrap_or(Path::new("."));
+        let calibrated_file = dir.join(&spec.calibrated);
+        let mut calibrated_applied = false;
+        if calibrated_file.exists() {
+            let cal = load_calibrated(&calibrated_file)?;
+            apply_calibrated(&mut spec, &cal, &calibrated_file)?;
+            calibrated_applied = true;
+        }
+        validate(&spec, file)?;
+        let corridor_file = dir.join(&spec.corridor);
+        let corridor =
+            Corridor::load(&corridor_file).map_err(|source| WorldError::Road { file: file.to_path_buf(), source })?;
+        let targets_file = dir.join(&spec.calibration_targets);
+        Ok(World { file: file.to_path_buf(), spec, corridor, targets_file, calibrated_file, calibrated_applied })
+    }
+
+    /// The case called `name`.
+    pub fn case(&self, name: &str) -> Result<&CaseSpec, WorldError> {
+        self.spec.cases.iter().find(|c| c.name == name).ok_or_else(|| WorldError::Field {
+            file: self.file.clone(),
+            field: "cases".into(),
+            message: format!(
+                "no case named `{name}` (known: {})",
+                self.spec.cases.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ")
+            ),
+        })
+    }
+
+    /// OD flows of a case: the reference flows scaled by vc / reference_vc (veh/h).
+    pub fn case_flows(&self, case: &CaseSpec) -> OdFlows {
+        self.spec.demand.od_vph.scaled(case.vc / self.spec.demand.reference_vc)
+    }
+
+    /// The capacity the reference v/c implies: total reference demand / reference_vc (veh/h).
+    pub fn implied_capacity_vph(&self) -> f64 {
+        self.spec.demand.od_vph.total() / self.spec.demand.reference_vc
+    }
+
+    /// The network file.
+    pub fn net_file(&self) -> &Path {
+        &self.corridor.net_file
+    }
+}
+
+/// Reads a calibrated overrides file.
+pub fn load_calibrated(file: &Path) -> Result<CalibratedSpec, WorldError> {
+    let text = std::fs::read_to_string(file).map_err(|source| WorldError::Io { file: file.to_path_buf(), source })?;
+    toml::from_str(&text).map_err(|e| WorldError::Parse { file: file.to_path_buf(), message: e.to_string() })
+}
+
+/// Applies calibrated overrides to a spec (OD flows, style parameter means).
+pub fn apply_calibrated(spec: &mut WorldSpec, cal: &CalibratedSpec, file: &Path) -> Result<(), WorldError> {
+    if let Some(od) = cal.od_vph {
+        spec.demand.od_vph = od;
+    }
+    for (style, means) in &cal.style_means {
+        let st = spec.styles.get_mut(style).ok_or_else(|| WorldError::Field {
+            file: file.to_path_buf(),
+            field: format!("style_means.{style}"),
+            message: "unknown style".into(),
+        })?;
+        for (param, &mean) in means {
+            let dist = st.params.get_mut(param).ok_or_else(|| WorldError::Field {
+                file: file.to_path_buf(),
+                field: format!("style_means.{style}.{param}"),
+                message: "the style has no such parameter".into(),
+            })?;
+            dist.mean = mean;
+        }
+    }
+    Ok(())
+}
+
+fn field(file: &Path, field: impl Into<String>, message: impl Into<String>) -> WorldError {
+    WorldError::Field { file: file.to_path_buf(), field: field.into(), message: message.into() }
+}
+
+/// Checks every number and name; errors name the field.
+pub fn validate(spec: &WorldSpec, file: &Path) -> Result<(), WorldError> {
+    let positive = |name: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(field(file, name, format!("must be a positive number, got {v}")))
+        }
+    };
+    positive("step_length_s", spec.step_length_s)?;
+    if !(spec.warmup_s.is_finite() && spec.warmup_s >= 0.0) {
+        return Err(field(file, "warmup_s", format!("must be >= 0, got {}", spec.warmup_s)));
+    }
+    positive("demand.reference_vc", spec.demand.reference_vc)?;
+    positive("demand.interval_s", spec.demand.interval_s)?;
+    for (name, q) in spec.demand.od_vph.entries() {
+        positive(&format!("demand.od_vph.{name}"), q)?;
+    }
+    if spec.styles.is_empty() {
+        return Err(field(file, "styles", "at least one style is needed"));
+    }
+    for (name, st) in &spec.styles {
+        if st.types == 0 {
+            return Err(field(file, format!("styles.{name}.types"), "must be at least 1"));
+        }
+        for (param, d) in &st.params {
+            let f = format!("styles.{name}.params.{param}");
+            if !STYLE_PARAMETERS.contains(&param.as_str()) {
+                return Err(field(file, f, format!("not a vType parameter this project sets (known: {})", STYLE_PARAMETERS.join(", "))));
+            }
+            if !d.mean.is_finite() || !(d.sd.is_finite() && d.sd >= 0.0) || d.min > d.max || d.mean < d.min || d.mean > d.max {
+                return Err(field(file, f, format!("needs a finite mean within [min, max] and sd >= 0 (mean {}, sd {}, min {}, max {})", d.mean, d.sd, d.min, d.max)));
+            }
+        }
+    }
+    let mut names = std::collections::HashSet::new();
+    for (i, case) in spec.cases.iter().enumerate() {
+        let at = format!("cases[{i}] ({})", case.name);
+        if !names.insert(case.name.clone()) {
+            return Err(field(file, format!("{at}.name"), "duplicate case name"));
+        }
+        if !(case.vc.is_finite() && case.vc > 0.0) {
+            return Err(field(file, format!("{at}.vc"), format!("v/c must be > 0, got {}", case.vc)));
+        }
+        if case.mix.is_empty() {
+            return Err(field(file, format!("{at}.mix"), "needs at least one style"));
+        }
+        for (style, &share) in &case.mix {
+            if !spec.styles.contains_key(style) {
+                return Err(field(file, format!("{at}.mix.{style}"), format!("unknown style `{style}` (known: {})", spec.styles.keys().cloned().collect::<Vec<_>>().join(", "))));
+            }
+            if !(share.is_finite() && share >= 0.0) {
+                return Err(field(file, format!("{at}.mix.{style}"), "share must be >= 0"));
+            }
+        }
+        if case.mix.values().sum::<f64>() <= 0.0 {
+            return Err(field(file, format!("{at}.mix"), "shares sum to zero"));
+        }
+    }
+    if !spec.cases.iter().any(|c| c.name == spec.calibration_case) {
+        return Err(field(file, "calibration_case", format!("no case named `{}`", spec.calibration_case)));
+    }
+    Ok(())
+}

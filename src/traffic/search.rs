@@ -1,0 +1,266 @@
+//! `calibrate --search`: Nelder-Mead (argmin) over the parameter vector of the world's
+//! `[search]` section. Each evaluation runs K seeds in parallel; every evaluation is appended
+//! to a JSON-lines log so a stopped search resumes by replaying it (Nelder-Mead is
+//! deterministic, so the replayed steps hit the log).
+//!
+//! Objective: mean over the target rows of error_pct^2 (%^2), plus 100 per teleport and per
+//! vehicle still waiting to be inserted at the end (a world that jams is never "calibrated").
+
+use std::collections::HashMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use argmin::core::{CostFunction, Error as ArgminError, Executor, State};
+use argmin::solver::neldermead::NelderMead;
+use serde::{Deserialize, Serialize};
+
+use super::calibration::{compare, write_atomic, Targets};
+use super::scenario::{CalibratedSpec, OdFlows, SearchParam, World, WorldError};
+use super::sim::run_seeds;
+
+/// A search could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SearchError {
+    #[error("{file}: field `search`: {message}")]
+    Spec { file: PathBuf, message: String },
+    #[error("cannot use the evaluation log {file}: {message}")]
+    Log { file: PathBuf, message: String },
+    #[error("optimiser: {0}")]
+    Optimiser(String),
+    #[error(transparent)]
+    World(#[from] WorldError),
+}
+
+/// Search settings (from the CLI).
+#[derive(Debug, Clone)]
+pub struct SearchSettings {
+    pub seeds: Vec<u64>,
+    pub duration_s: f64,
+    /// Maximum Nelder-Mead iterations.
+    pub max_iters: u64,
+    pub out_dir: PathBuf,
+}
+
+/// One logged evaluation.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Evaluation {
+    pub theta: Vec<f64>,
+    pub objective: f64,
+    /// key -> simulated mean.
+    pub means: HashMap<String, f64>,
+    pub error_pct: HashMap<String, f64>,
+}
+
+/// The result of a search.
+#[derive(Debug, Clone)]
+pub struct SearchOutcome {
+    pub best_theta: Vec<f64>,
+    pub best_objective: f64,
+    pub evaluations: usize,
+    pub replayed: usize,
+    pub written: PathBuf,
+}
+
+fn key(theta: &[f64]) -> String {
+    theta.iter().map(|v| format!("{v:.9}")).collect::<Vec<_>>().join(",")
+}
+
+/// Reads the current value of a searched parameter from a world.
+pub fn current_value(world: &World, p: &SearchParam) -> Result<f64, SearchError> {
+    let bad = |m: String| SearchError::Spec { file: world.file.clone(), message: m };
+    let parts: Vec<&str> = p.path.split('.').collect();
+    match parts.as_slice() {
+        ["style", style, param] => world
+            .spec
+            .styles
+            .get(*style)
+            .and_then(|s| s.params.get(*param))
+            .map(|d| d.mean)
+            .ok_or_else(|| bad(format!("`{}`: no such style parameter", p.path))),
+        ["od", "on_off_share"] => {
+            let od = world.spec.demand.od_vph;
+            Ok(od.on_off / (od.on_off + od.on_main))
+        }
+        _ => Err(bad(format!("`{}`: expected style.<style>.<param> or od.on_off_share", p.path))),
+    }
+}
+
+/// A world with `theta` applied, and the overrides that express it.
+pub fn apply(world: &World, params: &[SearchParam], theta: &[f64]) -> (World, CalibratedSpec) {
+    let mut w = world.clone();
+    let mut cal = CalibratedSpec::default();
+    for (p, &v) in params.iter().zip(theta) {
+        let v = v.clamp(p.min, p.max);
+        let parts: Vec<&str> = p.path.split('.').collect();
+        match parts.as_slice() {
+            ["style", style, param] => {
+                if let Some(d) = w.spec.styles.get_mut(*style).and_then(|s| s.params.get_mut(*param)) {
+                    d.mean = v.clamp(d.min, d.max);
+                    cal.style_means.entry(style.to_string()).or_default().insert(param.to_string(), d.mean);
+                }
+            }
+            ["od", "on_off_share"] => {
+                let od = w.spec.demand.od_vph;
+                let on = od.on_main + od.on_off;
+                let off = od.main_off + od.on_off;
+                let main = od.main_main + od.main_off;
+                let on_off = (v * on).min(off);
+                let flows = OdFlows { main_main: main - (off - on_off), main_off: off - on_off, on_main: on - on_off, on_off };
+                w.spec.demand.od_vph = flows;
+                cal.od_vph = Some(flows);
+            }
+            _ => {}
+        }
+    }
+    (w, cal)
+}
+
+struct Problem<'a> {
+    world: &'a World,
+    targets: &'a Targets,
+    params: &'a [SearchParam],
+    settings: &'a SearchSettings,
+    cache: Mutex<HashMap<String, f64>>,
+    log: Mutex<std::fs::File>,
+    log_file: PathBuf,
+    progress: &'a (dyn Fn(&Evaluation, bool) + Sync),
+    count: Mutex<(usize, usize)>,
+}
+
+impl CostFunction for Problem<'_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, theta: &Vec<f64>) -> Result<f64, ArgminError> {
+        let k = key(theta);
+        if let Some(&obj) = self.cache.lock().unwrap().get(&k) {
+            self.count.lock().unwrap().1 += 1;
+            return Ok(obj);
+        }
+        // Outside the box: a penalty growing with the distance, no simulation.
+        let outside: f64 = self.params.iter().zip(theta).map(|(p, &v)| ((p.min - v).max(0.0) + (v - p.max).max(0.0)) / p.step).sum();
+        let (world, _) = apply(self.world, self.params, theta);
+        let case = world.case(&world.spec.calibration_case).map_err(|e| ArgminError::msg(e.to_string()))?.clone();
+        let flows = world.case_flows(&case);
+        let runs_dir = self.settings.out_dir.join("runs");
+        let runs = run_seeds(&world, &case, &flows, &self.settings.seeds, self.settings.duration_s, false, &runs_dir, false, &|| {})
+            .map_err(|e| ArgminError::msg(e.to_string()))?;
+        let rows = compare(self.targets, &runs);
+        let health: f64 = runs.iter().map(|r| r.stats.teleports + r.stats.waiting).sum();
+        let objective = rows.iter().map(|r| r.error_pct.powi(2)).sum::<f64>() / rows.len() as f64 + 100.0 * health + 1e4 * outside;
+        let eval = Evaluation {
+            theta: theta.clone(),
+            objective,
+            means: rows.iter().map(|r| (r.key.clone(), r.sim_mean)).collect(),
+            error_pct: rows.iter().map(|r| (r.key.clone(), r.error_pct)).collect(),
+        };
+        {
+            let mut log = self.log.lock().unwrap();
+            let line = serde_json::to_string(&eval).map_err(|e| ArgminError::msg(e.to_string()))?;
+            writeln!(log, "{line}").and_then(|_| log.flush()).map_err(|e| {
+                ArgminError::msg(format!("cannot append to {}: {e}", self.log_file.display()))
+            })?;
+        }
+        self.cache.lock().unwrap().insert(k, objective);
+        self.count.lock().unwrap().0 += 1;
+        (self.progress)(&eval, false);
+        Ok(objective)
+    }
+}
+
+/// Runs (or resumes) the search and writes the best parameters to the world's calibrated file.
+pub fn search(
+    world: &World,
+    targets: &Targets,
+    settings: &SearchSettings,
+    progress: &(dyn Fn(&Evaluation, bool) + Sync),
+) -> Result<SearchOutcome, SearchError> {
+    let spec = world.spec.search.clone().ok_or_else(|| SearchError::Spec {
+        file: world.file.clone(),
+        message: "the world file has no [search] section".into(),
+    })?;
+    if spec.params.is_empty() {
+        return Err(SearchError::Spec { file: world.file.clone(), message: "no parameters".into() });
+    }
+    for p in &spec.params {
+        if !(p.step > 0.0 && p.min < p.max) {
+            return Err(SearchError::Spec { file: world.file.clone(), message: format!("`{}`: needs step > 0 and min < max", p.path) });
+        }
+    }
+    std::fs::create_dir_all(&settings.out_dir)
+        .map_err(|e| SearchError::Log { file: settings.out_dir.clone(), message: e.to_string() })?;
+    let log_file = settings.out_dir.join("evaluations.jsonl");
+    let start_file = settings.out_dir.join("start.json");
+    // The start point is fixed by the first run so a resumed search replays the same steps.
+    let x0: Vec<f64> = if start_file.exists() {
+        let text = std::fs::read_to_string(&start_file).map_err(|e| SearchError::Log { file: start_file.clone(), message: e.to_string() })?;
+        serde_json::from_str(&text).map_err(|e| SearchError::Log { file: start_file.clone(), message: e.to_string() })?
+    } else {
+        let x0 = spec.params.iter().map(|p| current_value(world, p)).collect::<Result<Vec<_>, _>>()?;
+        write_atomic(&start_file, serde_json::to_string(&x0).unwrap().as_bytes())
+            .map_err(|e| SearchError::Log { file: start_file.clone(), message: e.to_string() })?;
+        x0
+    };
+    if x0.len() != spec.params.len() {
+        return Err(SearchError::Log { file: start_file, message: "start point does not match the [search] parameters; use a new --out".into() });
+    }
+    let mut cache = HashMap::new();
+    if log_file.exists() {
+        let text = std::fs::read_to_string(&log_file).map_err(|e| SearchError::Log { file: log_file.clone(), message: e.to_string() })?;
+        for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+            let e: Evaluation = serde_json::from_str(line)
+                .map_err(|err| SearchError::Log { file: log_file.clone(), message: format!("line {}: {err}", i + 1) })?;
+            progress(&e, true);
+            cache.insert(key(&e.theta), e.objective);
+        }
+    }
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_file)
+        .map_err(|e| SearchError::Log { file: log_file.clone(), message: e.to_string() })?;
+    let mut simplex = vec![x0.clone()];
+    for (i, p) in spec.params.iter().enumerate() {
+        let mut x = x0.clone();
+        x[i] = if x[i] + p.step <= p.max { x[i] + p.step } else { x[i] - p.step };
+        simplex.push(x);
+    }
+    let problem = Problem {
+        world,
+        targets,
+        params: &spec.params,
+        settings,
+        cache: Mutex::new(cache),
+        log: Mutex::new(log),
+        log_file: log_file.clone(),
+        progress,
+        count: Mutex::new((0, 0)),
+    };
+    let solver = NelderMead::new(simplex).with_sd_tolerance(0.05).map_err(|e| SearchError::Optimiser(e.to_string()))?;
+    let result = Executor::new(problem, solver)
+        .configure(|state| state.max_iters(settings.max_iters))
+        .run()
+        .map_err(|e| SearchError::Optimiser(e.to_string()))?;
+    let best_theta = result.state().get_best_param().cloned().unwrap_or(x0);
+    let best_objective = result.state().get_best_cost();
+    let (evaluations, replayed) = *result.problem.problem.as_ref().map(|p| p.count.lock().unwrap()).unwrap();
+    let (_, mut cal) = apply(world, &spec.params, &best_theta);
+    cal.provenance.insert("written_by".into(), "mpcformer calibrate --search".into());
+    cal.provenance.insert("objective_pct2".into(), format!("{best_objective:.4}"));
+    cal.provenance.insert("seeds".into(), format!("{:?}", settings.seeds));
+    cal.provenance.insert("duration_s".into(), settings.duration_s.to_string());
+    cal.provenance.insert("log".into(), log_file.display().to_string());
+    let text = format!(
+        "# Calibrated parameters, written by `mpcformer calibrate --search` (do not edit by hand;\n# delete the file to fall back to the values in us101_world.toml).\n{}",
+        toml::to_string(&cal).map_err(|e| SearchError::Optimiser(e.to_string()))?
+    );
+    write_atomic(&world.calibrated_file, text.as_bytes())
+        .map_err(|e| SearchError::Log { file: world.calibrated_file.clone(), message: e.to_string() })?;
+    Ok(SearchOutcome { best_theta, best_objective, evaluations, replayed, written: world.calibrated_file.clone() })
+}
+
+/// Where a search keeps its log under an output folder.
+pub fn search_dir(out: &Path) -> PathBuf {
+    out.join("search")
+}
