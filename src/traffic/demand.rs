@@ -4,7 +4,7 @@
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::fmt::Write as _;
 
-use super::rng::Rng;
+use super::rng::{truncated_normal_quantile, Rng};
 use super::scenario::{Arrivals, CaseSpec, OdFlows, StyleSpec, World};
 use crate::road::Network;
 
@@ -20,16 +20,27 @@ pub struct SampledType {
     pub params: Vec<(String, f64)>,
 }
 
-/// Samples `spec.types` vTypes of a style (deterministic per seed and style name).
+/// Samples `spec.types` vTypes of a style (deterministic per seed and style name): a Latin
+/// hypercube over the parameters (each parameter's values cover its distribution's strata
+/// once, independently shuffled), so the population's moments vary little between seeds.
 pub fn sample_style(name: &str, spec: &StyleSpec, seed: u64) -> Vec<SampledType> {
     let mut rng = Rng::new(seed, &format!("style:{name}"));
-    (0..spec.types)
+    let n = spec.types;
+    let columns: Vec<(String, Vec<f64>)> = spec
+        .params
+        .iter()
+        .map(|(p, d)| {
+            let u = rng.stratified_uniforms(n);
+            (p.clone(), u.into_iter().map(|u| truncated_normal_quantile(u, d.mean, d.sd, d.min, d.max)).collect())
+        })
+        .collect();
+    (0..n)
         .map(|k| SampledType {
             id: format!("{name}_{k:02}"),
             style: name.to_string(),
             car_follow_model: spec.car_follow_model.clone(),
             lane_change_model: spec.lane_change_model.clone(),
-            params: spec.params.iter().map(|(p, d)| (p.clone(), rng.truncated_normal(d.mean, d.sd, d.min, d.max))).collect(),
+            params: columns.iter().map(|(p, v)| (p.clone(), v[k])).collect(),
         })
         .collect()
 }

@@ -50,9 +50,74 @@ impl Rng {
     }
 }
 
+/// Standard normal CDF (Abramowitz-Stegun 7.1.26 via erf, |error| < 1.5e-7).
+pub fn normal_cdf(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.3275911 * z);
+    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    if x >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    }
+}
+
+/// Standard normal quantile (Acklam's rational approximation, relative error < 1.2e-9).
+pub fn normal_quantile(p: f64) -> f64 {
+    let p = p.clamp(1e-15, 1.0 - 1e-15);
+    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
+    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
+    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
+    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    let tail = |q: f64| (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0);
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
+/// Quantile `u` in (0, 1) of Normal(mean, sd) truncated to [lo, hi].
+pub fn truncated_normal_quantile(u: f64, mean: f64, sd: f64, lo: f64, hi: f64) -> f64 {
+    if sd <= 0.0 {
+        return mean.clamp(lo, hi);
+    }
+    let (a, b) = (normal_cdf((lo - mean) / sd), normal_cdf((hi - mean) / sd));
+    (mean + sd * normal_quantile(a + u * (b - a))).clamp(lo, hi)
+}
+
+impl Rng {
+    /// A Latin-hypercube sample of size n of one variable: one uniform per stratum
+    /// [k/n, (k+1)/n), in random order.
+    pub fn stratified_uniforms(&mut self, n: usize) -> Vec<f64> {
+        let mut u: Vec<f64> = (0..n).map(|k| (k as f64 + self.uniform()) / n as f64).collect();
+        for i in (1..n).rev() {
+            let j = (self.uniform() * (i + 1) as f64) as usize;
+            u.swap(i, j.min(i));
+        }
+        u
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn quantile_inverts_cdf() {
+        for &x in &[-3.0, -1.0, 0.0, 0.5, 2.0] {
+            assert!((normal_quantile(normal_cdf(x)) - x).abs() < 1e-5, "{x}");
+        }
+        assert!((normal_quantile(0.975) - 1.959964).abs() < 1e-5);
+        let q = truncated_normal_quantile(0.5, 10.0, 2.0, 4.0, 16.0);
+        assert!((q - 10.0).abs() < 1e-6);
+        assert!(truncated_normal_quantile(0.0, 10.0, 2.0, 9.0, 16.0) >= 9.0);
+    }
 
     #[test]
     fn same_seed_same_numbers_different_streams_differ() {

@@ -1,0 +1,256 @@
+//! The traffic world on real SUMO: demand scaling and deterministic route files, output parsers
+//! on real SUMO output, the six cases without teleports, and bad-input errors.
+
+use std::path::{Path, PathBuf};
+
+use mpcformer::traffic::demand::{case_types, departures, od_routes, route_file_xml};
+use mpcformer::traffic::measure::{loops, parse_e1, parse_edge_data, parse_fcd, parse_lane_changes, parse_statistics, Station};
+use mpcformer::traffic::sim::{run, RunRequest};
+use mpcformer::traffic::{us101_world_file, World, WorldError};
+
+fn world() -> World {
+    World::load(&us101_world_file()).expect("the shipped world loads")
+}
+
+/// A copy of the scenarios folder (and the network it points to) with `edit` applied to the
+/// world file.
+fn edited_world(edit: impl Fn(String) -> String) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let scen = dir.path().join("scenarios");
+    std::fs::create_dir_all(&scen).unwrap();
+    let src = us101_world_file().parent().unwrap().to_path_buf();
+    for name in ["us101_world.toml", "calibration_targets.toml", "us101_calibrated.toml"] {
+        if src.join(name).exists() {
+            std::fs::copy(src.join(name), scen.join(name)).unwrap();
+        }
+    }
+    let text = std::fs::read_to_string(scen.join("us101_world.toml")).unwrap();
+    let net_dir = src.join("../sumo_networks/us101").canonicalize().unwrap();
+    let text = text.replace("../sumo_networks/us101/corridor.toml", &net_dir.join("corridor.toml").display().to_string());
+    let file = scen.join("us101_world.toml");
+    std::fs::write(&file, edit(text)).unwrap();
+    (dir, file)
+}
+
+#[test]
+fn demand_scales_with_vc_and_routes_are_deterministic() {
+    let w = world();
+    let base = w.spec.demand.od_vph;
+    for case in &w.spec.cases {
+        let f = w.case_flows(case);
+        let factor = case.vc / w.spec.demand.reference_vc;
+        for ((name, q), (_, q0)) in f.entries().iter().zip(base.entries()) {
+            assert!((q - q0 * factor).abs() < 1e-9, "{} {name}", case.name);
+        }
+    }
+    let c4 = w.case("case1").unwrap();
+    let c8 = w.case("case3").unwrap();
+    assert!((w.case_flows(c8).total() / w.case_flows(c4).total() - 2.0).abs() < 1e-12);
+    // The reference case carries the documented NGSIM OD split.
+    let c2 = w.case("case2").unwrap();
+    let f2 = w.case_flows(c2);
+    assert!((f2.main_main + f2.main_off - 3166.9).abs() < 0.5 && (f2.on_main + f2.on_off - 498.2).abs() < 0.5);
+    assert!((w.implied_capacity_vph() - f2.total() / 0.6).abs() < 1e-9);
+
+    let routes = od_routes(&w).unwrap();
+    let names: Vec<_> = routes.iter().map(|r| (r.od, r.edges.join(" "))).collect();
+    assert_eq!(
+        names,
+        vec![
+            ("main_main", "up sec_in weave sec_out down".to_string()),
+            ("main_off", "up sec_in weave off_ramp".to_string()),
+            ("on_main", "on_ramp weave sec_out down".to_string()),
+            ("on_off", "on_ramp weave off_ramp".to_string()),
+        ]
+    );
+    let text = |seed| {
+        let types = case_types(&w, c2, seed);
+        let veh = departures(&w, c2, &f2, &types, 3600.0, seed);
+        (route_file_xml(&w, c2, &types, &routes, &veh), veh)
+    };
+    let (a, veh) = text(5);
+    assert_eq!(a, text(5).0, "same seed, same route file");
+    assert_ne!(a, text(6).0, "another seed, other departures and types");
+    // exact_count: one hour holds the hourly flows (rounded).
+    for (od, q) in f2.entries() {
+        let n = veh.iter().filter(|v| v.od == od).count() as f64;
+        assert!((n - q).abs() <= 1.0, "{od}: {n} vehicles for {q} veh/h");
+    }
+    assert!(veh.windows(2).all(|p| p[0].depart_s <= p[1].depart_s));
+    assert_eq!(case_types(&w, c2, 5).len(), w.spec.styles["aggressive"].types);
+}
+
+fn short_run(case: &str, seed: u64, duration_s: f64, dir: &Path) -> mpcformer::traffic::sim::RunMeasures {
+    let w = world();
+    let case = w.case(case).unwrap().clone();
+    let flows = w.case_flows(&case);
+    run(&w, &RunRequest { case, flows, seed, duration_s, speed_field: true }, dir).expect("SUMO runs")
+}
+
+#[test]
+fn parsers_read_real_sumo_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = short_run("case2", 3, 180.0, dir.path());
+    let w = world();
+    let warmup = w.spec.warmup_s;
+    // E1: one interval per loop per minute over the whole run.
+    let e1 = parse_e1(&dir.path().join("e1.xml")).unwrap();
+    let n_loops = loops(&w.corridor).len();
+    assert_eq!(n_loops, 5 + 5 + 1 + 1);
+    assert_eq!(e1.len(), n_loops * ((warmup + 180.0) / 60.0) as usize);
+    assert!(e1.iter().all(|i| i.end_s - i.begin_s == 60.0 && Station::of_detector(&i.id).is_some()));
+    let main_in: f64 = e1.iter().filter(|i| i.id.starts_with("main_in") && i.begin_s >= warmup).map(|i| i.vehicles).sum();
+    assert!((main_in / 0.05 - m.main_entrance_vph).abs() < 1e-6);
+    // Edge data over the measured window: the study edges carry traffic at plausible speeds.
+    let ed = parse_edge_data(&dir.path().join("edgedata.xml")).unwrap();
+    let weave = ed.iter().find(|r| r.edge == "weave").expect("weave has samples");
+    assert_eq!((weave.begin_s, weave.end_s), (warmup, warmup + 180.0));
+    assert!(weave.speed_mps > 3.0 && weave.speed_mps < 25.0 && weave.lane_changed_from > 0.0);
+    // Lane changes: real records with lanes of this network.
+    let lc = parse_lane_changes(&dir.path().join("lanechanges.xml")).unwrap();
+    assert!(!lc.is_empty());
+    assert!(lc.iter().all(|c| w.corridor.corridor_lane_of(&c.from_lane).is_some() && (c.dir == 1 || c.dir == -1)));
+    assert!(m.lane_changes > 0 && m.lane_changes <= lc.len());
+    // Statistics: everything demanded was inserted, no teleports, no collisions.
+    let st = parse_statistics(&dir.path().join("statistics.xml")).unwrap();
+    assert_eq!(st, m.stats);
+    assert!(st.inserted > 100.0 && st.waiting == 0.0 && st.teleports == 0.0 && st.collisions == 0.0, "{st:?}");
+    // The speed field summarised the FCD (then removed); all cells of the section have data.
+    let field = m.speed_field.as_ref().unwrap();
+    assert_eq!((field.rows, field.cols), (104, 36));
+    let filled = (0..104).flat_map(|r| (0..36).map(move |c| (r, c))).filter(|&(r, c)| field.mean(r, c).is_some()).count();
+    assert!(filled > 104 * 36 * 9 / 10, "{filled} cells with data");
+    assert!(m.avg_speed_kmh > 15.0 && m.avg_speed_kmh < 80.0);
+}
+
+#[test]
+fn fcd_parser_streams_real_output() {
+    // A run that keeps its FCD: drive SUMO directly with the generated files.
+    let dir = tempfile::tempdir().unwrap();
+    let w = world();
+    let case = w.case("case1").unwrap().clone();
+    let flows = w.case_flows(&case);
+    let types = case_types(&w, &case, 1);
+    let veh = departures(&w, &case, &flows, &types, 120.0, 1);
+    std::fs::write(dir.path().join("r.rou.xml"), route_file_xml(&w, &case, &types, &od_routes(&w).unwrap(), &veh)).unwrap();
+    let sumo = mpcformer::tools::sumo_binary().unwrap();
+    let status = mpcformer::tools::sumo_command(&sumo)
+        .unwrap()
+        .current_dir(dir.path())
+        .arg("-n")
+        .arg(w.net_file())
+        .args(["-r", "r.rou.xml", "--step-length", "0.1", "--end", "120", "--fcd-output", "fcd.xml", "--no-step-log", "true"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut n = 0;
+    let mut last_t = 0.0;
+    parse_fcd(&dir.path().join("fcd.xml"), |s| {
+        n += 1;
+        assert!(s.time_s >= last_t);
+        last_t = s.time_s;
+        assert!(w.corridor.corridor_lane_of(&s.lane).is_some(), "{}", s.lane);
+        // The world position agrees with the lane position along the corridor (straight road).
+        if !s.lane.starts_with(':') && !s.lane.contains("ramp") {
+            let (sx, _) = w.corridor.frame.frenet_from_world([s.x, s.y]);
+            let sl = w.corridor.s_of_lane_pos(&s.lane, s.pos_m).unwrap();
+            assert!((sx - sl).abs() < 0.05, "{sx} vs {sl}");
+        }
+    })
+    .unwrap();
+    assert!(n > 1000, "{n} samples");
+}
+
+#[test]
+fn six_cases_run_without_teleports_and_density_grows_with_vc() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = world();
+    let mut density = std::collections::HashMap::new();
+    for case in &w.spec.cases {
+        let m = short_run(&case.name, 11, 240.0, &dir.path().join(&case.name));
+        assert_eq!(m.stats.teleports, 0.0, "{}", case.name);
+        assert_eq!(m.stats.collisions, 0.0, "{}", case.name);
+        assert_eq!(m.stats.waiting, 0.0, "{}: insertion backlog", case.name);
+        density.insert(case.name.clone(), m.density_vpkm);
+    }
+    for (lo, mid, hi) in [("case1", "case2", "case3"), ("case4", "case5", "case6")] {
+        assert!(density[lo] < density[mid] && density[mid] < density[hi], "{density:?}");
+    }
+}
+
+fn load_err(edit: impl Fn(String) -> String) -> String {
+    let (_dir, file) = edited_world(edit);
+    World::load(&file).unwrap_err().to_string()
+}
+
+#[test]
+fn bad_world_files_name_the_field() {
+    let e = load_err(|t| t.replace("main_off = 200.8", "main_off = -3.0"));
+    assert!(e.contains("demand.od_vph.main_off") && e.contains("us101_world.toml"), "{e}");
+    let e = load_err(|t| t.replace("on_off = 79.0", "on_off = 0.0"));
+    assert!(e.contains("demand.od_vph.on_off"), "{e}");
+    let e = load_err(|t| t.replacen("vc = 0.4", "vc = 0.0", 1));
+    assert!(e.contains("cases[0] (case1).vc") && e.contains("v/c must be > 0"), "{e}");
+    let e = load_err(|t| t.replacen("mix = { normal = 1.0 }", "mix = { sporty = 1.0 }", 1));
+    assert!(e.contains("mix.sporty") && e.contains("unknown style"), "{e}");
+    let e = load_err(|t| t.replace("lcKeepRight = { mean = 0.3", "lcKeepLeft = { mean = 0.3"));
+    assert!(e.contains("styles.aggressive.params.lcKeepLeft"), "{e}");
+    let e = load_err(|t| t.replace("corridor.toml", "nowhere.toml"));
+    assert!(e.contains("nowhere.toml"), "{e}");
+    let (_dir, file) = edited_world(|t| t.replace("reference_vc = 0.6", "reference_vc = -0.6"));
+    assert!(matches!(World::load(&file).unwrap_err(), WorldError::Field { .. }));
+}
+
+fn calibrate(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_mpcformer")).arg("calibrate").args(args).output().unwrap()
+}
+
+#[test]
+fn a_short_calibration_writes_the_table() {
+    let out = tempfile::tempdir().unwrap();
+    let o = out.path().join("cal");
+    let world = us101_world_file();
+    let r = calibrate(&["--world", world.to_str().unwrap(), "--out", o.to_str().unwrap(), "--seeds", "2", "--duration-s", "120"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let csv = std::fs::read_to_string(o.join("calibration.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "measure,ngsim,sim_mean,sim_sd,error_pct");
+    let keys: Vec<&str> = lines[1..].iter().map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(keys, ["main_entrance_vph", "on_entrance_vph", "main_exit_vph", "off_exit_vph", "avg_speed_kmh", "lane_changes"]);
+    for l in &lines[1..] {
+        let v: Vec<f64> = l.split(',').skip(1).map(|x| x.parse().unwrap()).collect();
+        assert_eq!(v.len(), 4);
+        assert!((v[3] - (v[1] - v[0]).abs() / v[0] * 100.0).abs() < 0.01, "{l}");
+        assert!(v[2] >= 0.0);
+    }
+    let md = std::fs::read_to_string(o.join("calibration.md")).unwrap();
+    assert!(md.contains("| Main-lane entrance (veh/h) | 3240 |") && md.contains("±") && md.contains("RMSE"), "{md}");
+    let png = std::fs::read(o.join("field.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(!o.join("runs").exists(), "run folders are cleaned up");
+    assert!(std::fs::read_dir(&o).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().ends_with(".tmp")));
+}
+
+#[test]
+fn calibrate_rejects_bad_input_and_writes_nothing() {
+    let out = tempfile::tempdir().unwrap();
+    let check = |world: &Path, extra: &[&str], needle: &str| {
+        let o = out.path().join(format!("o{}", needle.len()));
+        let mut args = vec!["--world", world.to_str().unwrap(), "--out", o.to_str().unwrap(), "--seeds", "1", "--duration-s", "60"];
+        args.extend_from_slice(extra);
+        let r = calibrate(&args);
+        let err = String::from_utf8_lossy(&r.stderr).to_string();
+        assert!(!r.status.success(), "should fail: {needle}");
+        assert!(err.contains(needle), "expected `{needle}` in: {err}");
+        assert!(!o.join("calibration.csv").exists() && !o.join("calibration.md").exists());
+    };
+    let (_d1, missing_targets) = edited_world(|t| t.replace("calibration_targets.toml", "no_targets.toml"));
+    check(&missing_targets, &[], "no_targets.toml");
+    let (_d2, neg) = edited_world(|t| t.replace("main_main = 2966.1", "main_main = -1.0"));
+    check(&neg, &[], "demand.od_vph.main_main");
+    check(&us101_world_file(), &["--case", "case9"], "no case named `case9`");
+    check(&us101_world_file(), &["--duration-s", "0"], "--duration-s");
+    check(Path::new("/nonexistent/world.toml"), &[], "/nonexistent/world.toml");
+    let (_d3, bad_style) = edited_world(|t| t.replacen("mix = { aggressive = 1.0 }", "mix = { calm = 1.0 }", 2));
+    check(&bad_style, &[], "unknown style `calm`");
+}
