@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench;
+pub mod calibrate;
 
 /// MPCFormer socially-aware planning as a SUMO co-simulation controller.
 #[derive(Debug, Parser)]
@@ -17,6 +18,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Calibrate the US-101 world against NGSIM (Table 7), optionally searching parameters.
+    Calibrate(calibrate::CalibrateArgs),
     /// Benchmarks that print a ratio against a peer measured in the same run.
     Bench(bench::BenchArgs),
 }
@@ -25,6 +28,7 @@ enum Command {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Calibrate(args) => calibrate::run(args),
         Command::Bench(args) => bench::run(args),
     };
     match result {
