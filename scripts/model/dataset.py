@@ -1,0 +1,175 @@
+"""Reading and checking a dataset directory (models/README.md "Dataset"), and the track-id split."""
+
+import json
+import os
+
+import numpy as np
+
+from . import contract as K
+
+
+class DatasetError(Exception):
+    """A dataset directory that does not follow the contract; the message names file and field."""
+
+
+MANIFEST = "manifest.json"
+
+
+def _expect(cond, where, msg):
+    if not cond:
+        raise DatasetError(f"{where}: {msg}")
+
+
+def read_manifest(directory):
+    path = os.path.join(directory, MANIFEST)
+    try:
+        with open(path) as f:
+            man = json.load(f)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: missing (a dataset directory needs {MANIFEST})") from None
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{path}: line {e.lineno}: invalid JSON: {e.msg}") from None
+    _expect(isinstance(man, dict), path, "top level must be an object")
+    expected = {
+        "schema": K.DATASET_SCHEMA,
+        "schema_version": K.DATASET_SCHEMA_VERSION,
+        "num_vehicles": K.NUM_VEHICLES,
+        "history_steps": K.HISTORY_STEPS,
+        "vehicle_order": list(K.VEHICLES),
+        "state_features": list(K.STATE_FEATURES),
+        "control_features": list(K.CONTROL_FEATURES),
+        "traj_features": list(K.TRAJ_FEATURES),
+        "map_features": list(K.MAP_FEATURES),
+        "map_lanes": list(K.MAP_LANES),
+    }
+    for key, value in expected.items():
+        _expect(key in man, path, f"field '{key}' missing")
+        _expect(man[key] == value, path, f"field '{key}' is {man[key]!r}, expected {value!r}")
+    for key in ("dt", "horizon_steps", "num_samples", "l_f", "l_r", "source"):
+        _expect(key in man, path, f"field '{key}' missing")
+    _expect(abs(float(man["dt"]) - K.DT) < 1e-9, path, f"field 'dt' is {man['dt']}, expected {K.DT}")
+    _expect(abs(float(man["l_f"]) - K.L_F) < 1e-9 and abs(float(man["l_r"]) - K.L_R) < 1e-9, path,
+            f"fields 'l_f'/'l_r' are {man['l_f']}/{man['l_r']}, expected {K.L_F}/{K.L_R}")
+    _expect(isinstance(man["horizon_steps"], int) and man["horizon_steps"] >= 1, path,
+            "field 'horizon_steps' must be a positive integer")
+    _expect(isinstance(man["num_samples"], int) and man["num_samples"] >= 0, path,
+            "field 'num_samples' must be a non-negative integer")
+    return man
+
+
+def load(directory, check_controls=True):
+    """Load and validate every array; returns (manifest, dict name -> np.ndarray).
+
+    Raises DatasetError naming the file and the field or sample that breaks the contract.
+    """
+    man = read_manifest(directory)
+    s, n = man["num_samples"], man["horizon_steps"]
+    arrays = {}
+    for name, (dtype, shape) in K.DATASET_ARRAYS.items():
+        path = os.path.join(directory, name + ".npy")
+        try:
+            a = np.load(path, allow_pickle=False)
+        except FileNotFoundError:
+            raise DatasetError(f"{path}: missing (array '{name}' is required)") from None
+        except ValueError as e:
+            raise DatasetError(f"{path}: not a readable .npy file: {e}") from None
+        want = tuple(s if d == "S" else n if d == "N" else d for d in shape)
+        _expect(a.dtype == np.dtype(dtype), path, f"dtype is {a.dtype}, expected {dtype}")
+        _expect(a.shape == want, path, f"shape is {a.shape}, expected {want}")
+        if a.dtype.kind == "f":
+            bad = ~np.isfinite(a)
+            if bad.any():
+                idx = tuple(int(i) for i in np.argwhere(bad)[0])
+                raise DatasetError(f"{path}: non-finite value at index {idx}")
+        arrays[name] = a
+    where = directory
+    mask = arrays["mask"]
+    if s:
+        bad = np.flatnonzero(~mask[:, 0])
+        _expect(bad.size == 0, os.path.join(where, "mask.npy"),
+                f"ego slot (0) must be present in every sample; sample {bad[:1].tolist()} is not")
+        bad = np.argwhere(~arrays["future_valid"][:, :, 0])
+        _expect(bad.size == 0, os.path.join(where, "future_valid.npy"),
+                f"the ego's future must be valid at every step; (sample, step) {bad[:1].tolist()} is not")
+        fv_masked = arrays["future_valid"] & ~mask[:, None, :]
+        bad = np.argwhere(fv_masked)
+        _expect(bad.size == 0, os.path.join(where, "future_valid.npy"),
+                f"future_valid set for a masked slot at (sample, step, slot) {bad[:1].tolist()}")
+        valid = arrays["traj"][..., 5]
+        _expect(np.all((valid == 0) | (valid == 1)), os.path.join(where, "traj.npy"),
+                "feature 5 (valid) must be 0 or 1")
+        bad = np.argwhere(valid[:, :, -1] != mask)
+        _expect(bad.size == 0, os.path.join(where, "traj.npy"),
+                f"valid flag at the current step (index {K.HISTORY_STEPS - 1}) must equal mask; (sample, slot) "
+                f"{bad[:1].tolist()} differs")
+    if check_controls and s:
+        check_u_ego(arrays, os.path.join(where, "u_ego.npy"))
+    return man, arrays
+
+
+def recover_controls_np(x_now, x_future, dt=K.DT):
+    """numpy twin of dynamics.recover_controls: [S, 28], [S, N, 28] -> [S, N, 7, 2] (float64)."""
+    nv = K.NUM_VEHICLES
+    now = x_now.astype(np.float64).reshape(-1, 1, nv, 4)
+    fut = x_future.astype(np.float64).reshape(x_future.shape[0], -1, nv, 4)
+    seq = np.concatenate([now, fut], axis=1)
+    accel = (seq[:, 1:, :, 1] - seq[:, :-1, :, 1]) / dt
+    v_lin = np.maximum(now[..., 1], K.RECOVERY_MIN_SPEED)
+    steer = np.clip((seq[:, 1:, :, 3] - seq[:, :-1, :, 3]) / dt * K.WHEELBASE / v_lin,
+                    -K.RECOVERY_MAX_STEER, K.RECOVERY_MAX_STEER)
+    return np.stack([accel, steer], axis=-1)
+
+
+def check_u_ego(arrays, where, atol_a=1e-3, atol_steer=1e-4):
+    """u_ego must equal the recovery formula applied to the ego's x_now / x_future."""
+    rec = recover_controls_np(arrays["x_now"], arrays["x_future"])[:, :, 0, :]
+    diff = np.abs(rec - arrays["u_ego"].astype(np.float64))
+    bad = np.argwhere((diff[..., 0] > atol_a) | (diff[..., 1] > atol_steer))
+    if bad.size:
+        si, k = (int(v) for v in bad[0])
+        raise DatasetError(
+            f"{where}: sample {si} step {k}: u_ego {arrays['u_ego'][si, k].tolist()} differs from the recovery "
+            f"formula {rec[si, k].tolist()} (models/README.md 'Controls')")
+
+
+def split_by_track(track_id, seed, fractions=(0.7, 0.1, 0.2)):
+    """Indices (train, val, test): unique track ids, shuffled with `seed`, cut 70/10/20."""
+    ids = np.unique(track_id)
+    rng = np.random.default_rng(seed)
+    ids = ids[rng.permutation(len(ids))]
+    n_train = int(round(fractions[0] * len(ids)))
+    n_val = int(round(fractions[1] * len(ids)))
+    groups = (ids[:n_train], ids[n_train:n_train + n_val], ids[n_train + n_val:])
+    return tuple(np.flatnonzero(np.isin(track_id, g)) for g in groups)
+
+
+def write(directory, arrays, source, extra=None):
+    """Write arrays + manifest in the contract's layout (used by the synthetic generator)."""
+    os.makedirs(directory, exist_ok=True)
+    s, n = arrays["x_future"].shape[:2]
+    for name, (dtype, _) in K.DATASET_ARRAYS.items():
+        np.save(os.path.join(directory, name + ".npy"), np.ascontiguousarray(arrays[name].astype(dtype)))
+    man = {
+        "schema": K.DATASET_SCHEMA,
+        "schema_version": K.DATASET_SCHEMA_VERSION,
+        "source": source,
+        "num_samples": int(s),
+        "dt": K.DT,
+        "history_steps": K.HISTORY_STEPS,
+        "horizon_steps": int(n),
+        "num_vehicles": K.NUM_VEHICLES,
+        "vehicle_order": list(K.VEHICLES),
+        "state_features": list(K.STATE_FEATURES),
+        "control_features": list(K.CONTROL_FEATURES),
+        "traj_features": list(K.TRAJ_FEATURES),
+        "map_features": list(K.MAP_FEATURES),
+        "map_lanes": list(K.MAP_LANES),
+        "map_waypoints_ahead_m": list(K.MAP_WAYPOINTS_AHEAD_M),
+        "l_f": K.L_F,
+        "l_r": K.L_R,
+    }
+    if extra:
+        man.update(extra)
+    with open(os.path.join(directory, MANIFEST), "w") as f:
+        json.dump(man, f, indent=2)
+        f.write("\n")
