@@ -1,0 +1,143 @@
+"""ONNX export: interface names and dynamic axes, onnxruntime 1.31.1 vs PyTorch, the shipped tiny model."""
+
+import hashlib
+import json
+import os
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+
+from scripts.model import contract as K
+from scripts.model import export, make_fixtures
+
+TINY = os.path.join(make_fixtures.ROOT, "models", "test", "tiny.onnx")
+TINY_IO = os.path.join(make_fixtures.ROOT, "tests", "fixtures", "onnx_tiny_io.json")
+
+
+def session(path):
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    so.inter_op_num_threads = 1
+    return ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+
+
+def feeds(traj, mp, mask, u):
+    return {"traj": traj.numpy(), "map": mp.numpy(), "mask": mask.numpy(), "u_ego": u.numpy()}
+
+
+def test_onnxruntime_version_matches_rust_side():
+    assert ort.__version__ == "1.31.1"
+
+
+def test_interface_names_types_and_dynamic_axes(tiny_onnx):
+    _, path = tiny_onnx
+    m = onnx.load(path)
+    assert [d.version for d in m.opset_import if d.domain in ("", "ai.onnx")] == [K.ONNX_OPSET]
+    assert not any(t.data_location == onnx.TensorProto.EXTERNAL for t in m.graph.initializer)
+    ins = {i.name: i for i in m.graph.input}
+    assert list(ins) == list(K.ONNX_INPUTS)
+    assert [o.name for o in m.graph.output] == list(K.ONNX_OUTPUTS)
+    dims = lambda v: [d.dim_param or d.dim_value for d in v.type.tensor_type.shape.dim]
+    assert dims(ins["traj"]) == ["batch", 7, 20, 6]
+    assert dims(ins["map"]) == ["batch", 7, 3, 10, 5]
+    assert dims(ins["mask"]) == ["batch", 7]
+    assert dims(ins["u_ego"]) == ["batch", "horizon", 2]
+    assert ins["mask"].type.tensor_type.elem_type == onnx.TensorProto.BOOL
+    assert ins["traj"].type.tensor_type.elem_type == onnx.TensorProto.FLOAT
+    outs = {o.name: dims(o) for o in m.graph.output}
+    assert outs["C"] == ["batch", "horizon", 7, 7, 4, 4]
+    assert outs["mu"] == ["batch", 3, "horizon", 6, 2]
+    assert outs["prob"] == ["batch", 3]
+    meta = json.loads({p.key: p.value for p in m.metadata_props}["mpcformer"])
+    assert meta["schema"] == K.MODEL_SCHEMA and meta["num_modes"] == 3 and meta["horizon_max"] == 25
+    assert meta["linearisation"] == "current-speed" and meta["l_f"] == 1.4 and meta["dt"] == 0.2
+    with open(path + ".json") as f:
+        assert json.load(f) == meta
+    s = session(path)
+    assert [i.name for i in s.get_inputs()] == list(K.ONNX_INPUTS)
+    assert [o.name for o in s.get_outputs()] == list(K.ONNX_OUTPUTS)
+
+
+@pytest.mark.parametrize("batch,n,masked", [(1, 25, []), (3, 5, [(0, 1), (2, 6), (2, 3)]), (2, 1, [(1, 4)]),
+                                            (5, 17, [(4, s) for s in range(1, 7)])])
+def test_onnxruntime_matches_pytorch(tiny_onnx, batch, n, masked):
+    model, path = tiny_onnx
+    inputs = export.example_inputs(batch, n, seed=100 + batch, masked=masked)
+    with torch.no_grad():
+        ref = model(*inputs)
+    got = session(path).run(list(K.ONNX_OUTPUTS), feeds(*inputs))
+    for name, r, g in zip(K.ONNX_OUTPUTS, ref, got):
+        assert g.shape == tuple(r.shape), name
+        np.testing.assert_allclose(g, r.numpy(), rtol=0, atol=1e-4, err_msg=name)
+
+
+def test_default_size_export_matches_pytorch(tmp_path):
+    from scripts.model import network
+
+    torch.manual_seed(3)
+    model = network.build("default", init_gain=1.0).eval()
+    path = str(tmp_path / "default.onnx")
+    export.export(model, path)
+    inputs = export.example_inputs(2, 25, seed=21, masked=[(0, 2), (1, 5)])
+    with torch.no_grad():
+        ref = model(*inputs)
+    got = session(path).run(list(K.ONNX_OUTPUTS), feeds(*inputs))
+    for name, r, g in zip(K.ONNX_OUTPUTS, ref, got):
+        np.testing.assert_allclose(g, r.numpy(), rtol=0, atol=1e-4, err_msg=name)
+
+
+def fixture_tensor(t):
+    dtype = np.bool_ if t["dtype"] == "bool" else np.float32
+    return np.array(t["data"], dtype=dtype).reshape(t["shape"])
+
+
+def test_shipped_tiny_model_reproduces_fixture_outputs():
+    with open(TINY_IO) as f:
+        io = json.load(f)
+    with open(TINY, "rb") as f:
+        assert hashlib.sha256(f.read()).hexdigest() == io["model_sha256"]
+    s = session(TINY)
+    assert len(io["cases"]) == 2
+    for case in io["cases"]:
+        inp = {k: fixture_tensor(v) for k, v in case["inputs"].items()}
+        got = s.run(list(K.ONNX_OUTPUTS), inp)
+        for name, g in zip(K.ONNX_OUTPUTS, got):
+            want = fixture_tensor(case["outputs"][name])
+            np.testing.assert_allclose(g, want, rtol=0, atol=io["tolerance_abs"], err_msg=f"{case['name']} {name}")
+
+
+def test_shipped_tiny_model_is_this_code():
+    """The shipped test model equals the seeded tiny network of make_fixtures (torch vs fixture outputs)."""
+    with open(TINY_IO) as f:
+        io = json.load(f)
+    model = make_fixtures.tiny_model()
+    for case in io["cases"]:
+        inp = [torch.from_numpy(fixture_tensor(case["inputs"][k])) for k in K.ONNX_INPUTS]
+        with torch.no_grad():
+            ref = model(*inp)
+        for name, r in zip(K.ONNX_OUTPUTS, ref):
+            want = fixture_tensor(case["outputs"][name])
+            np.testing.assert_allclose(r.numpy(), want, rtol=0, atol=1e-4, err_msg=f"{case['name']} {name}")
+        assert fixture_tensor(case["outputs"]["C"]).std() > 1e-2  # the parity check is not over zeros
+
+
+def test_trained_checkpoint_exports_and_matches(synthetic_dir, tmp_path):
+    from scripts.model import train
+
+    out = str(tmp_path / "run")
+    train.main(["--data", synthetic_dir, "--out", out, "--preset", "cpu-fast", "--epochs", "1", "--no-progress"])
+    onnx_path = str(tmp_path / "trained.onnx")
+    export.main(["--checkpoint", os.path.join(out, "model.pt"), "--out", onnx_path])
+    model, _ = train.load_checkpoint(os.path.join(out, "model.pt"))
+    model.eval()
+    inputs = export.example_inputs(2, 25, seed=31, masked=[(1, 3)])
+    with torch.no_grad():
+        ref = model(*inputs)
+    got = session(onnx_path).run(list(K.ONNX_OUTPUTS), feeds(*inputs))
+    for name, r, g in zip(K.ONNX_OUTPUTS, ref, got):
+        np.testing.assert_allclose(g, r.numpy(), rtol=0, atol=1e-4, err_msg=name)
+    with open(onnx_path + ".json") as f:
+        assert json.load(f)["trained_on"] == "synthetic"

@@ -1,0 +1,75 @@
+"""Training through the explicit dynamics on synthetic data: the loss falls, the CLI runs end to end."""
+
+import argparse
+import json
+import os
+
+import torch
+
+from scripts.model import dataset, network, train
+
+
+def args_for(data, out, **kw):
+    a = train.parser().parse_args(["--data", data, "--out", out, "--preset", "cpu-fast", "--no-progress"])
+    for k, v in kw.items():
+        setattr(a, k, v)
+    return train.resolve(a)
+
+
+def test_state_loss_falls_on_tiny_data(synthetic_dir, tmp_path):
+    a = args_for(synthetic_dir, str(tmp_path))
+    torch.manual_seed(0)
+    _, arrays = dataset.load(synthetic_dir)
+    data = train.to_tensors(arrays, torch.device("cpu"))
+    model = network.build("tiny")
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    idx = torch.arange(0, 64)
+    b = {k: v[idx] for k, v in data.items()}
+    _, _, before, _ = train.forward_loss(model, b, a)
+    for _ in range(40):
+        loss, _, _, _ = train.forward_loss(model, b, a)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    _, _, after, _ = train.forward_loss(model, b, a)
+    assert after < 0.6 * before, (before, after)
+
+
+def test_best_of_m_selection_trains_too(synthetic_dir, tmp_path):
+    a = args_for(synthetic_dir, str(tmp_path), mode_selection="best-of-m")
+    torch.manual_seed(0)
+    _, arrays = dataset.load(synthetic_dir)
+    data = train.to_tensors(arrays, torch.device("cpu"))
+    model = network.build("tiny")
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    b = {k: v[:64] for k, v in data.items()}
+    _, _, before, _ = train.forward_loss(model, b, a)
+    for _ in range(20):
+        loss, _, _, _ = train.forward_loss(model, b, a)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    _, _, after, _ = train.forward_loss(model, b, a)
+    assert after < before
+
+
+def test_cli_trains_reports_ade_fde_and_checkpoints(synthetic_dir, tmp_path, capsys):
+    out = str(tmp_path / "run")
+    train.main(["--data", synthetic_dir, "--out", out, "--preset", "cpu-fast", "--epochs", "2", "--seed", "3",
+                "--no-progress"])
+    text = capsys.readouterr().out
+    assert "epoch 1/2" in text and "epoch 2/2" in text and "ADE" in text and "FDE" in text
+    with open(os.path.join(out, "metrics.json")) as f:
+        m = json.load(f)
+    assert len(m["history"]) == 2 and m["history"][-1]["val_ade"] > 0 and "test" in m
+    model, ckpt = train.load_checkpoint(os.path.join(out, "model.pt"))
+    assert ckpt["config"]["d_model"] == 16
+
+
+def test_same_seed_same_numbers(synthetic_dir, tmp_path):
+    runs = []
+    for i in range(2):
+        a = args_for(synthetic_dir, str(tmp_path / f"r{i}"), epochs=1, seed=7)
+        _, result = train.train(a, log=lambda m: None)
+        runs.append(result["history"][0]["train_loss"])
+    assert runs[0] == runs[1]
