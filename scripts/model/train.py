@@ -237,7 +237,12 @@ def resolve(args):
 
 def main(argv=None):
     args = resolve(parser().parse_args(argv))
-    train(args, log=lambda m: print(m, flush=True))
+    try:
+        train(args, log=lambda m: print(m, flush=True))
+    except dataset.DatasetError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":

@@ -73,3 +73,10 @@ def test_same_seed_same_numbers(synthetic_dir, tmp_path):
         _, result = train.train(a, log=lambda m: None)
         runs.append(result["history"][0]["train_loss"])
     assert runs[0] == runs[1]
+
+
+def test_cli_reports_a_bad_dataset_as_one_clear_error(tmp_path, capsys):
+    (tmp_path / "manifest.json").write_text("{}")
+    code = train.main(["--data", str(tmp_path), "--out", str(tmp_path / "o"), "--preset", "cpu-fast"])
+    assert code == 2
+    assert "manifest.json: field 'schema' missing" in capsys.readouterr().err
