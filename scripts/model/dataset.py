@@ -102,6 +102,22 @@ def load(directory, check_controls=True):
         _expect(bad.size == 0, os.path.join(where, "traj.npy"),
                 f"valid flag at the current step (index {K.HISTORY_STEPS - 1}) must equal mask; (sample, slot) "
                 f"{bad[:1].tolist()} differs")
+        inval = (valid == 0)[..., None] & (arrays["traj"] != 0)
+        bad = np.argwhere(inval)
+        _expect(bad.size == 0, os.path.join(where, "traj.npy"),
+                f"a history step with valid = 0 must be all zeros; (sample, slot, step, feature) {bad[:1].tolist()} is not")
+        empty = ~mask
+        for name in ("map", "x_now", "x_prev", "x_future"):
+            a = arrays[name]
+            if name == "map":
+                nz = np.abs(a).reshape(s, K.NUM_VEHICLES, -1).sum(-1) != 0
+            elif name == "x_future":
+                nz = (np.abs(a).reshape(s, n, K.NUM_VEHICLES, 4).sum(-1) != 0).any(1)
+            else:
+                nz = np.abs(a).reshape(s, K.NUM_VEHICLES, 4).sum(-1) != 0
+            bad = np.argwhere(nz & empty)
+            _expect(bad.size == 0, os.path.join(where, name + ".npy"),
+                    f"an empty slot (mask false) must be all zeros; (sample, slot) {bad[:1].tolist()} is not")
     if check_controls and s:
         check_u_ego(arrays, os.path.join(where, "u_ego.npy"))
     return man, arrays

@@ -50,6 +50,8 @@ def edit_manifest(d, **fields):
     (lambda d, a: rewrite_array(d, "x_now", np.where(np.arange(28) == 3, np.nan, a["x_now"]).astype(np.float32)),
      "x_now.npy: non-finite value at index (0, 3)"),
     (lambda d, a: edit_manifest(d, dt=0.1), "field 'dt' is 0.1"),
+    (lambda d, a: rewrite_array(d, "x_prev", np.where(~np.repeat(a["mask"], 4, axis=1), np.float32(3.0),
+                                                      a["x_prev"])), "x_prev.npy: an empty slot (mask false)"),
     (lambda d, a: edit_manifest(d, vehicle_order=["ego", "RV", "FV", "LFV", "LRV", "RFV", "RRV"]),
      "field 'vehicle_order'"),
     (lambda d, a: edit_manifest(d, schema_version=99), "field 'schema_version' is 99"),
