@@ -6,8 +6,10 @@
 pub mod tools;
 pub mod traci;
 pub mod road;
+pub mod scene;
 pub mod dynamics;
 pub mod model;
 pub mod mpc;
+pub mod planner;
 pub mod bench;
 pub mod cli;

@@ -1,0 +1,195 @@
+//! The observation planners and social models see at one planning instant: the ego and its six
+//! neighbour slots in the corridor Frenet frame, their histories, local maps, and the road facts
+//! the MPC needs. A plain data type: the road module's scene builder fills it (live from TraCI or
+//! from recorded trajectories), planners and models only read it.
+//!
+//! Conventions (project-wide): slot order 0 ego, 1 FV, 2 RV, 3 LFV, 4 LRV, 5 RFV, 6 RRV; an
+//! empty slot is `None` (the mask), never a fake far-away car; states x = (s, v, y, psi) in
+//! (m, m/s, m, rad) with y positive to the left, y = 0 on the right edge of the rightmost main lane.
+
+use crate::dynamics::{State, StackedState, N_VEH};
+
+/// History length Th (steps of 0.2 s, ending at the current time).
+pub const TH: usize = 20;
+/// Trajectory features per history step (f_veh).
+pub const F_VEH: usize = 6;
+/// Lanes in a local map: current, left, right.
+pub const MAP_LANES: usize = 3;
+/// Waypoints per lane in a local map, at 0, 10, ..., 90 m ahead.
+pub const MAP_POINTS: usize = 10;
+/// Features per map waypoint (f_map).
+pub const F_MAP: usize = 5;
+
+/// Slot names in the fixed vehicle order.
+pub const SLOT_NAMES: [&str; N_VEH] = ["EAV", "FV", "RV", "LFV", "LRV", "RFV", "RRV"];
+
+/// History of one vehicle, [TH][F_VEH]: per step (oldest first, last = now)
+/// [s - s_ego_now (m), y - y_ego_now (m), v (m/s), psi (rad), a (m/s^2), valid (0/1)].
+pub type History = [[f64; F_VEH]; TH];
+
+/// Local map of one vehicle, [MAP_LANES][MAP_POINTS][F_MAP]: lanes (current, left, right) x
+/// waypoints at 0, 10, ..., 90 m ahead x [dx (m), dy (m, lane centreline relative to the vehicle),
+/// exists (0/1), to_lane_end (m, capped at 200), leads_to_exit (0/1)].
+pub type LocalMap = [[[f64; F_MAP]; MAP_POINTS]; MAP_LANES];
+
+/// One present vehicle at the planning instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SceneVehicle {
+    /// Current state x_t = (s, v, y, psi).
+    pub state: State,
+    /// State one model step (0.2 s) earlier, x_{t-1}, needed by eq. 13's C (X_t - X_{t-1})
+    /// term. A vehicle seen for the first time uses its current state (zero increment).
+    pub state_prev: State,
+    /// Vehicle length (m).
+    pub length_m: f64,
+    /// Vehicle width (m).
+    pub width_m: f64,
+}
+
+/// Road facts at the ego that the MPC constrains against.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadFacts {
+    /// Lateral position of the right edge of the drivable road at the ego (m, Frenet y).
+    pub y_right_edge_m: f64,
+    /// Lateral position of the left edge of the drivable road at the ego (m, Frenet y).
+    pub y_left_edge_m: f64,
+    /// Speed limit (m/s); the MPC's upper speed bound and the default desired speed.
+    pub speed_limit_mps: f64,
+    /// Centre (Frenet y, m) of the lane the route wants the ego in: the off-ramp route lane, or
+    /// the current lane once the ego is on it. The planner heads for the adjacent lane towards it.
+    pub route_lane_y_m: f64,
+    /// Lane width (m), 3.66 on the study corridor.
+    pub lane_width_m: f64,
+}
+
+/// The scene at one planning instant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    /// Simulation time (s) of the observation.
+    pub time_s: f64,
+    /// Present vehicles per slot (slot 0, the ego, must be present); `None` = empty slot.
+    pub vehicles: [Option<SceneVehicle>; N_VEH],
+    /// Histories per slot (all zero with valid = 0 for empty slots).
+    pub history: [History; N_VEH],
+    /// Local maps per slot (all zero for empty slots).
+    pub maps: [LocalMap; N_VEH],
+    /// Road facts at the ego.
+    pub road: RoadFacts,
+}
+
+/// A scene that cannot be planned on.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SceneError {
+    /// Slot 0 is empty.
+    #[error("scene at t = {time_s} s has no ego (slot 0 is empty)")]
+    NoEgo { time_s: f64 },
+    /// A state or dimension is NaN/infinite or a dimension is not positive.
+    #[error("scene at t = {time_s} s: slot {slot} ({name}) has a non-finite state or a bad size ({what})")]
+    BadVehicle { time_s: f64, slot: usize, name: &'static str, what: &'static str },
+    /// The road facts are inconsistent.
+    #[error("scene at t = {time_s} s: bad road facts: {what}")]
+    BadRoad { time_s: f64, what: &'static str },
+}
+
+impl Scene {
+    /// The mask: which slots hold a vehicle.
+    pub fn mask(&self) -> [bool; N_VEH] {
+        std::array::from_fn(|i| self.vehicles[i].is_some())
+    }
+
+    /// The ego (slot 0). Panics if absent; call [`Scene::validate`] first.
+    pub fn ego(&self) -> &SceneVehicle {
+        self.vehicles[0].as_ref().expect("scene without ego; validate() first")
+    }
+
+    /// Stacked current state X_t (eq. 10); entries of empty slots are zero.
+    pub fn stacked_state(&self) -> StackedState {
+        self.stacked(|v| v.state)
+    }
+
+    /// Stacked previous state X_{t-1}; entries of empty slots are zero.
+    pub fn stacked_prev_state(&self) -> StackedState {
+        self.stacked(|v| v.state_prev)
+    }
+
+    fn stacked(&self, f: impl Fn(&SceneVehicle) -> State) -> StackedState {
+        let mut x = StackedState::zeros();
+        for (i, v) in self.vehicles.iter().enumerate() {
+            if let Some(v) = v {
+                x.fixed_rows_mut::<4>(4 * i).copy_from(&f(v));
+            }
+        }
+        x
+    }
+
+    /// Checks the invariants planners rely on.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let time_s = self.time_s;
+        if self.vehicles[0].is_none() {
+            return Err(SceneError::NoEgo { time_s });
+        }
+        for (slot, v) in self.vehicles.iter().enumerate() {
+            let Some(v) = v else { continue };
+            let bad = |what| SceneError::BadVehicle { time_s, slot, name: SLOT_NAMES[slot], what };
+            if !v.state.iter().chain(v.state_prev.iter()).all(|x| x.is_finite()) {
+                return Err(bad("state"));
+            }
+            if !(v.length_m > 0.0 && v.width_m > 0.0 && v.length_m.is_finite() && v.width_m.is_finite()) {
+                return Err(bad("length/width"));
+            }
+        }
+        let r = &self.road;
+        if !(r.y_right_edge_m < r.y_left_edge_m) {
+            return Err(SceneError::BadRoad { time_s, what: "right edge must lie right of (below) the left edge" });
+        }
+        if !(r.speed_limit_mps > 0.0 && r.lane_width_m > 0.0 && r.route_lane_y_m.is_finite()) {
+            return Err(SceneError::BadRoad { time_s, what: "speed limit, lane width and route lane must be finite and positive" });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ego_only() -> Scene {
+        let v = SceneVehicle {
+            state: State::new(10.0, 20.0, 5.49, 0.0),
+            state_prev: State::new(6.0, 20.0, 5.49, 0.0),
+            length_m: 4.8,
+            width_m: 1.9,
+        };
+        Scene {
+            time_s: 1.0,
+            vehicles: [Some(v), None, None, None, None, None, None],
+            history: [[[0.0; F_VEH]; TH]; N_VEH],
+            maps: [[[[0.0; F_MAP]; MAP_POINTS]; MAP_LANES]; N_VEH],
+            road: RoadFacts { y_right_edge_m: 0.0, y_left_edge_m: 18.3, speed_limit_mps: 29.0, route_lane_y_m: 1.83, lane_width_m: 3.66 },
+        }
+    }
+
+    #[test]
+    fn validate_names_the_bad_slot() {
+        let mut s = ego_only();
+        assert!(s.validate().is_ok());
+        let mut fv = *s.ego();
+        fv.state[1] = f64::NAN;
+        s.vehicles[1] = Some(fv);
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("slot 1 (FV)") && e.contains("state"), "{e}");
+        s.vehicles[0] = None;
+        assert!(matches!(s.validate(), Err(SceneError::NoEgo { .. })));
+    }
+
+    #[test]
+    fn stacked_state_puts_slots_in_order() {
+        let s = ego_only();
+        let x = s.stacked_state();
+        assert_eq!(x[0], 10.0);
+        assert_eq!(x[2], 5.49);
+        assert!(x.rows(4, 24).iter().all(|v| *v == 0.0));
+        assert_eq!(s.mask(), [true, false, false, false, false, false, false]);
+        assert_eq!(s.stacked_prev_state()[0], 6.0);
+    }
+}
