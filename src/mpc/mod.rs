@@ -1,1 +1,26 @@
-//! (being written)
+//! The socially-aware MPC planner's optimisation (paper Section II.D, eqs. 34-42, Algorithm 1).
+//!
+//! - [`problem`]: the condensed mixed-integer QP of one planning step: eq. 37's cost, the
+//!   explicit social interaction dynamics eliminated through the prediction matrices of
+//!   [`crate::dynamics::horizon`], the convex ranges and Algorithm 1's collision disjunctions.
+//! - [`qp`]: one convex QP (a fixed choice of half-planes) with Clarabel, structure cached.
+//! - [`exact`]: branch and bound over QP relaxations: the reference solution (the paper used
+//!   Gurobi's MIQP, which is not available here).
+//! - [`fast`]: candidate manoeuvres fixing the disjunctions, one small QP each, in parallel,
+//!   with model-query iterations: the closed-loop solver.
+//! - [`fallback`]: brake in lane when nothing is feasible.
+//!
+//! No IO. Infeasible or failed solves are outcomes ([`qp::QpStatus`]), never errors.
+
+pub mod exact;
+pub mod fallback;
+pub mod fast;
+pub mod problem;
+pub mod qp;
+pub mod settings;
+
+pub use exact::{solve_exact, ExactSolution, ExactStatus};
+pub use fast::{plan_fast, FastOutcome, FastSolver, FastStats, Manoeuvre};
+pub use problem::{linearise, MpcProblem, Side, Targets};
+pub use qp::{QpSolution, QpStatus, QpWorkspace};
+pub use settings::{CostWeights, MpcSettings, SettingsError};

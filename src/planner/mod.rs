@@ -1,1 +1,75 @@
-//! (being written)
+//! Planners: the [`Planner`] trait the closed-loop episode calls every planning interval, and
+//! the MPCFormer planner over the socially-aware MPC.
+//!
+//! Names (selectable by the episode/CLI): `mpcformer` (learned ONNX social model) and
+//! `mpcformer-physics` (the physics-only ablation, [`crate::model::PhysicsModel`]). The PAS and
+//! NS baselines live in their own modules (other helpers).
+
+pub mod mpcformer;
+
+pub use mpcformer::MpcFormerPlanner;
+
+use crate::dynamics::{Control, SocialNorms, State};
+use crate::mpc::FastStats;
+use crate::scene::Scene;
+
+/// Name of the MPCFormer planner with the learned model.
+pub const MPCFORMER: &str = "mpcformer";
+/// Name of the MPCFormer planner with the physics-only model (ablation).
+pub const MPCFORMER_PHYSICS: &str = "mpcformer-physics";
+
+/// Why a plan is the fallback manoeuvre.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FallbackReason {
+    /// No candidate QP was feasible (or all failed numerically).
+    NoFeasibleCandidate,
+    /// The social model failed; its message.
+    ModelFailed(String),
+    /// The scene failed validation; its message.
+    BadScene(String),
+}
+
+/// How the plan was obtained.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlanStatus {
+    /// The MPC solved; the chosen candidate manoeuvre (e.g. "change right after step 5 (gap 1)").
+    Solved { manoeuvre: String },
+    /// The documented fallback (brake in lane) was applied.
+    Fallback(FallbackReason),
+}
+
+/// A planner's decision for one planning interval plus diagnostics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanOutcome {
+    /// First control (a m/s^2, delta_f rad) to apply until the next planning step.
+    pub control: Control,
+    /// Solver status / fallback.
+    pub status: PlanStatus,
+    /// Eq. 37's cost of the chosen plan (`None` for the fallback).
+    pub cost: Option<f64>,
+    /// Planned ego controls u_0..u_{N-1} (empty for the fallback).
+    pub planned_controls: Vec<Control>,
+    /// Predicted ego states x_1..x_N under the explicit social interaction dynamics.
+    pub planned_ego: Vec<State>,
+    /// Time-averaged Frobenius norms of the social blocks per neighbour (the explanation).
+    pub social_norms: SocialNorms,
+    /// Timings and solver counts of this step.
+    pub stats: FastStats,
+}
+
+impl PlanOutcome {
+    /// True if the fallback was used.
+    pub fn is_fallback(&self) -> bool {
+        matches!(self.status, PlanStatus::Fallback(_))
+    }
+}
+
+/// A closed-loop planner.
+pub trait Planner {
+    /// The planner's name (e.g. `mpcformer-physics`).
+    fn name(&self) -> &str;
+    /// Decides the ego's control for the scene at one planning instant.
+    fn plan(&mut self, scene: &Scene) -> PlanOutcome;
+    /// Forgets per-episode state (previous plan). Caches of structure may be kept.
+    fn reset(&mut self) {}
+}

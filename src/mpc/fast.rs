@@ -1,0 +1,302 @@
+//! Fast solver for the closed loop: enumerate a small set of candidate manoeuvres, each of
+//! which fixes every collision disjunction, solve one small convex QP per candidate (in
+//! parallel), keep the cheapest feasible one.
+//!
+//! A candidate ([`Manoeuvre`]) is a lateral plan, "keep the lane" or "change one lane left or
+//! right, starting at one of a few times (`change_start_s`)", plus an insertion gap among the
+//! target lane's vehicles. It fixes the half-plane of every (neighbour, step) pair: the ego
+//! occupies its lane until the start, both lanes during a window of `change_window_s`, and the
+//! target lane after it. A neighbour in an occupied lane at that step gets a longitudinal
+//! half-plane (ahead of or behind it, by the gap choice; the current order for neighbours in the
+//! ego's own lane); a neighbour in another lane gets the lateral half-plane on its side. The QP
+//! then decides the motion within that topology. Each candidate's answer is feasible for the
+//! full MIQP, so the fast optimum is an upper bound of the exact one; `bench mpc-gap` measures
+//! the gap.
+//!
+//! Iterations ([`plan_fast`]): round 0 linearises once around a reference plan (the previous
+//! plan shifted by one step) and solves every candidate against that shared model answer; each
+//! further round (up to `model_iterations`) re-queries the model with the `refine_top`
+//! cheapest candidates' own plans in one batch, re-linearises each around its own plan, and
+//! re-solves. Two rounds suffice in practice: the model's reactions to the ego (and the
+//! speeds in A, B) then belong to the plan being judged, which is what the leader-follower
+//! formulation needs; a third round changes costs by well under 1 % in our tests.
+
+use rayon::prelude::*;
+
+use crate::dynamics::{Control, N_VEH, S, Y};
+use crate::model::{ModelError, SocialModel};
+use crate::scene::Scene;
+
+use super::problem::{linearise, LinRow, MpcProblem, Side, Targets};
+use super::qp::{QpSolution, QpWorkspace};
+use super::settings::MpcSettings;
+
+/// A candidate manoeuvre of the fast solver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Manoeuvre {
+    /// Lane change: -1 right, 0 keep, +1 left.
+    pub lane_change: i32,
+    /// Last step (0..N) at which the ego is only in its current lane.
+    pub start_step: usize,
+    /// Last step at which the ego may still overlap its current lane.
+    pub end_step: usize,
+    /// Insertion gap among the target lane's vehicles sorted by s: ego ahead of the `gap`
+    /// rearmost ones, behind the others.
+    pub gap: usize,
+    /// Per slot: keep ahead of (true) or behind (false) that neighbour when longitudinal.
+    pub ahead_of: [bool; N_VEH],
+}
+
+impl std::fmt::Display for Manoeuvre {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.lane_change {
+            0 => write!(f, "keep lane"),
+            d => write!(
+                f,
+                "change {} after step {} (gap {})",
+                if d > 0 { "left" } else { "right" },
+                self.start_step,
+                self.gap
+            ),
+        }
+    }
+}
+
+fn lane_of(y: f64, w: f64) -> i32 {
+    (y / w).floor() as i32
+}
+
+/// Enumerates the candidates for `prob` (linearised around `u_ref`).
+pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<Manoeuvre> {
+    let ego = scene.ego();
+    let w = scene.road.lane_width_m;
+    let n = prob.n;
+    let lane0 = lane_of(ego.state[Y], w);
+    let mut ahead_of = [false; N_VEH];
+    for j in 1..N_VEH {
+        if let Some(v) = &scene.vehicles[j] {
+            ahead_of[j] = ego.state[S] > v.state[S];
+        }
+    }
+    let keep = Manoeuvre { lane_change: 0, start_step: n, end_step: n, gap: 0, ahead_of };
+    let mut out = vec![keep];
+    let window = ((settings.change_window_s / settings.dt).round() as usize).max(1);
+    let half = 0.5 * ego.width_m;
+    for d in [-1i32, 1] {
+        let centre = (f64::from(lane0 + d) + 0.5) * w;
+        if centre < scene.road.y_right_edge_m + half - 1e-9 || centre > scene.road.y_left_edge_m - half + 1e-9 {
+            continue;
+        }
+        let mut in_target: Vec<(f64, usize)> = (1..N_VEH)
+            .filter(|&j| prob.pred.mask[j])
+            .filter_map(|j| scene.vehicles[j].map(|v| (v.state, j)))
+            .filter(|(x, _)| lane_of(x[Y], w) == lane0 + d)
+            .map(|(x, j)| (x[S], j))
+            .collect();
+        in_target.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut starts: Vec<usize> = settings.change_start_s.iter().map(|t| ((t / settings.dt).round() as usize).min(n - 1)).collect();
+        starts.sort_unstable();
+        starts.dedup();
+        for &k_s in &starts {
+            for gap in 0..=in_target.len() {
+                let mut a = ahead_of;
+                for (rank, (_, j)) in in_target.iter().enumerate() {
+                    a[*j] = rank < gap;
+                }
+                out.push(Manoeuvre { lane_change: d, start_step: k_s, end_step: (k_s + window).min(n), gap, ahead_of: a });
+            }
+        }
+    }
+    let _ = u_ref;
+    out
+}
+
+/// The half-planes manoeuvre `m` fixes, as rows for `prob`, judged on the neighbours' lanes
+/// predicted for controls `u_ref`.
+pub fn manoeuvre_rows(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &[f64]) -> Vec<LinRow> {
+    let w = scene.road.lane_width_m;
+    let lane0 = lane_of(scene.ego().state[Y], w);
+    let mut rows = Vec::new();
+    for (i, pair) in prob.pairs.iter().enumerate() {
+        if pair.always_satisfied {
+            continue;
+        }
+        let lane_j = lane_of(prob.pred.entry(pair.k, 4 * pair.slot + Y, u_ref), w);
+        let occ: &[i32] = if m.lane_change == 0 || pair.k <= m.start_step {
+            &[lane0]
+        } else if pair.k <= m.end_step {
+            &[lane0, lane0 + m.lane_change]
+        } else {
+            &[lane0 + m.lane_change]
+        };
+        let side = if occ.contains(&lane_j) {
+            if m.ahead_of[pair.slot] { Side::EgoAhead } else { Side::EgoBehind }
+        } else if lane_j > *occ.iter().max().expect("non-empty") {
+            Side::EgoRight
+        } else {
+            Side::EgoLeft
+        };
+        rows.push(prob.side_row(i, side));
+    }
+    rows
+}
+
+/// One candidate's result.
+#[derive(Debug, Clone)]
+pub struct CandidateResult {
+    /// The manoeuvre.
+    pub manoeuvre: Manoeuvre,
+    /// Its QP's answer.
+    pub solution: QpSolution,
+}
+
+/// A pool of QP workspaces, one per candidate index, kept across planning steps.
+#[derive(Debug, Default)]
+pub struct FastSolver {
+    workspaces: Vec<QpWorkspace>,
+}
+
+impl FastSolver {
+    /// Total (builds, in-place updates) of the pool's QP solvers.
+    pub fn qp_counts(&self) -> (usize, usize) {
+        self.workspaces.iter().fold((0, 0), |(b, u), w| (b + w.builds, u + w.updates))
+    }
+
+    /// Solves candidates `jobs` = (candidate index, problem, manoeuvre, u_ref for lane
+    /// judgement), in parallel if `parallel`.
+    fn solve_jobs(&mut self, scene: &Scene, jobs: Vec<(usize, &MpcProblem, Manoeuvre, Vec<f64>)>, parallel: bool) -> Vec<(usize, CandidateResult)> {
+        let need = jobs.iter().map(|j| j.0 + 1).max().unwrap_or(0);
+        if self.workspaces.len() < need {
+            self.workspaces.resize_with(need, QpWorkspace::default);
+        }
+        let mut taken: Vec<(usize, &MpcProblem, Manoeuvre, Vec<f64>, QpWorkspace)> =
+            jobs.into_iter().map(|(i, p, m, u)| (i, p, m, u, std::mem::take(&mut self.workspaces[i]))).collect();
+        let run = |(i, p, m, u, ws): &mut (usize, &MpcProblem, Manoeuvre, Vec<f64>, QpWorkspace)| {
+            let rows = manoeuvre_rows(scene, p, m, u);
+            (*i, CandidateResult { manoeuvre: *m, solution: ws.solve(p, &rows) })
+        };
+        let results: Vec<(usize, CandidateResult)> =
+            if parallel { taken.par_iter_mut().map(run).collect() } else { taken.iter_mut().map(run).collect() };
+        for (i, _, _, _, ws) in taken {
+            self.workspaces[i] = ws;
+        }
+        results
+    }
+
+    /// Solves every candidate against one fixed problem (no model re-query): the form compared
+    /// with the exact solver. Returns all candidates' results in enumeration order.
+    pub fn solve_fixed(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<CandidateResult> {
+        let cands = enumerate(scene, settings, prob, u_ref);
+        let jobs = cands.iter().enumerate().map(|(i, m)| (i, prob, *m, u_ref.to_vec())).collect();
+        let mut r = self.solve_jobs(scene, jobs, settings.parallel);
+        r.sort_by_key(|(i, _)| *i);
+        r.into_iter().map(|(_, c)| c).collect()
+    }
+}
+
+/// The cheapest solved candidate.
+pub fn cheapest(results: &[CandidateResult]) -> Option<&CandidateResult> {
+    results.iter().filter(|c| c.solution.is_solved()).min_by(|a, b| a.solution.cost.total_cmp(&b.solution.cost))
+}
+
+/// Timings and counts of one fast planning step.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FastStats {
+    /// Time spent in model queries (ms).
+    pub model_ms: f64,
+    /// Time spent linearising, condensing and solving QPs (ms).
+    pub mpc_ms: f64,
+    /// Candidates enumerated.
+    pub candidates: usize,
+    /// Candidates feasible after the last round.
+    pub feasible: usize,
+    /// QPs solved.
+    pub qp_solves: usize,
+    /// Model query rounds run.
+    pub rounds: usize,
+}
+
+/// The fast solver's answer for one planning step.
+#[derive(Debug, Clone)]
+pub struct FastOutcome {
+    /// The chosen candidate and its (final-round) solution; `None` if none was feasible.
+    pub chosen: Option<CandidateResult>,
+    /// The problem the chosen solution was solved against (for diagnostics).
+    pub problem: Option<MpcProblem>,
+    /// The model's social matrices for the chosen plan's final round.
+    pub social: Option<crate::dynamics::SocialMatrices>,
+    /// Timings and counts.
+    pub stats: FastStats,
+}
+
+fn to_controls(u: &[f64]) -> Vec<Control> {
+    u.chunks(2).map(|c| Control::new(c[0], c[1])).collect()
+}
+
+/// One planning step with the fast solver and the model-query iterations of the module docs.
+pub fn plan_fast<M: SocialModel + ?Sized>(
+    solver: &mut FastSolver,
+    model: &M,
+    scene: &Scene,
+    settings: &MpcSettings,
+    u_ref: &[Control],
+    delta_prev: Option<f64>,
+) -> Result<FastOutcome, ModelError> {
+    let mut stats = FastStats::default();
+    let targets = Targets { delta_prev, ..Targets::for_scene(scene, settings) };
+    let t0 = std::time::Instant::now();
+    let preds = model.predict(scene, &[u_ref.to_vec()])?;
+    stats.model_ms += t0.elapsed().as_secs_f64() * 1e3;
+    let t1 = std::time::Instant::now();
+    let u_flat: Vec<f64> = u_ref.iter().flat_map(|c| [c[0], c[1]]).collect();
+    let prob0 = linearise(scene, settings, &preds[0], u_ref, &targets);
+    let results = solver.solve_fixed(scene, settings, &prob0, &u_flat);
+    stats.candidates = results.len();
+    stats.qp_solves += results.len();
+    stats.rounds = 1;
+    stats.mpc_ms += t1.elapsed().as_secs_f64() * 1e3;
+    // (candidate index, result, problem, social) of the current round's survivors.
+    let mut survivors: Vec<(usize, CandidateResult, MpcProblem, crate::dynamics::SocialMatrices)> = {
+        let mut idx: Vec<usize> = (0..results.len()).filter(|&i| results[i].solution.is_solved()).collect();
+        idx.sort_by(|a, b| results[*a].solution.cost.total_cmp(&results[*b].solution.cost));
+        idx.truncate(if settings.model_iterations > 1 { settings.refine_top } else { 1 });
+        idx.into_iter().map(|i| (i, results[i].clone(), prob0.clone(), preds[0].matrices.clone())).collect()
+    };
+    for _round in 1..settings.model_iterations {
+        if survivors.is_empty() {
+            break;
+        }
+        let plans: Vec<Vec<Control>> = survivors.iter().map(|s| to_controls(&s.1.solution.u)).collect();
+        let t0 = std::time::Instant::now();
+        let preds = model.predict(scene, &plans)?;
+        stats.model_ms += t0.elapsed().as_secs_f64() * 1e3;
+        let t1 = std::time::Instant::now();
+        let probs: Vec<MpcProblem> = if settings.parallel {
+            plans.par_iter().zip(&preds).map(|(p, pr)| linearise(scene, settings, pr, p, &targets)).collect()
+        } else {
+            plans.iter().zip(&preds).map(|(p, pr)| linearise(scene, settings, pr, p, &targets)).collect()
+        };
+        let jobs = survivors
+            .iter()
+            .zip(&probs)
+            .map(|(s, p)| (s.0, p, s.1.manoeuvre, s.1.solution.u.clone()))
+            .collect();
+        let solved = solver.solve_jobs(scene, jobs, settings.parallel);
+        stats.qp_solves += solved.len();
+        stats.rounds += 1;
+        let mut next = Vec::new();
+        for (((i, res), prob), pred) in solved.into_iter().zip(probs).zip(preds) {
+            if res.solution.is_solved() {
+                next.push((i, res, prob, pred.matrices));
+            }
+        }
+        survivors = next;
+        stats.mpc_ms += t1.elapsed().as_secs_f64() * 1e3;
+    }
+    stats.feasible = survivors.len();
+    let best = survivors.into_iter().min_by(|a, b| a.1.solution.cost.total_cmp(&b.1.solution.cost));
+    Ok(match best {
+        Some((_, res, prob, social)) => FastOutcome { chosen: Some(res), problem: Some(prob), social: Some(social), stats },
+        None => FastOutcome { chosen: None, problem: None, social: None, stats },
+    })
+}

@@ -1,0 +1,380 @@
+//! The socially-aware MPC of one planning step as a condensed mixed-integer QP in the 2N ego
+//! controls U = (a_0, delta_0, ..., a_{N-1}, delta_{N-1}).
+//!
+//! Cost, eq. 37 (weights per [`CostWeights`](super::CostWeights)):
+//! J = 1/2 sum_k [ w_s (s_k - s_des,k)^2 + w_v (v_k - v_des)^2 + w_y (y_k - y_des)^2 + w_psi psi_k^2 ]
+//!   + 1/2 sum_k [ w_a a_k^2 + w_delta delta_k^2 ].
+//! Eq. 37 sums the state terms over t = 0..N-1; X_t is fixed and u_{N-1} would then be
+//! unpenalised by any state, so we sum the state terms over the predicted states k = 1..N and
+//! the control terms over k = 0..N-1 (an index shift; the constant X_t term is dropped).
+//! With X_k = F_k + G_k U this is J = 1/2 U'PU + q'U + c0 (eqs. 38-40, condensed).
+//!
+//! Targets in the off-ramp task ([`Targets`]): y_des is the centre of the lane the ego should
+//! be in next (the adjacent lane towards the route's off-ramp lane, or the current lane once on
+//! it); v_des is the desired speed (the speed limit unless configured); s_des,k is a longitudinal
+//! target moving from the current speed towards v_des at a comfortable acceleration, i.e. "where
+//! the ego would be if it drove at the desired speed profile", so the s term rewards progress
+//! without pulling to a fixed point.
+//!
+//! Convex constraints: the dynamics (eliminated by condensing), acceleration and steering ranges
+//! (steering tightened by a lateral-acceleration bound at the reference speed), speed range,
+//! heading range, road edges. Collision avoidance (Algorithm 1): for every step k = 1..N and
+//! present neighbour j, either |s_j - s_ego| >= s_ref or |y_j - y_ego| >= y_ref. Each such
+//! disjunction is a choice of one of four half-planes ([`Side`]); the solvers choose them.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::dynamics::{HorizonPrediction, EGO, N_VEH, PSI, S, V, Y};
+use crate::scene::Scene;
+
+use super::settings::MpcSettings;
+
+/// One linear inequality g . U <= h.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinRow {
+    /// Coefficients (2N).
+    pub g: Vec<f64>,
+    /// Right-hand side.
+    pub h: f64,
+}
+
+impl LinRow {
+    /// g . U - h: positive means violated.
+    pub fn violation(&self, u: &[f64]) -> f64 {
+        self.g.iter().zip(u).map(|(a, b)| a * b).sum::<f64>() - self.h
+    }
+}
+
+/// An affine function c + g . U of the ego controls.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Affine {
+    /// Constant part.
+    pub c: f64,
+    /// Coefficients (2N).
+    pub g: Vec<f64>,
+}
+
+impl Affine {
+    fn eval(&self, u: &[f64]) -> f64 {
+        self.c + self.g.iter().zip(u).map(|(a, b)| a * b).sum::<f64>()
+    }
+
+    fn range(&self, lo: &[f64], hi: &[f64]) -> (f64, f64) {
+        let (mut a, mut b) = (self.c, self.c);
+        for ((g, l), h) in self.g.iter().zip(lo).zip(hi) {
+            a += (g * l).min(g * h);
+            b += (g * l).max(g * h);
+        }
+        (a, b)
+    }
+}
+
+/// Which half-plane of Algorithm 1's disjunction a (neighbour, step) pair uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Side {
+    /// s_sv - s_ego >= s_ref.
+    EgoBehind,
+    /// s_ego - s_sv >= s_ref.
+    EgoAhead,
+    /// y_sv - y_ego >= y_ref (the neighbour is to the left).
+    EgoRight,
+    /// y_ego - y_sv >= y_ref (the neighbour is to the right).
+    EgoLeft,
+}
+
+impl Side {
+    /// All four sides.
+    pub const ALL: [Side; 4] = [Side::EgoBehind, Side::EgoAhead, Side::EgoRight, Side::EgoLeft];
+}
+
+/// The geometry of one collision-avoidance disjunction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pair {
+    /// Neighbour slot (1..=6).
+    pub slot: usize,
+    /// Step (1..=N).
+    pub k: usize,
+    /// s_sv - s_ego as a function of U.
+    pub ds: Affine,
+    /// y_sv - y_ego as a function of U.
+    pub dy: Affine,
+    /// Longitudinal reference distance s_ref (m).
+    pub s_ref: f64,
+    /// Lateral reference distance y_ref (m).
+    pub y_ref: f64,
+    /// True when the disjunction holds for every U in the control box (no constraint needed).
+    pub always_satisfied: bool,
+}
+
+/// The cost targets (see the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Targets {
+    /// Longitudinal target s_des,k for k = 1..N (m).
+    pub s_des: Vec<f64>,
+    /// Desired speed v_des (m/s).
+    pub v_des: f64,
+    /// Desired lateral position y_des (m).
+    pub y_des: f64,
+    /// Steering applied over the last interval, delta_{-1} (rad), for the steering-rate bound;
+    /// `None` at the start of an episode (no bound on delta_0).
+    pub delta_prev: Option<f64>,
+}
+
+impl Targets {
+    /// Targets for `scene` under `settings` (see the module docs).
+    pub fn for_scene(scene: &Scene, settings: &MpcSettings) -> Self {
+        let ego = scene.ego();
+        let w = scene.road.lane_width_m;
+        let v_des = settings.v_des_mps.unwrap_or(scene.road.speed_limit_mps);
+        let lane_now = (ego.state[Y] / w).floor();
+        let lane_route = (scene.road.route_lane_y_m / w).floor();
+        let lane_next = lane_now + (lane_route - lane_now).clamp(-1.0, 1.0);
+        let half = 0.5 * ego.width_m;
+        let y_des = ((lane_next + 0.5) * w)
+            .clamp(scene.road.y_right_edge_m + half, (scene.road.y_left_edge_m - half).max(scene.road.y_right_edge_m + half));
+        let (dt, acc) = (settings.dt, settings.target_accel_mps2);
+        let mut s = ego.state[S];
+        let mut s_des = Vec::with_capacity(settings.horizon_steps);
+        for k in 0..settings.horizon_steps {
+            let t = k as f64 * dt;
+            let v = ego.state[V] + (v_des - ego.state[V]).clamp(-acc * t, acc * t);
+            s += v * dt;
+            s_des.push(s);
+        }
+        Self { s_des, v_des, y_des, delta_prev: None }
+    }
+}
+
+/// The condensed MIQP of one planning step for one linearisation / model answer.
+#[derive(Debug, Clone)]
+pub struct MpcProblem {
+    /// Horizon N.
+    pub n: usize,
+    /// Hessian P (2N x 2N, symmetric).
+    pub p: DMatrix<f64>,
+    /// Linear cost q (2N).
+    pub q: DVector<f64>,
+    /// Constant cost c0, so that J(U) = 1/2 U'PU + q'U + c0 is eq. 37's value.
+    pub c0: f64,
+    /// Convex constraints (control, speed, heading and road-edge ranges).
+    pub rows: Vec<LinRow>,
+    /// Collision-avoidance disjunctions of the present neighbours.
+    pub pairs: Vec<Pair>,
+    /// Control box lower bounds (2N).
+    pub u_lo: Vec<f64>,
+    /// Control box upper bounds (2N).
+    pub u_hi: Vec<f64>,
+    /// The prediction matrices the problem was built from.
+    pub pred: HorizonPrediction,
+}
+
+impl MpcProblem {
+    /// Builds the problem from the condensed prediction `pred` (its mask says which neighbours
+    /// exist), the ego's reference speeds `v_ref[k]` (k = 0..N-1, for the steering range) and
+    /// the targets.
+    pub fn build(scene: &Scene, settings: &MpcSettings, pred: HorizonPrediction, v_ref: &[f64], targets: &Targets) -> Self {
+        let n = pred.n;
+        let nu = 2 * n;
+        let w = &settings.weights;
+        let ego = scene.ego();
+        let wb = settings.geom.wheelbase();
+        // Cost: state terms k = 1..N, control terms k = 0..N-1.
+        let mut p = DMatrix::<f64>::zeros(nu, nu);
+        let mut q = DVector::<f64>::zeros(nu);
+        let mut c0 = 0.0;
+        for k in 1..=n {
+            let g = &pred.g[k];
+            let f = &pred.f[k];
+            let refs = [(S, w.s, targets.s_des[k - 1]), (V, w.v, targets.v_des), (Y, w.y, targets.y_des), (PSI, w.psi, 0.0)];
+            for (row, weight, target) in refs {
+                if weight == 0.0 {
+                    continue;
+                }
+                let r = 4 * EGO + row;
+                let e = f[r] - target;
+                c0 += 0.5 * weight * e * e;
+                let cols = 2 * k;
+                for a in 0..cols {
+                    let ga = g[(r, a)];
+                    if ga == 0.0 {
+                        continue;
+                    }
+                    q[a] += weight * ga * e;
+                    for b in 0..cols {
+                        p[(a, b)] += weight * ga * g[(r, b)];
+                    }
+                }
+            }
+        }
+        for k in 0..n {
+            p[(2 * k, 2 * k)] += w.a;
+            p[(2 * k + 1, 2 * k + 1)] += w.delta;
+        }
+        // Steering-rate smoothness (not in eq. 37, see CostWeights::delta_rate).
+        let wr = w.delta_rate / (settings.dt * settings.dt);
+        if wr > 0.0 {
+            for k in 1..n {
+                let (c, d) = (2 * k + 1, 2 * k - 1);
+                p[(c, c)] += wr;
+                p[(d, d)] += wr;
+                p[(c, d)] -= wr;
+                p[(d, c)] -= wr;
+            }
+            if let Some(d0) = targets.delta_prev {
+                p[(1, 1)] += wr;
+                q[1] -= wr * d0;
+                c0 += 0.5 * wr * d0 * d0;
+            }
+        }
+        // Control box.
+        let mut u_lo = vec![0.0; nu];
+        let mut u_hi = vec![0.0; nu];
+        let mut rows = Vec::new();
+        let unit = |c: usize, sign: f64| {
+            let mut g = vec![0.0; nu];
+            g[c] = sign;
+            g
+        };
+        for k in 0..n {
+            let v = v_ref.get(k).copied().unwrap_or(ego.state[V]).abs().max(1.0);
+            let d_b = settings.delta_max.min(settings.a_lat_max * wb / (v * v));
+            u_lo[2 * k] = settings.a_min;
+            u_hi[2 * k] = settings.a_max;
+            u_lo[2 * k + 1] = -d_b;
+            u_hi[2 * k + 1] = d_b;
+            rows.push(LinRow { g: unit(2 * k, 1.0), h: settings.a_max });
+            rows.push(LinRow { g: unit(2 * k, -1.0), h: -settings.a_min });
+            rows.push(LinRow { g: unit(2 * k + 1, 1.0), h: d_b });
+            rows.push(LinRow { g: unit(2 * k + 1, -1.0), h: d_b });
+        }
+        // State ranges with a start envelope: a state already outside a range at t is allowed
+        // to return at the rate the controls allow, instead of making the QP infeasible.
+        let v_max = scene.road.speed_limit_mps * settings.speed_limit_factor;
+        let half_w = 0.5 * ego.width_m;
+        let y_lo = scene.road.y_right_edge_m + half_w;
+        let y_hi = (scene.road.y_left_edge_m - half_w).max(y_lo);
+        let x0 = &ego.state;
+        let v_rec = -settings.a_min * settings.dt;
+        let psi_rec = settings.dt * x0[V].abs().max(1.0) / wb * settings.delta_max.min(settings.a_lat_max * wb / x0[V].abs().max(1.0).powi(2));
+        let y_rec = 0.3;
+        for k in 1..=n {
+            let kf = k as f64;
+            let env = |excess: f64, rate: f64| (excess - rate * (kf - 1.0)).max(0.0);
+            let v_hi_k = v_max + env(x0[V] - v_max, v_rec) + 1e-6;
+            let v_lo_k = settings.v_min - env(settings.v_min - x0[V], settings.a_max * settings.dt) - 1e-6;
+            let psi_k = settings.psi_max + env(x0[PSI].abs() - settings.psi_max, psi_rec) + 1e-6;
+            let y1 = pred.f[1][Y]; // y_1 does not depend on U
+            let y_hi_k = y_hi + env(y1 - y_hi, y_rec) + 1e-6;
+            let y_lo_k = y_lo - env(y_lo - y1, y_rec) - 1e-6;
+            for (row, lo, hi) in [(V, v_lo_k, v_hi_k), (PSI, -psi_k, psi_k), (Y, y_lo_k, y_hi_k)] {
+                let a = affine_row(&pred, k, 4 * EGO + row);
+                rows.push(LinRow { g: a.g.clone(), h: hi - a.c });
+                rows.push(LinRow { g: a.g.iter().map(|x| -x).collect(), h: a.c - lo });
+            }
+        }
+        // Collision-avoidance pairs.
+        let mut pairs = Vec::new();
+        for slot in 1..N_VEH {
+            let Some(sv) = scene.vehicles[slot].filter(|_| pred.mask[slot]) else { continue };
+            let s_ref = 0.5 * (ego.length_m + sv.length_m) + settings.s_margin_m;
+            let y_ref = 0.5 * (ego.width_m + sv.width_m) + settings.y_margin_m;
+            for k in 1..=n {
+                let ds = diff(&affine_row(&pred, k, 4 * slot + S), &affine_row(&pred, k, 4 * EGO + S));
+                let dy = diff(&affine_row(&pred, k, 4 * slot + Y), &affine_row(&pred, k, 4 * EGO + Y));
+                let (s_lo, s_hi) = ds.range(&u_lo, &u_hi);
+                let (y_lo_r, y_hi_r) = dy.range(&u_lo, &u_hi);
+                let always = s_lo >= s_ref || s_hi <= -s_ref || y_lo_r >= y_ref || y_hi_r <= -y_ref;
+                pairs.push(Pair { slot, k, ds, dy, s_ref, y_ref, always_satisfied: always });
+            }
+        }
+        Self { n, p, q, c0, rows, pairs, u_lo, u_hi, pred }
+    }
+
+    /// Eq. 37's value J(U).
+    pub fn cost(&self, u: &[f64]) -> f64 {
+        let uv = DVector::from_column_slice(u);
+        0.5 * (uv.transpose() * &self.p * &uv)[0] + self.q.dot(&uv) + self.c0
+    }
+
+    /// The half-plane `side` of pair `i` as g . U <= h.
+    pub fn side_row(&self, i: usize, side: Side) -> LinRow {
+        let p = &self.pairs[i];
+        let neg = |a: &Affine| a.g.iter().map(|x| -x).collect::<Vec<_>>();
+        match side {
+            Side::EgoBehind => LinRow { g: neg(&p.ds), h: p.ds.c - p.s_ref },
+            Side::EgoAhead => LinRow { g: p.ds.g.clone(), h: -p.s_ref - p.ds.c },
+            Side::EgoRight => LinRow { g: neg(&p.dy), h: p.dy.c - p.y_ref },
+            Side::EgoLeft => LinRow { g: p.dy.g.clone(), h: -p.y_ref - p.dy.c },
+        }
+    }
+
+    /// How far U is from satisfying pair `i`'s disjunction (m; <= 0 means satisfied).
+    pub fn pair_violation(&self, i: usize, u: &[f64]) -> f64 {
+        let p = &self.pairs[i];
+        let (ds, dy) = (p.ds.eval(u), p.dy.eval(u));
+        (p.s_ref - ds.abs()).min(p.y_ref - dy.abs())
+    }
+
+    /// Worst disjunction violation over all pairs (m; <= 0 means collision-free as predicted).
+    pub fn max_pair_violation(&self, u: &[f64]) -> f64 {
+        (0..self.pairs.len()).map(|i| self.pair_violation(i, u)).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// Worst violation of the convex rows.
+    pub fn max_row_violation(&self, u: &[f64]) -> f64 {
+        self.rows.iter().map(|r| r.violation(u)).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// True if `side` of pair `i` cannot hold for any U in the control box.
+    pub fn side_impossible(&self, i: usize, side: Side) -> bool {
+        let r = self.side_row(i, side);
+        let min: f64 = r.g.iter().zip(&self.u_lo).zip(&self.u_hi).map(|((g, l), h)| (g * l).min(g * h)).sum();
+        min > r.h + 1e-9
+    }
+
+    /// Predicted (s_sv - s_ego, y_sv - y_ego) of pair `i` for controls U.
+    pub fn pair_offsets(&self, i: usize, u: &[f64]) -> (f64, f64) {
+        (self.pairs[i].ds.eval(u), self.pairs[i].dy.eval(u))
+    }
+}
+
+fn affine_row(pred: &HorizonPrediction, k: usize, row: usize) -> Affine {
+    let g = &pred.g[k];
+    Affine { c: pred.f[k][row], g: (0..g.ncols()).map(|c| g[(row, c)]).collect() }
+}
+
+fn diff(a: &Affine, b: &Affine) -> Affine {
+    Affine { c: a.c - b.c, g: a.g.iter().zip(&b.g).map(|(x, y)| x - y).collect() }
+}
+
+/// The reference of one linearisation: the model's answer for a reference ego plan, rolled out
+/// with eq. 13 at self-consistent speeds, condensed, and turned into the MIQP.
+///
+/// The speeds at which A and B are evaluated (eqs. 8-9) are the reference rollout's speeds, so
+/// the condensed model is exact along `u_ref` and first-order accurate near it.
+pub fn linearise(
+    scene: &Scene,
+    settings: &MpcSettings,
+    prediction: &crate::model::SocialPrediction,
+    u_ref: &[crate::dynamics::Control],
+    targets: &Targets,
+) -> MpcProblem {
+    use crate::dynamics::social::step_social;
+    let n = prediction.matrices.horizon();
+    let mask = scene.mask();
+    let reactions = prediction.most_probable().means(n);
+    let x0 = scene.stacked_state();
+    let xp = scene.stacked_prev_state();
+    let mut v_lin = Vec::with_capacity(n);
+    let (mut x, mut prev) = (x0, xp);
+    for k in 0..n {
+        let v: [f64; N_VEH] = std::array::from_fn(|i| x[4 * i + V]);
+        v_lin.push(v);
+        let next = step_social(&settings.geom, settings.dt, &mask, &v, &x, &prev, &u_ref[k], &reactions[k], &prediction.matrices, k);
+        prev = x;
+        x = next;
+    }
+    let pred = crate::dynamics::condense(&settings.geom, settings.dt, &mask, &x0, &xp, &v_lin, &prediction.matrices, &reactions);
+    let v_ref: Vec<f64> = v_lin.iter().map(|v| v[EGO]).collect();
+    MpcProblem::build(scene, settings, pred, &v_ref, targets)
+}

@@ -1,0 +1,179 @@
+//! One convex QP of the condensed MPC (a fixed choice of collision half-planes), solved with
+//! Clarabel: min 1/2 U'PU + q'U s.t. G U <= h.
+//!
+//! Build once, update per step (STYLE item 7): a [`QpWorkspace`] keeps the Clarabel solver of
+//! its last problem and, when the next problem has the same sparsity pattern (the usual case
+//! for the same candidate manoeuvre at the next planning step), overwrites the numbers with
+//! Clarabel's data updating instead of rebuilding (presolve is off so updates are allowed).
+//! Rows are scaled to unit infinity norm before they reach Clarabel.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+
+use super::problem::{LinRow, MpcProblem};
+
+/// Outcome of one QP.
+#[derive(Debug, Clone, PartialEq)]
+pub enum QpStatus {
+    /// Solved; the solution satisfies every row to 1e-5 (scaled units).
+    Solved,
+    /// Primal infeasible (an outcome, not an error).
+    Infeasible,
+    /// Clarabel stopped without a usable answer (iteration limit, numerical trouble).
+    Failed(SolverStatus),
+}
+
+/// Result of one QP solve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QpSolution {
+    /// Outcome.
+    pub status: QpStatus,
+    /// Controls U (2N); meaningful when `status` is `Solved`.
+    pub u: Vec<f64>,
+    /// Eq. 37's cost at `u` (`f64::INFINITY` unless solved).
+    pub cost: f64,
+}
+
+impl QpSolution {
+    /// True when solved.
+    pub fn is_solved(&self) -> bool {
+        self.status == QpStatus::Solved
+    }
+}
+
+struct Cached {
+    p_pattern: (Vec<usize>, Vec<usize>),
+    a_pattern: (Vec<usize>, Vec<usize>),
+    solver: DefaultSolver<f64>,
+}
+
+/// A reusable QP solver slot (see the module docs). Counts builds and in-place updates.
+#[derive(Default)]
+pub struct QpWorkspace {
+    cached: Option<Cached>,
+    /// Solvers built from scratch.
+    pub builds: usize,
+    /// Solves that reused the cached structure.
+    pub updates: usize,
+}
+
+impl std::fmt::Debug for QpWorkspace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("QpWorkspace").field("builds", &self.builds).field("updates", &self.updates).finish()
+    }
+}
+
+fn settings() -> DefaultSettings<f64> {
+    DefaultSettings { verbose: false, presolve_enable: false, max_iter: 100, ..DefaultSettings::default() }
+}
+
+/// Upper triangle of the dense symmetric P in CSC form, dropping exact zeros.
+fn p_csc(prob: &MpcProblem) -> CscMatrix<f64> {
+    let n = prob.p.ncols();
+    let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
+    for c in 0..n {
+        for r in 0..=c {
+            let v = prob.p[(r, c)];
+            if v != 0.0 {
+                rowval.push(r);
+                nzval.push(v);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(n, n, colptr, rowval, nzval)
+}
+
+impl QpWorkspace {
+    /// Solves `prob`'s convex part plus the extra rows `extra` (the chosen half-planes).
+    pub fn solve(&mut self, prob: &MpcProblem, extra: &[LinRow]) -> QpSolution {
+        let nu = 2 * prob.n;
+        let infeasible = QpSolution { status: QpStatus::Infeasible, u: vec![0.0; nu], cost: f64::INFINITY };
+        // Scaled, non-trivial rows.
+        let mut rows: Vec<(Vec<(usize, f64)>, f64)> = Vec::with_capacity(prob.rows.len() + extra.len());
+        for r in prob.rows.iter().chain(extra) {
+            let scale = r.g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            if scale < 1e-12 {
+                if r.h < -1e-9 {
+                    return infeasible; // 0 <= h < 0 cannot hold
+                }
+                continue;
+            }
+            let nz: Vec<(usize, f64)> = r.g.iter().enumerate().filter(|(_, x)| **x != 0.0).map(|(c, x)| (c, x / scale)).collect();
+            rows.push((nz, r.h / scale));
+        }
+        let m = rows.len();
+        // CSC of A (column-major) from the row lists.
+        let mut counts = vec![0usize; nu];
+        for (nz, _) in &rows {
+            for (c, _) in nz {
+                counts[*c] += 1;
+            }
+        }
+        let mut colptr = vec![0usize; nu + 1];
+        for c in 0..nu {
+            colptr[c + 1] = colptr[c] + counts[c];
+        }
+        let mut next = colptr.clone();
+        let mut rowval = vec![0usize; colptr[nu]];
+        let mut nzval = vec![0.0; colptr[nu]];
+        for (i, (nz, _)) in rows.iter().enumerate() {
+            for (c, v) in nz {
+                rowval[next[*c]] = i;
+                nzval[next[*c]] = *v;
+                next[*c] += 1;
+            }
+        }
+        let b: Vec<f64> = rows.iter().map(|(_, h)| *h).collect();
+        let p = p_csc(prob);
+        let q: Vec<f64> = prob.q.iter().copied().collect();
+        let a_pattern = (colptr.clone(), rowval.clone());
+        let p_pattern = (p.colptr.clone(), p.rowval.clone());
+        let reuse = self.cached.as_ref().is_some_and(|c| c.a_pattern == a_pattern && c.p_pattern == p_pattern);
+        if reuse {
+            let c = self.cached.as_mut().expect("checked");
+            let ok = c.solver.update_P(&p.nzval).is_ok()
+                && c.solver.update_q(&q).is_ok()
+                && c.solver.update_A(&nzval).is_ok()
+                && c.solver.update_b(&b).is_ok();
+            if ok {
+                self.updates += 1;
+            } else {
+                self.cached = None;
+            }
+        } else {
+            self.cached = None;
+        }
+        if self.cached.is_none() {
+            let a = CscMatrix::new(m, nu, colptr, rowval, nzval);
+            let cones = [SupportedConeT::NonnegativeConeT(m)];
+            match DefaultSolver::new(&p, &q, &a, &b, &cones, settings()) {
+                Ok(solver) => {
+                    self.builds += 1;
+                    self.cached = Some(Cached { p_pattern, a_pattern, solver });
+                }
+                Err(_) => return QpSolution { status: QpStatus::Failed(SolverStatus::NumericalError), u: vec![0.0; nu], cost: f64::INFINITY },
+            }
+        }
+        let solver = &mut self.cached.as_mut().expect("built").solver;
+        solver.solve();
+        let status = solver.solution.status;
+        let u = solver.solution.x.clone();
+        match status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                let worst = rows
+                    .iter()
+                    .map(|(nz, h)| nz.iter().map(|(c, v)| v * u[*c]).sum::<f64>() - h)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                if worst <= 1e-5 {
+                    let cost = prob.cost(&u);
+                    QpSolution { status: QpStatus::Solved, u, cost }
+                } else {
+                    QpSolution { status: QpStatus::Failed(status), u, cost: f64::INFINITY }
+                }
+            }
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => infeasible,
+            other => QpSolution { status: QpStatus::Failed(other), u, cost: f64::INFINITY },
+        }
+    }
+}

@@ -1,0 +1,179 @@
+//! MPC settings: plain struct, documented defaults, validated once before planning starts.
+
+use crate::dynamics::VehicleGeometry;
+
+/// Weights of the cost of eq. 37, named after its terms.
+///
+/// The paper lists the values "10, 10, 10, 100, 10, 50" as theta_1..theta_6. Eqs. 34-35 put
+/// theta_1..4 on the states (s, v, y, psi) and theta_5..6 on the controls (a, delta_f), but
+/// eq. 37 labels theta_3 as the acceleration term and theta_4 as the lateral term. We follow
+/// eq. 37's terms: s 10, v 10, a 10, y 100, psi 10, delta_f 50.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostWeights {
+    /// theta_1, longitudinal target (s - s_des)^2, per m^2. Default 10.
+    pub s: f64,
+    /// theta_2, driving efficiency (v - v_des)^2, per (m/s)^2. Default 10.
+    pub v: f64,
+    /// theta_3, ride comfort a^2, per (m/s^2)^2. Default 10.
+    pub a: f64,
+    /// theta_4, lane-changing request (y - y_des)^2, per m^2. Default 100.
+    pub y: f64,
+    /// theta_5, heading smoothness psi^2, per rad^2. Default 10.
+    pub psi: f64,
+    /// theta_6, steering smoothness delta_f^2, per rad^2. Default 50.
+    pub delta: f64,
+    /// Steering-rate smoothness ((delta_k - delta_{k-1}) / dt)^2, per (rad/s)^2, with
+    /// delta_{-1} the steering applied over the last interval. NOT in the paper (set 0 for
+    /// eq. 37 exactly). Default 100. Without it the forward-Euler model of eq. 13 (y moves with
+    /// the heading at the start of the step; eq. 9 drops the v phi side-slip term) drives the
+    /// real bicycle into a period-2 steering flicker (+-0.015 rad, heading +-0.7 deg) around the
+    /// lane centre. A hard rate bound instead made plans that ride the heading bound infeasible
+    /// one step later under the same model mismatch.
+    pub delta_rate: f64,
+}
+
+impl Default for CostWeights {
+    fn default() -> Self {
+        Self { s: 10.0, v: 10.0, a: 10.0, y: 100.0, psi: 10.0, delta: 50.0, delta_rate: 100.0 }
+    }
+}
+
+/// Settings of the socially-aware MPC (both solvers and the planner loop).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcSettings {
+    /// Horizon N (steps of `dt`). Default 25 (5 s).
+    pub horizon_steps: usize,
+    /// Model and planning step (s). Default 0.2.
+    pub dt: f64,
+    /// Ego geometry for the bicycle model. Default: typical passenger car.
+    pub geom: VehicleGeometry,
+    /// Cost weights of eq. 37.
+    pub weights: CostWeights,
+    /// Desired speed v_des (m/s); `None` uses the scene's speed limit. Default `None`.
+    pub v_des_mps: Option<f64>,
+    /// Acceleration of the longitudinal target profile s_des,k (m/s^2): the target position moves
+    /// from the current speed towards v_des at this rate. Default 1.0.
+    pub target_accel_mps2: f64,
+    /// Acceleration range (m/s^2). Default [-6, 3].
+    pub a_min: f64,
+    /// Upper acceleration bound (m/s^2). Default 3.
+    pub a_max: f64,
+    /// Absolute steering bound (rad). Default 0.5.
+    pub delta_max: f64,
+    /// Lateral acceleration bound that tightens the steering range with speed:
+    /// |delta_k| <= min(delta_max, a_lat_max (l_f + l_r) / v_ref,k^2) (m/s^2). Default 3.
+    pub a_lat_max: f64,
+    /// Heading range |psi| <= psi_max (rad). Default 0.12.
+    pub psi_max: f64,
+    /// Lowest speed (m/s). Default 0. The upper bound is the scene's speed limit times
+    /// `speed_limit_factor`.
+    pub v_min: f64,
+    /// Factor on the speed limit for the speed bound. Default 1.0.
+    pub speed_limit_factor: f64,
+    /// Longitudinal safety margin (m): s_ref = (L_ego + L_sv) / 2 + this. Default 2.0.
+    pub s_margin_m: f64,
+    /// Lateral safety margin (m): y_ref = (W_ego + W_sv) / 2 + this. Default 0.3.
+    pub y_margin_m: f64,
+    /// Model query + QP rounds per step (see [`crate::mpc::fast`]). Default 2.
+    pub model_iterations: usize,
+    /// Candidates carried into each refinement round (cheapest first). Default 4.
+    pub refine_top: usize,
+    /// Lane-change start times of the fast solver's candidates (s from now). Default 0, 1, 2, 3.
+    pub change_start_s: Vec<f64>,
+    /// Duration of the window in which a changing ego must keep longitudinal distance to the
+    /// vehicles of both lanes (s). Default 2.5.
+    pub change_window_s: f64,
+    /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 4.
+    pub fallback_decel: f64,
+    /// Node limit of the exact branch and bound. Default 20000.
+    pub bnb_node_limit: usize,
+    /// Solve the fast solver's candidate QPs in parallel with rayon. Default true.
+    pub parallel: bool,
+}
+
+impl Default for MpcSettings {
+    fn default() -> Self {
+        Self {
+            horizon_steps: 25,
+            dt: 0.2,
+            geom: VehicleGeometry::default(),
+            weights: CostWeights::default(),
+            v_des_mps: None,
+            target_accel_mps2: 1.0,
+            a_min: -6.0,
+            a_max: 3.0,
+            delta_max: 0.5,
+            a_lat_max: 3.0,
+            psi_max: 0.12,
+            v_min: 0.0,
+            speed_limit_factor: 1.0,
+            s_margin_m: 2.0,
+            y_margin_m: 0.3,
+            model_iterations: 2,
+            refine_top: 4,
+            change_start_s: vec![0.0, 1.0, 2.0, 3.0],
+            change_window_s: 2.5,
+            fallback_decel: 4.0,
+            bnb_node_limit: 20_000,
+            parallel: true,
+        }
+    }
+}
+
+/// A setting out of range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid MPC setting `{field}`: {why}")]
+pub struct SettingsError {
+    /// The field name.
+    pub field: &'static str,
+    /// What is wrong with it.
+    pub why: &'static str,
+}
+
+impl MpcSettings {
+    /// Settings for a horizon of `seconds` (rounded to whole steps of `dt`).
+    pub fn with_horizon_s(seconds: f64) -> Self {
+        let d = Self::default();
+        Self { horizon_steps: ((seconds / d.dt).round() as usize).max(1), ..d }
+    }
+
+    /// Checks ranges; call once before planning.
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        let err = |field, why| Err(SettingsError { field, why });
+        if self.horizon_steps == 0 || self.horizon_steps > 200 {
+            return err("horizon_steps", "must be in 1..=200");
+        }
+        if !(self.dt > 0.0 && self.dt <= 1.0) {
+            return err("dt", "must be in (0, 1] s");
+        }
+        let w = &self.weights;
+        if [w.s, w.v, w.a, w.y, w.psi, w.delta, w.delta_rate].iter().any(|x| !(*x >= 0.0 && x.is_finite())) {
+            return err("weights", "must be finite and non-negative");
+        }
+        if !(w.a > 0.0 && w.delta > 0.0) {
+            return err("weights", "control weights a and delta must be positive (strictly convex QP)");
+        }
+        if !(self.a_min < 0.0 && self.a_max > 0.0) {
+            return err("a_min/a_max", "need a_min < 0 < a_max");
+        }
+        if !(self.delta_max > 0.0 && self.a_lat_max > 0.0 && self.psi_max > 0.0) {
+            return err("delta_max/a_lat_max/psi_max", "must be positive");
+        }
+        if !(self.s_margin_m >= 0.0 && self.y_margin_m >= 0.0) {
+            return err("s_margin_m/y_margin_m", "must be non-negative");
+        }
+        if self.model_iterations == 0 {
+            return err("model_iterations", "must be at least 1");
+        }
+        if self.refine_top == 0 {
+            return err("refine_top", "must be at least 1");
+        }
+        if self.change_start_s.iter().any(|t| !(*t >= 0.0)) || !(self.change_window_s > 0.0) {
+            return err("change_start_s/change_window_s", "must be non-negative / positive");
+        }
+        if !(self.fallback_decel > 0.0) {
+            return err("fallback_decel", "must be positive");
+        }
+        Ok(())
+    }
+}
