@@ -1,5 +1,12 @@
-//! Benchmarks (`mpcformer bench ...`): each prints a ratio against a peer measured in the
-//! same run. Never timed tests.
+//! Benchmarks (`mpcformer bench ...`): library functions the CLI calls; each prints a ratio
+//! against a peer measured in the same run. Never timed tests.
+//!
+//! - [`traci`]: the TraCI client against SUMO alone, Python traci and libsumo.
+//! - [`plan`]: per-step planning latency of MPCFormer for horizons 1, 3, 5 s (paper Table 11).
+//! - [`mpc_gap`]: the fast MPC solver's cost against the exact branch and bound.
+//! - [`scenes`]: the seeded synthetic scene sampler both use.
+//! - [`straight_road`]: the netconvert-built straight road of the TraCI benchmark and tests.
 
+pub mod scenes;
 pub mod straight_road;
 pub mod traci;
