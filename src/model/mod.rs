@@ -10,8 +10,9 @@
 //! [`SocialMatrices`]), mu and sigma `[B,M,N,6,2]`, prob `[B,M]` (see [`ReactionMode`]).
 //!
 //! Implementations: [`PhysicsModel`] (all social blocks zero, rule-based reactions: the
-//! `mpcformer-physics` ablation); the learned ONNX model implements the same trait.
+//! `mpcformer-physics` ablation) and [`onnx::OnnxSocialModel`] (the learned encoder-decoder).
 
+pub mod onnx;
 pub mod physics;
 
 pub use physics::{IdmParams, PhysicsModel};
@@ -80,6 +81,9 @@ pub enum ModelError {
     /// The inference backend failed or returned tensors of the wrong shape.
     #[error("model inference failed: {0}")]
     Inference(String),
+    /// The model returned NaN or infinity (the planner falls back).
+    #[error("model output `{tensor}` is not finite ({value}) at index {index:?}")]
+    NonFinite { tensor: &'static str, index: Vec<usize>, value: f64 },
 }
 
 /// The encoder-decoder's contract with the planner (paper eq. 25 / 43).

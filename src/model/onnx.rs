@@ -1,0 +1,550 @@
+//! The learned social model: the exported encoder-decoder (paper Section II.C, eqs. 18-25) run
+//! through ONNX Runtime (`ort`, load-dynamic, ONNX Runtime 1.31.1).
+//!
+//! The file contract is models/README.md section 3: inputs `traj [B,7,20,6]`, `map [B,7,3,10,5]`,
+//! `mask [B,7]` (bool), `u_ego [B,n,2]`; outputs `C [B,n,7,7,4,4]`, `B_ego [B,n,7,4,2]`,
+//! `B_surr [B,n,7,7,4,2]`, `mu`/`sigma [B,M,n,6,2]`, `prob [B,M]`, M = 3; metadata key
+//! `mpcformer` (JSON). [`OnnxSocialModel::load`] checks all of it and names every mismatch.
+//!
+//! One [`SocialModel::predict`] call is one ONNX Runtime run with batch = number of candidate
+//! plans (the scene's tensors repeated). A non-finite output value is an error
+//! ([`ModelError::NonFinite`]); the planner then uses its fallback.
+//!
+//! ONNX Runtime is loaded once per process from [`crate::tools::onnxruntime_library`] (one
+//! `ort` environment per process, see [`environment`]).
+
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+
+use ort::environment::Environment;
+use ort::session::Session;
+use ort::value::{Tensor, TensorElementType, ValueType};
+
+use super::{check_plans, ModelError, ReactionMode, SocialModel, SocialPrediction};
+use crate::dynamics::{Control, SocialMatrices, VehicleGeometry, N_NEIGHBOURS, N_VEH};
+use crate::scene::{Scene, F_MAP, F_VEH, MAP_LANES, MAP_POINTS, TH};
+
+/// Model schema written by `scripts/model/export.py`.
+pub const MODEL_SCHEMA: &str = "mpcformer-social-model";
+/// Model schema version this loader reads.
+pub const MODEL_SCHEMA_VERSION: i64 = 1;
+/// Number of reaction modes M.
+pub const NUM_MODES: usize = 3;
+/// Longest horizon the model decodes (steps of dt).
+pub const HORIZON_MAX: usize = 25;
+/// Model step (s).
+pub const MODEL_DT_S: f64 = 0.2;
+/// Axle distances of the contract (m): both sides use exactly these.
+pub const CONTRACT_L_F_M: f64 = 1.4;
+/// See [`CONTRACT_L_F_M`].
+pub const CONTRACT_L_R_M: f64 = 1.4;
+/// Linearisation of the contract's eq. 13.
+pub const LINEARISATION: &str = "current-speed";
+/// Metadata key holding the JSON description.
+pub const METADATA_KEY: &str = "mpcformer";
+
+/// Settings of an ONNX Runtime session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OnnxSettings {
+    /// Intra-op threads of the session. Default 1: the sweep runs one episode per core.
+    pub intra_threads: usize,
+}
+
+impl Default for OnnxSettings {
+    fn default() -> Self {
+        Self { intra_threads: 1 }
+    }
+}
+
+/// Loading or running the ONNX model failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OnnxError {
+    /// libonnxruntime could not be found or initialised.
+    #[error("cannot initialise ONNX Runtime from {library}: {message}")]
+    Runtime { library: String, message: String },
+    /// The model file cannot be opened or parsed by ONNX Runtime.
+    #[error("{file}: cannot load the ONNX model: {message}")]
+    Load { file: PathBuf, message: String },
+    /// The model does not follow models/README.md section 3; one line per mismatch.
+    #[error("{file}: the model does not match the contract (models/README.md section 3):\n  {}", problems.join("\n  "))]
+    Contract { file: PathBuf, problems: Vec<String> },
+    /// A run failed inside ONNX Runtime or returned tensors of an unexpected shape.
+    #[error("{file}: inference failed: {message}")]
+    Inference { file: PathBuf, message: String },
+    /// An output holds NaN or infinity.
+    #[error("{file}: output `{tensor}` is not finite ({value}) at index {index:?}")]
+    NonFinite { file: PathBuf, tensor: &'static str, index: Vec<usize>, value: f32 },
+    /// The inputs have inconsistent sizes (a programming error of the caller).
+    #[error("bad model input: {0}")]
+    Input(String),
+}
+
+impl From<OnnxError> for ModelError {
+    fn from(e: OnnxError) -> Self {
+        match e {
+            OnnxError::NonFinite { tensor, index, value, .. } => ModelError::NonFinite { tensor, index, value: value as f64 },
+            other => ModelError::Inference(other.to_string()),
+        }
+    }
+}
+
+static ENVIRONMENT: OnceLock<Result<Environment, OnnxError>> = OnceLock::new();
+
+/// The process-wide `ort` environment, created on first use from
+/// [`crate::tools::onnxruntime_library`] (the `onnxruntime` wheel of `MPCFORMER_VENV`, or
+/// `ORT_DYLIB_PATH`). ONNX Runtime allows one environment per process; every session of this
+/// crate is built on this one.
+pub fn environment() -> Result<&'static Environment, OnnxError> {
+    ENVIRONMENT
+        .get_or_init(|| {
+            let library = crate::tools::onnxruntime_library()
+                .map_err(|e| OnnxError::Runtime { library: "libonnxruntime".into(), message: e.to_string() })?;
+            let shown = library.display().to_string();
+            let builder = ort::init_from(&library)
+                .map_err(|e| OnnxError::Runtime { library: shown.clone(), message: e.to_string() })?;
+            builder
+                .with_name("mpcformer")
+                .with_telemetry(false)
+                .build()
+                .map_err(|e| OnnxError::Runtime { library: shown, message: e.to_string() })
+        })
+        .as_ref()
+        .map_err(Clone::clone)
+}
+
+/// One batch of model inputs, row-major float32 as the ONNX tensors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OnnxInputs {
+    /// Batch size B.
+    pub batch: usize,
+    /// Horizon n (1..=25).
+    pub horizon: usize,
+    /// `[B,7,20,6]`.
+    pub traj: Vec<f32>,
+    /// `[B,7,3,10,5]`.
+    pub map: Vec<f32>,
+    /// `[B,7]`.
+    pub mask: Vec<bool>,
+    /// `[B,n,2]`.
+    pub u_ego: Vec<f32>,
+}
+
+/// Per-scene input sizes.
+const TRAJ_LEN: usize = N_VEH * TH * F_VEH;
+const MAP_LEN: usize = N_VEH * MAP_LANES * MAP_POINTS * F_MAP;
+
+impl OnnxInputs {
+    /// The scene's tensors repeated once per candidate plan (batch = `plans.len()`).
+    pub fn from_scene(scene: &Scene, plans: &[Vec<Control>]) -> Self {
+        let batch = plans.len();
+        let horizon = plans.first().map_or(0, |p| p.len());
+        let mut one_traj = Vec::with_capacity(TRAJ_LEN);
+        let mut one_map = Vec::with_capacity(MAP_LEN);
+        let mask = scene.mask();
+        for i in 0..N_VEH {
+            for h in &scene.history[i] {
+                one_traj.extend(h.iter().map(|&x| if mask[i] { x as f32 } else { 0.0 }));
+            }
+            for lane in &scene.maps[i] {
+                for wp in lane {
+                    one_map.extend(wp.iter().map(|&x| if mask[i] { x as f32 } else { 0.0 }));
+                }
+            }
+        }
+        let mut out = OnnxInputs {
+            batch,
+            horizon,
+            traj: Vec::with_capacity(batch * TRAJ_LEN),
+            map: Vec::with_capacity(batch * MAP_LEN),
+            mask: Vec::with_capacity(batch * N_VEH),
+            u_ego: Vec::with_capacity(batch * horizon * 2),
+        };
+        for plan in plans {
+            out.traj.extend_from_slice(&one_traj);
+            out.map.extend_from_slice(&one_map);
+            out.mask.extend_from_slice(&mask);
+            out.u_ego.extend(plan.iter().flat_map(|u| [u[0] as f32, u[1] as f32]));
+        }
+        out
+    }
+
+    fn check(&self) -> Result<(), OnnxError> {
+        let (b, n) = (self.batch, self.horizon);
+        if b == 0 || n == 0 || n > HORIZON_MAX {
+            return Err(OnnxError::Input(format!("batch {b} and horizon {n} must be >= 1 (horizon <= {HORIZON_MAX})")));
+        }
+        let sizes = [
+            ("traj", self.traj.len(), b * TRAJ_LEN),
+            ("map", self.map.len(), b * MAP_LEN),
+            ("mask", self.mask.len(), b * N_VEH),
+            ("u_ego", self.u_ego.len(), b * n * 2),
+        ];
+        for (name, got, want) in sizes {
+            if got != want {
+                return Err(OnnxError::Input(format!("`{name}` has {got} values, expected {want} for batch {b}, horizon {n}")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The raw outputs of one run, row-major float32 as the ONNX tensors (shapes in the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OnnxOutputs {
+    pub batch: usize,
+    pub horizon: usize,
+    /// Modes M.
+    pub modes: usize,
+    pub c: Vec<f32>,
+    pub b_ego: Vec<f32>,
+    pub b_surr: Vec<f32>,
+    pub mu: Vec<f32>,
+    pub sigma: Vec<f32>,
+    pub prob: Vec<f32>,
+}
+
+impl OnnxOutputs {
+    /// The prediction for batch element `b` (matrices and modes as f64).
+    pub fn prediction(&self, b: usize) -> SocialPrediction {
+        let n = self.horizon;
+        let slice = |v: &[f32], per: usize| v[b * per..(b + 1) * per].iter().map(|&x| x as f64).collect::<Vec<f64>>();
+        let c = slice(&self.c, n * N_VEH * N_VEH * 16);
+        let b_ego = slice(&self.b_ego, n * N_VEH * 8);
+        let b_surr = slice(&self.b_surr, n * N_VEH * N_VEH * 8);
+        let matrices = SocialMatrices::from_parts(n, c, b_ego, b_surr).expect("output sizes are checked after the run");
+        let per_mode = n * N_NEIGHBOURS * 2;
+        let modes = (0..self.modes)
+            .map(|m| {
+                let o = (b * self.modes + m) * per_mode;
+                ReactionMode {
+                    mu: self.mu[o..o + per_mode].iter().map(|&x| x as f64).collect(),
+                    sigma: self.sigma[o..o + per_mode].iter().map(|&x| x as f64).collect(),
+                    prob: self.prob[b * self.modes + m] as f64,
+                }
+            })
+            .collect();
+        SocialPrediction { matrices, modes }
+    }
+}
+
+/// What the loader read from the model's `mpcformer` metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelInfo {
+    /// The metadata JSON object as stored.
+    pub metadata: serde_json::Value,
+    /// Axle geometry the model was trained with (the contract's 1.4 / 1.4 m).
+    pub geometry: VehicleGeometry,
+    /// The dataset source it was trained on (`trained_on`), None for untrained test models.
+    pub trained_on: Option<String>,
+}
+
+/// The learned encoder-decoder as a [`SocialModel`] (planner name `mpcformer`).
+pub struct OnnxSocialModel {
+    file: PathBuf,
+    session: Mutex<Session>,
+    info: ModelInfo,
+    settings: OnnxSettings,
+}
+
+impl std::fmt::Debug for OnnxSocialModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnnxSocialModel").field("file", &self.file).field("settings", &self.settings).finish()
+    }
+}
+
+/// Expected tensors: name, element type, dims (Some = fixed, None = dynamic axis name).
+type TensorSpec = (&'static str, TensorElementType, &'static [Option<i64>]);
+const B: Option<i64> = None;
+const INPUTS: [TensorSpec; 4] = [
+    ("traj", TensorElementType::Float32, &[B, Some(7), Some(20), Some(6)]),
+    ("map", TensorElementType::Float32, &[B, Some(7), Some(3), Some(10), Some(5)]),
+    ("mask", TensorElementType::Bool, &[B, Some(7)]),
+    ("u_ego", TensorElementType::Float32, &[B, None, Some(2)]),
+];
+const OUTPUTS: [TensorSpec; 6] = [
+    ("C", TensorElementType::Float32, &[B, None, Some(7), Some(7), Some(4), Some(4)]),
+    ("B_ego", TensorElementType::Float32, &[B, None, Some(7), Some(4), Some(2)]),
+    ("B_surr", TensorElementType::Float32, &[B, None, Some(7), Some(7), Some(4), Some(2)]),
+    ("mu", TensorElementType::Float32, &[B, Some(NUM_MODES as i64), None, Some(6), Some(2)]),
+    ("sigma", TensorElementType::Float32, &[B, Some(NUM_MODES as i64), None, Some(6), Some(2)]),
+    ("prob", TensorElementType::Float32, &[B, Some(NUM_MODES as i64)]),
+];
+
+fn dims_text(d: &[Option<i64>]) -> String {
+    let parts: Vec<String> = d.iter().map(|x| x.map_or("dynamic".to_string(), |v| v.to_string())).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+fn found_dims_text(d: &[i64]) -> String {
+    let parts: Vec<String> = d.iter().map(|&x| if x < 0 { "dynamic".to_string() } else { x.to_string() }).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+/// Checks one side (inputs or outputs) of the graph against the contract.
+fn check_io(kind: &str, found: &[(String, ValueType)], want: &[TensorSpec], problems: &mut Vec<String>) {
+    for (name, ty, dims) in want {
+        let Some((_, vt)) = found.iter().find(|(n, _)| n == name) else {
+            let names: Vec<&str> = found.iter().map(|(n, _)| n.as_str()).collect();
+            problems.push(format!("{kind} `{name}`: missing (the model's {kind}s are {names:?})"));
+            continue;
+        };
+        match vt {
+            ValueType::Tensor { ty: got_ty, shape, .. } => {
+                if got_ty != ty {
+                    problems.push(format!("{kind} `{name}`: element type expected {ty}, found {got_ty}"));
+                }
+                let expected = dims_text(dims);
+                if shape.len() != dims.len() {
+                    problems.push(format!(
+                        "{kind} `{name}`: rank expected {} {expected}, found {} {}",
+                        dims.len(),
+                        shape.len(),
+                        found_dims_text(shape)
+                    ));
+                    continue;
+                }
+                for (axis, (want_d, &got_d)) in dims.iter().zip(shape.iter()).enumerate() {
+                    match want_d {
+                        Some(w) if got_d != *w => problems.push(format!(
+                            "{kind} `{name}`: dim {axis} expected {w}, found {} (shape expected {expected}, found {})",
+                            if got_d < 0 { "dynamic".to_string() } else { got_d.to_string() },
+                            found_dims_text(shape)
+                        )),
+                        None if got_d >= 0 => problems.push(format!(
+                            "{kind} `{name}`: dim {axis} expected dynamic, found fixed {got_d} (shape expected {expected}, found {})",
+                            found_dims_text(shape)
+                        )),
+                        _ => {}
+                    }
+                }
+            }
+            other => problems.push(format!("{kind} `{name}`: expected a tensor, found {other:?}")),
+        }
+    }
+    for (name, _) in found {
+        if !want.iter().any(|(w, _, _)| w == name) {
+            problems.push(format!("{kind} `{name}`: not in the contract (unexpected {kind})"));
+        }
+    }
+}
+
+/// Checks the metadata JSON; returns the geometry it states.
+fn check_metadata(meta: &serde_json::Value, problems: &mut Vec<String>) -> VehicleGeometry {
+    let key = METADATA_KEY;
+    let get = |field: &str| meta.get(field);
+    let expect_str = |field: &str, want: &str, problems: &mut Vec<String>| match get(field).and_then(|v| v.as_str()) {
+        Some(got) if got == want => {}
+        Some(got) => problems.push(format!("metadata `{key}`.{field}: expected \"{want}\", found \"{got}\"")),
+        None => problems.push(format!("metadata `{key}`.{field}: expected \"{want}\", found {}", show(get(field)))),
+    };
+    expect_str("schema", MODEL_SCHEMA, problems);
+    expect_str("linearisation", LINEARISATION, problems);
+    let int_fields: [(&str, i64); 4] = [
+        ("schema_version", MODEL_SCHEMA_VERSION),
+        ("num_modes", NUM_MODES as i64),
+        ("history_steps", TH as i64),
+        ("horizon_max", HORIZON_MAX as i64),
+    ];
+    for (field, want) in int_fields {
+        match get(field).and_then(|v| v.as_i64()) {
+            Some(got) if got == want => {}
+            _ => problems.push(format!("metadata `{key}`.{field}: expected {want}, found {}", show(get(field)))),
+        }
+    }
+    let num = |field: &str, want: f64, problems: &mut Vec<String>| -> f64 {
+        match get(field).and_then(|v| v.as_f64()) {
+            Some(got) if (got - want).abs() <= 1e-9 => got,
+            _ => {
+                problems.push(format!("metadata `{key}`.{field}: expected {want}, found {}", show(get(field))));
+                want
+            }
+        }
+    };
+    num("dt", MODEL_DT_S, problems);
+    let l_f = num("l_f", CONTRACT_L_F_M, problems);
+    let l_r = num("l_r", CONTRACT_L_R_M, problems);
+    VehicleGeometry { l_f, l_r }
+}
+
+fn show(v: Option<&serde_json::Value>) -> String {
+    v.map_or("nothing (field missing)".to_string(), |v| v.to_string())
+}
+
+impl OnnxSocialModel {
+    /// Loads `path` and checks it against models/README.md section 3 (tensor names, element
+    /// types, ranks, fixed and dynamic dims, and the `mpcformer` metadata: schema,
+    /// schema_version, num_modes, history_steps, horizon_max, dt, l_f, l_r, linearisation).
+    /// Every mismatch is listed in [`OnnxError::Contract`].
+    pub fn load(path: &Path, settings: OnnxSettings) -> Result<Self, OnnxError> {
+        let file = path.to_path_buf();
+        if !path.is_file() {
+            return Err(OnnxError::Load { file, message: "no such file".into() });
+        }
+        let env = environment()?;
+        let load_err = |message: String| OnnxError::Load { file: path.to_path_buf(), message };
+        let builder = Session::builder(env).map_err(|e| load_err(e.to_string()))?;
+        let mut builder = builder
+            .with_intra_threads(settings.intra_threads.max(1))
+            .and_then(|b| b.with_inter_threads(1))
+            .and_then(|b| b.with_parallel_execution(false))
+            .map_err(|e| load_err(e.to_string()))?;
+        let session = builder.commit_from_file(path).map_err(|e| load_err(e.to_string()))?;
+
+        let mut problems = Vec::new();
+        let inputs: Vec<(String, ValueType)> = session.inputs().iter().map(|o| (o.name().to_string(), o.dtype().clone())).collect();
+        let outputs: Vec<(String, ValueType)> = session.outputs().iter().map(|o| (o.name().to_string(), o.dtype().clone())).collect();
+        check_io("input", &inputs, &INPUTS, &mut problems);
+        check_io("output", &outputs, &OUTPUTS, &mut problems);
+        let metadata_text = session.metadata().map_err(|e| load_err(e.to_string()))?.custom(METADATA_KEY);
+        let (metadata, geometry) = match metadata_text {
+            None => {
+                problems.push(format!("metadata `{METADATA_KEY}`: missing (metadata_props has no key \"{METADATA_KEY}\")"));
+                (serde_json::Value::Null, VehicleGeometry { l_f: CONTRACT_L_F_M, l_r: CONTRACT_L_R_M })
+            }
+            Some(text) => match serde_json::from_str::<serde_json::Value>(&text) {
+                Ok(v) if v.is_object() => {
+                    let g = check_metadata(&v, &mut problems);
+                    (v, g)
+                }
+                Ok(_) | Err(_) => {
+                    problems.push(format!("metadata `{METADATA_KEY}`: not a JSON object: {:.80}", text));
+                    (serde_json::Value::Null, VehicleGeometry { l_f: CONTRACT_L_F_M, l_r: CONTRACT_L_R_M })
+                }
+            },
+        };
+        if !problems.is_empty() {
+            return Err(OnnxError::Contract { file, problems });
+        }
+        let trained_on = metadata.get("trained_on").and_then(|v| v.as_str()).map(str::to_string);
+        Ok(Self { file, session: Mutex::new(session), info: ModelInfo { metadata, geometry, trained_on }, settings })
+    }
+
+    /// The model file.
+    pub fn file(&self) -> &Path {
+        &self.file
+    }
+
+    /// What the metadata says (geometry the dynamics must use with this model, training source).
+    pub fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    /// The session settings.
+    pub fn settings(&self) -> OnnxSettings {
+        self.settings
+    }
+
+    /// One ONNX Runtime run on raw inputs; outputs are checked for shape and finiteness.
+    pub fn infer(&self, inputs: &OnnxInputs) -> Result<OnnxOutputs, OnnxError> {
+        inputs.check()?;
+        let (b, n) = (inputs.batch, inputs.horizon);
+        let err = |message: String| OnnxError::Inference { file: self.file.clone(), message };
+        let t_traj = Tensor::from_array((vec![b, N_VEH, TH, F_VEH], inputs.traj.clone())).map_err(|e| err(e.to_string()))?;
+        let t_map = Tensor::from_array((vec![b, N_VEH, MAP_LANES, MAP_POINTS, F_MAP], inputs.map.clone()))
+            .map_err(|e| err(e.to_string()))?;
+        let t_mask = Tensor::from_array((vec![b, N_VEH], inputs.mask.clone())).map_err(|e| err(e.to_string()))?;
+        let t_u = Tensor::from_array((vec![b, n, 2], inputs.u_ego.clone())).map_err(|e| err(e.to_string()))?;
+        let mut session = self.session.lock().unwrap_or_else(|p| p.into_inner());
+        let outputs = session
+            .run(ort::inputs!["traj" => t_traj, "map" => t_map, "mask" => t_mask, "u_ego" => t_u])
+            .map_err(|e| err(e.to_string()))?;
+        let m = NUM_MODES;
+        let specs: [(&'static str, Vec<usize>); 6] = [
+            ("C", vec![b, n, N_VEH, N_VEH, 4, 4]),
+            ("B_ego", vec![b, n, N_VEH, 4, 2]),
+            ("B_surr", vec![b, n, N_VEH, N_VEH, 4, 2]),
+            ("mu", vec![b, m, n, N_NEIGHBOURS, 2]),
+            ("sigma", vec![b, m, n, N_NEIGHBOURS, 2]),
+            ("prob", vec![b, m]),
+        ];
+        let mut data: Vec<Vec<f32>> = Vec::with_capacity(6);
+        for (name, shape) in specs {
+            let value = outputs.get(name).ok_or_else(|| err(format!("output `{name}` missing from the run")))?;
+            let (got_shape, values) = value.try_extract_tensor::<f32>().map_err(|e| err(format!("output `{name}`: {e}")))?;
+            let got: Vec<usize> = got_shape.iter().map(|&d| d.max(0) as usize).collect();
+            if got != shape {
+                return Err(err(format!("output `{name}` has shape {got:?}, expected {shape:?}")));
+            }
+            if let Some(pos) = values.iter().position(|x| !x.is_finite()) {
+                return Err(OnnxError::NonFinite {
+                    file: self.file.clone(),
+                    tensor: name,
+                    index: unravel(pos, &shape),
+                    value: values[pos],
+                });
+            }
+            data.push(values.to_vec());
+        }
+        let mut it = data.into_iter();
+        let mut next = || it.next().expect("six outputs");
+        Ok(OnnxOutputs {
+            batch: b,
+            horizon: n,
+            modes: m,
+            c: next(),
+            b_ego: next(),
+            b_surr: next(),
+            mu: next(),
+            sigma: next(),
+            prob: next(),
+        })
+    }
+}
+
+/// Row-major multi-index of flat position `pos` in `shape`.
+fn unravel(mut pos: usize, shape: &[usize]) -> Vec<usize> {
+    let mut idx = vec![0; shape.len()];
+    for (a, &d) in shape.iter().enumerate().rev() {
+        idx[a] = pos % d.max(1);
+        pos /= d.max(1);
+    }
+    idx
+}
+
+impl SocialModel for OnnxSocialModel {
+    fn planner_name(&self) -> &'static str {
+        "mpcformer"
+    }
+
+    fn predict(&self, scene: &Scene, plans: &[Vec<Control>]) -> Result<Vec<SocialPrediction>, ModelError> {
+        scene.validate()?;
+        let n = check_plans(plans)?;
+        if n > HORIZON_MAX {
+            return Err(ModelError::Inference(format!("horizon {n} exceeds the model's {HORIZON_MAX} steps")));
+        }
+        if plans.iter().flatten().any(|u| !u.iter().all(|x| x.is_finite())) {
+            return Err(ModelError::Inference("a candidate plan holds a non-finite control".into()));
+        }
+        let inputs = OnnxInputs::from_scene(scene, plans);
+        let out = self.infer(&inputs)?;
+        Ok((0..plans.len()).map(|b| out.prediction(b)).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unravel_is_row_major() {
+        assert_eq!(unravel(0, &[2, 3, 4]), vec![0, 0, 0]);
+        assert_eq!(unravel(23, &[2, 3, 4]), vec![1, 2, 3]);
+        assert_eq!(unravel(13, &[2, 3, 4]), vec![1, 0, 1]);
+    }
+
+    #[test]
+    fn metadata_mismatches_are_named() {
+        let meta = serde_json::json!({
+            "schema": "mpcformer-social-model", "schema_version": 1, "num_modes": 2, "history_steps": 20,
+            "horizon_max": 25, "dt": 0.1, "l_f": 1.4, "linearisation": "per-step"
+        });
+        let mut p = Vec::new();
+        check_metadata(&meta, &mut p);
+        let all = p.join("\n");
+        assert_eq!(p.len(), 4, "{all}");
+        assert!(all.contains("num_modes: expected 3, found 2"), "{all}");
+        assert!(all.contains("dt: expected 0.2, found 0.1"), "{all}");
+        assert!(all.contains("l_r: expected 1.4, found nothing (field missing)"), "{all}");
+        assert!(all.contains("linearisation: expected \"current-speed\", found \"per-step\""), "{all}");
+    }
+}
