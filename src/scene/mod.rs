@@ -7,6 +7,10 @@
 //! empty slot is `None` (the mask), never a fake far-away car; states x = (s, v, y, psi) in
 //! (m, m/s, m, rad) with y positive to the left, y = 0 on the right edge of the rightmost main lane.
 
+pub mod builder;
+
+pub use builder::{Observation, SceneBuilder, SceneBuilderSettings};
+
 use crate::dynamics::{State, StackedState, N_VEH};
 
 /// History length Th (steps of 0.2 s, ending at the current time).
