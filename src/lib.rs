@@ -10,6 +10,8 @@ pub mod traffic;
 pub mod scene;
 pub mod dynamics;
 pub mod model;
+pub mod dataset;
+pub mod eval;
 pub mod mpc;
 pub mod planner;
 pub mod bench;

@@ -7,6 +7,9 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 pub mod calibrate;
+pub mod eval_prediction;
+pub mod explain;
+pub mod record;
 
 /// MPCFormer socially-aware planning as a SUMO co-simulation controller.
 #[derive(Debug, Parser)]
@@ -22,6 +25,12 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Benchmarks that print a ratio against a peer measured in the same run.
     Bench(bench::BenchArgs),
+    /// Record a dataset (SUMO FCD of the world's cases, or an NGSIM file).
+    Record(record::RecordArgs),
+    /// Open-loop prediction errors (paper Table 4) of a model on a dataset's test split.
+    EvalPrediction(eval_prediction::EvalPredictionArgs),
+    /// Social interaction norms and the counterfactual (paper Tables 5-6).
+    Explain(explain::ExplainArgs),
 }
 
 /// Entry point of the binary.
@@ -30,6 +39,9 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Calibrate(args) => calibrate::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Record(args) => record::run(args),
+        Command::EvalPrediction(args) => eval_prediction::run(args),
+        Command::Explain(args) => explain::run(args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,140 @@
+//! Trajectories from SUMO: the calibrated US-101 world (src/traffic) run for a case and seed
+//! with FCD output every step (0.1 s), converted to corridor Frenet observations.
+//!
+//! Conversion per FCD sample: SUMO reports the front bumper (x, y) and the navigational angle
+//! (deg, 0 = north, clockwise); the centre is the bumper minus half the vehicle length along the
+//! heading (sin angle, cos angle); (s, y) = `corridor.frame.frenet_from_world(centre)`;
+//! psi = `corridor.frame.psi_from_sumo_angle(angle, s)`; v = `speed`; a = SUMO's `acceleration`
+//! attribute (m/s^2, the same value TraCI's getAcceleration gives a live episode). Lengths and
+//! widths come from the run's sampled vTypes (SUMO's passenger defaults 5.0 x 1.8 m where a type
+//! does not set them). Only vehicles on corridor lanes within `s_window_m` are kept.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use super::windows::{Frame, Recording};
+use super::DatasetError;
+use crate::road::xml::{scan_file, Tag};
+use crate::road::Corridor;
+use crate::scene::builder::Observation;
+use crate::tools;
+use crate::traffic::demand::{case_types, departures, od_routes, route_file_xml};
+use crate::traffic::{CaseSpec, World};
+
+/// SUMO's passenger-car default length (m).
+pub const DEFAULT_LENGTH_M: f64 = 5.0;
+/// SUMO's passenger-car default width (m).
+pub const DEFAULT_WIDTH_M: f64 = 1.8;
+
+/// One recording run.
+#[derive(Debug, Clone)]
+pub struct RecordRequest {
+    pub case: CaseSpec,
+    pub seed: u64,
+    /// Recorded time after the warm-up (s).
+    pub duration_s: f64,
+    /// Warm-up before recording starts (s); normally the world's `warmup_s`.
+    pub warmup_s: f64,
+    /// Keep vehicles whose s lies in this range (m).
+    pub s_window_m: (f64, f64),
+}
+
+/// Runs SUMO for `req` in `dir` (created) and returns the recording (FCD deleted unless `keep`).
+pub fn record_run(world: &World, req: &RecordRequest, dir: &Path, keep: bool) -> Result<Recording, DatasetError> {
+    let io = |file: &Path| {
+        let file = file.to_path_buf();
+        move |source| DatasetError::Io { file, source }
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let end = req.warmup_s + req.duration_s;
+    let types = case_types(world, &req.case, req.seed);
+    let routes = od_routes(world).map_err(|e| DatasetError::Sumo(e.to_string()))?;
+    let vehicles = departures(world, &req.case, &world.case_flows(&req.case), &types, end, req.seed);
+    let rou = dir.join("routes.rou.xml");
+    std::fs::write(&rou, route_file_xml(world, &req.case, &types, &routes, &vehicles)).map_err(io(&rou))?;
+    let mut dims: HashMap<String, (f64, f64)> = HashMap::new();
+    for t in &types {
+        let get = |k: &str, d: f64| t.params.iter().find(|(p, _)| p == k).map_or(d, |(_, v)| *v);
+        dims.insert(t.id.clone(), (get("length", DEFAULT_LENGTH_M), get("width", DEFAULT_WIDTH_M)));
+    }
+    let sumo = tools::sumo_binary().map_err(|e| DatasetError::Sumo(e.to_string()))?;
+    let mut cmd = tools::sumo_command(&sumo).map_err(|e| DatasetError::Sumo(e.to_string()))?;
+    // History needs 4 s before the first sample: record from warm-up - 4 s.
+    let begin = (req.warmup_s - 4.0).max(0.0);
+    cmd.current_dir(dir)
+        .arg("-n")
+        .arg(world.net_file())
+        .args(["-r", "routes.rou.xml"])
+        .args(["--step-length", &world.spec.step_length_s.to_string()])
+        .args(["--begin", "0", "--end", &end.to_string()])
+        .args(["--seed", &req.seed.to_string()])
+        .args(["--no-step-log", "true", "--duration-log.disable", "true", "--no-warnings", "true"])
+        .args(["--collision.action", "warn", "--time-to-teleport", "300"])
+        .args(["--fcd-output", "fcd.xml", "--device.fcd.begin", &begin.to_string()])
+        .args(["--fcd-output.attributes", "id,x,y,angle,type,speed,acceleration,lane"]);
+    let output = cmd.output().map_err(io(&sumo))?;
+    if !output.status.success() {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let tail: Vec<&str> = stderr.lines().rev().take(8).collect();
+        return Err(DatasetError::Sumo(format!("sumo failed in {} ({}): {}", dir.display(), output.status, tail.into_iter().rev().collect::<Vec<_>>().join("\n"))));
+    }
+    let fcd = dir.join("fcd.xml");
+    let name = format!("{}/seed{}", req.case.name, req.seed);
+    let rec = read_fcd(&world.corridor, &fcd, &dims, world.spec.step_length_s, req.s_window_m, name)?;
+    if !keep {
+        let _ = std::fs::remove_file(&fcd);
+    }
+    Ok(rec)
+}
+
+/// Reads a SUMO FCD file (attributes id, x, y, angle, type, speed, acceleration, lane) into a
+/// recording on `corridor`. `dims` maps vType id -> (length, width) m.
+pub fn read_fcd(
+    corridor: &Corridor,
+    file: &Path,
+    dims: &HashMap<String, (f64, f64)>,
+    step_s: f64,
+    s_window_m: (f64, f64),
+    name: String,
+) -> Result<Recording, DatasetError> {
+    let mut frames: Vec<Frame> = Vec::new();
+    scan_file(file, |tag| {
+        if let Tag::Start(e) = tag {
+            match e.name.as_str() {
+                "timestep" => frames.push(Frame { time_s: e.f64("time")?, vehicles: Vec::new() }),
+                "vehicle" => {
+                    let lane = e.get("lane").unwrap_or("");
+                    if corridor.corridor_lane_of(lane).is_none() {
+                        return Ok(());
+                    }
+                    let (length_m, width_m) = e.get("type").and_then(|t| dims.get(t)).copied().unwrap_or((DEFAULT_LENGTH_M, DEFAULT_WIDTH_M));
+                    let angle = e.f64("angle")?;
+                    let th = angle.to_radians();
+                    let (x, y) = (e.f64("x")?, e.f64("y")?);
+                    let centre = [x - 0.5 * length_m * th.sin(), y - 0.5 * length_m * th.cos()];
+                    let (s, y_f) = corridor.frame.frenet_from_world(centre);
+                    if s < s_window_m.0 || s > s_window_m.1 {
+                        return Ok(());
+                    }
+                    let obs = Observation {
+                        id: e.required("id")?.to_string(),
+                        s,
+                        y: y_f,
+                        v: e.f64("speed")?,
+                        psi: corridor.frame.psi_from_sumo_angle(angle, s),
+                        a: e.opt_f64("acceleration")?.unwrap_or(0.0),
+                        length_m,
+                        width_m,
+                    };
+                    match frames.last_mut() {
+                        Some(f) => f.vehicles.push(obs),
+                        None => return Err(e.unexpected("<vehicle> before any <timestep>")),
+                    }
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    })?;
+    Ok(Recording { name, step_s, frames })
+}

@@ -1,0 +1,205 @@
+//! Open-loop evaluation of social models on a dataset (paper Section III.A, Tables 4-6).
+//!
+//! Given the ego's TRUE future controls (the dataset's `u_ego`), each method predicts the
+//! neighbours' states over the horizon; errors are the (s, y) displacements (m) of present
+//! neighbours at steps where the ground truth exists:
+//! - ADE@T = mean over all valid (sample, neighbour, step k < T / dt) points;
+//! - FDE = mean over valid (sample, neighbour) points at the last horizon step.
+//!
+//! Methods ([`Method`]): the learned model (eq. 13 rolled out with its matrices and the most
+//! probable mode's reactions, the model's l_f/l_r, current-speed linearisation), constant
+//! velocity (each neighbour keeps its speed and heading: s += v cos(psi) dt, y += v sin(psi) dt),
+//! physics-only (eq. 13 with every learned block and U_surr zero, the training script's
+//! baseline) and physics-IDM (the `mpcformer-physics` model: zero social blocks, IDM reactions, [`crate::model::PhysicsModel`]).
+
+use crate::dataset::Dataset;
+use crate::dynamics::{rollout_linear, Control, SocialMatrices, StackedState, VehicleGeometry, N_NEIGHBOURS, N_VEH};
+use crate::model::{ModelError, SocialModel, SocialPrediction};
+use crate::scene::{RoadFacts, Scene};
+
+/// Model step (s).
+pub const DT_S: f64 = 0.2;
+
+/// A predictor under evaluation.
+pub enum Method<'m> {
+    /// A social model (the ONNX model or [`PhysicsModel`]) rolled out through eq. 13.
+    Social { name: String, model: &'m dyn SocialModel, geometry: VehicleGeometry },
+    /// Constant speed and heading per neighbour.
+    ConstantVelocity,
+    /// Eq. 13 with zero social blocks and zero reactions.
+    PhysicsOnly,
+}
+
+impl Method<'_> {
+    /// Method name as written in the results.
+    pub fn name(&self) -> String {
+        match self {
+            Method::Social { name, .. } => name.clone(),
+            Method::ConstantVelocity => "constant-velocity".into(),
+            Method::PhysicsOnly => "physics-only".into(),
+        }
+    }
+}
+
+/// Predicted stacked states X_1..X_N of a scene for one ego plan.
+pub fn predict_states(method: &Method, scene: &Scene, plan: &[Control]) -> Result<Vec<StackedState>, ModelError> {
+    let n = plan.len();
+    let mask = scene.mask();
+    let x0 = scene.stacked_state();
+    let xp = scene.stacked_prev_state();
+    let v_lin: [f64; N_VEH] = std::array::from_fn(|i| x0[4 * i + 1]);
+    let contract = VehicleGeometry { l_f: 1.4, l_r: 1.4 };
+    let xs = match method {
+        Method::Social { model, geometry, .. } => {
+            let pred = model.predict(scene, &[plan.to_vec()])?.remove(0);
+            rollout_prediction(geometry, scene, &pred, plan)
+        }
+        Method::PhysicsOnly => {
+            let zeros = vec![[Control::zeros(); N_NEIGHBOURS]; n];
+            rollout_linear(&contract, DT_S, &mask, &x0, &xp, &vec![v_lin; n], &SocialMatrices::zeros(n), &zeros, plan)
+        }
+        Method::ConstantVelocity => {
+            let mut out = vec![x0];
+            for k in 1..=n {
+                let mut x = x0;
+                for i in 0..N_VEH {
+                    let (v, psi) = (x0[4 * i + 1], x0[4 * i + 3]);
+                    x[4 * i] += v * psi.cos() * DT_S * k as f64;
+                    x[4 * i + 2] += v * psi.sin() * DT_S * k as f64;
+                }
+                out.push(x);
+            }
+            out
+        }
+    };
+    Ok(xs[1..].to_vec())
+}
+
+/// Eq. 13 over the horizon with a prediction's matrices and most probable reactions.
+pub fn rollout_prediction(geometry: &VehicleGeometry, scene: &Scene, pred: &SocialPrediction, plan: &[Control]) -> Vec<StackedState> {
+    let n = plan.len();
+    let mask = scene.mask();
+    let x0 = scene.stacked_state();
+    let xp = scene.stacked_prev_state();
+    let v_lin: [f64; N_VEH] = std::array::from_fn(|i| x0[4 * i + 1]);
+    let u_surr = pred.most_probable().means(n);
+    rollout_linear(geometry, DT_S, &mask, &x0, &xp, &vec![v_lin; n], &pred.matrices, &u_surr, plan)
+}
+
+/// Accumulated displacement errors of one method.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Errors {
+    pub method: String,
+    /// Per horizon step k: (sum of displacements m, count).
+    pub per_step: Vec<(f64, usize)>,
+    /// Samples the method failed on (model errors).
+    pub failed: usize,
+}
+
+impl Errors {
+    fn new(method: String, n: usize) -> Self {
+        Self { method, per_step: vec![(0.0, 0); n], failed: 0 }
+    }
+
+    /// ADE over the first `steps` steps (m); NaN when there are fewer steps or no points.
+    pub fn ade(&self, steps: usize) -> f64 {
+        if steps > self.per_step.len() {
+            return f64::NAN;
+        }
+        let (s, c) = self.per_step[..steps].iter().fold((0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        if c == 0 { f64::NAN } else { s / c as f64 }
+    }
+
+    /// FDE at the last step (m).
+    pub fn fde(&self) -> f64 {
+        match self.per_step.last() {
+            Some(&(s, c)) if c > 0 => s / c as f64,
+            _ => f64::NAN,
+        }
+    }
+
+    /// Valid (neighbour, step) points evaluated.
+    pub fn points(&self) -> usize {
+        self.per_step.iter().map(|p| p.1).sum()
+    }
+}
+
+/// Road facts for dataset scenes: the US-101 main carriageway (only the physics-IDM model reads
+/// them: its desired speed is `speed_limit_mps`).
+pub fn default_road(speed_limit_mps: f64) -> RoadFacts {
+    RoadFacts { y_right_edge_m: -3.66, y_left_edge_m: 18.3, speed_limit_mps, route_lane_y_m: 1.83, lane_width_m: 3.66 }
+}
+
+/// Evaluates `methods` on the samples `indices` of `data`.
+pub fn evaluate(data: &Dataset, indices: &[usize], methods: &[Method], road: RoadFacts, progress: &(dyn Fn() + Sync)) -> Vec<Errors> {
+    let n = data.horizon_steps;
+    let mut out: Vec<Errors> = methods.iter().map(|m| Errors::new(m.name(), n)).collect();
+    for &i in indices {
+        let scene = data.scene(i, road);
+        let plan = data.ego_controls(i);
+        let mask = data.mask_of(i);
+        for (m, method) in methods.iter().enumerate() {
+            let Ok(xs) = predict_states(method, &scene, &plan) else {
+                out[m].failed += 1;
+                continue;
+            };
+            for (k, x) in xs.iter().enumerate() {
+                for j in (1..N_VEH).filter(|&j| mask[j]) {
+                    let (Some(s), Some(y)) = (data.future(i, k, j, 0), data.future(i, k, j, 2)) else { continue };
+                    let d = (x[4 * j] - s).hypot(x[4 * j + 2] - y);
+                    out[m].per_step[k].0 += d;
+                    out[m].per_step[k].1 += 1;
+                }
+            }
+        }
+        progress();
+    }
+    out
+}
+
+/// The paper's Table 4 (ADE@1..5 s, FDE, m); None = not reported.
+pub const PAPER_TABLE4: [(&str, [Option<f64>; 6]); 9] = [
+    ("S-GAN", [Some(0.19), Some(0.34), Some(0.57), Some(0.83), Some(1.21), Some(2.55)]),
+    ("STGAT", [Some(0.28), Some(0.58), Some(0.95), Some(1.39), Some(1.88), Some(4.35)]),
+    ("PECNet", [Some(0.28), Some(0.50), Some(0.68), Some(0.82), Some(0.88), Some(0.43)]),
+    ("STM", [Some(0.23), Some(0.54), Some(1.01), Some(1.63), Some(2.08), Some(2.88)]),
+    ("VCIFormer", [None, None, None, None, Some(0.95), Some(2.22)]),
+    ("MPIDL", [Some(0.16), Some(0.46), Some(0.71), Some(0.96), Some(1.33), Some(2.84)]),
+    ("C2F-TP", [Some(0.20), Some(0.47), Some(0.78), Some(1.08), Some(1.45), Some(1.36)]),
+    ("SSTT", [Some(0.12), Some(0.48), Some(0.89), Some(1.34), Some(1.91), Some(2.18)]),
+    ("MPCFormer", [Some(0.12), Some(0.28), Some(0.48), Some(0.69), Some(0.86), Some(2.20)]),
+];
+
+/// The paper's Table 5 (EAV, FV, RV, LFV, LRV, RFV, RRV): longitudinal m, lateral m, speed m/s.
+pub const PAPER_TABLE5: [(&str, [f64; 7]); 3] = [
+    ("Longitudinal (m)", [5.28, 4.11, -0.77, 1.42, 1.62, 1.58, 0.27]),
+    ("Lateral (m)", [3.69, -0.36, -0.25, -0.22, -0.08, -0.12, -0.20]),
+    ("Speed (m/s)", [3.11, 1.32, -0.10, 0.60, 0.71, 0.63, 0.25]),
+];
+
+/// The paper's Table 6: time-averaged ||B_ego,j||_F for FV, RV, LFV, LRV, RFV, RRV.
+pub const PAPER_TABLE6: [f64; 6] = [0.70, 0.26, 0.35, 0.36, 0.36, 0.27];
+
+/// The counterfactual ego plan of Table 5: the true plan plus a constant extra acceleration
+/// `extra_accel` (m/s^2) and a left lane change of `lane_change_m` (m) completed after
+/// `duration_steps` steps with a smooth (cosine) lateral profile, expressed as extra steering
+/// through the linearised eq. 13 at the current speed `v_now` (m/s) and wheelbase `wheelbase` (m).
+pub fn counterfactual_plan(plan: &[Control], v_now: f64, wheelbase: f64, extra_accel: f64, lane_change_m: f64, duration_steps: usize) -> Vec<Control> {
+    let n = plan.len();
+    let v = v_now.max(1.0);
+    let dy = |k: usize| -> f64 {
+        // Extra lateral offset at step k (k = 0 is now); zero for k <= 1 (psi_0 is fixed).
+        if k <= 1 {
+            return 0.0;
+        }
+        let t = ((k - 1) as f64 / duration_steps.max(1) as f64).min(1.0);
+        lane_change_m * 0.5 * (1.0 - (std::f64::consts::PI * t).cos())
+    };
+    let dpsi = |k: usize| (dy(k + 1) - dy(k)) / (DT_S * v);
+    (0..n)
+        .map(|k| {
+            let d_delta = (dpsi(k + 1) - dpsi(k)) * wheelbase / (DT_S * v);
+            Control::new(plan[k][0] + extra_accel, (plan[k][1] + d_delta).clamp(-0.5, 0.5))
+        })
+        .collect()
+}
