@@ -4,9 +4,11 @@
 //! - [`traci`]: the TraCI client against SUMO alone, Python traci and libsumo.
 //! - [`plan`]: per-step planning latency of MPCFormer for horizons 1, 3, 5 s (paper Table 11).
 //! - [`mpc_gap`]: the fast MPC solver's cost against the exact branch and bound.
+//! - [`onnx`]: inference latency of the ONNX model for one scene against the paper's 59.6 ms.
 //! - [`scenes`]: the seeded synthetic scene sampler both use.
 //! - [`straight_road`]: the netconvert-built straight road of the TraCI benchmark and tests.
 
+pub mod onnx;
 pub mod scenes;
 pub mod straight_road;
 pub mod traci;

@@ -29,6 +29,19 @@ enum Which {
         #[arg(long, default_value_t = 42)]
         seed: u64,
     },
+    /// ONNX model latency for one scene (horizons 1, 3, 5 s; batches of candidate plans).
+    Onnx {
+        #[arg(long, default_value = "models/mpcformer.onnx")]
+        model: std::path::PathBuf,
+        /// Timed calls per configuration (median reported).
+        #[arg(long, default_value_t = 200)]
+        iters: usize,
+        /// Candidate plans per call.
+        #[arg(long, value_delimiter = ',', default_value = "1,8")]
+        batches: Vec<usize>,
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+    },
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
@@ -40,6 +53,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             opts.road.flow_veh_h = flow;
             let report = run_traci(&opts, |v| eprintln!("bench traci: {v} ..."))?;
             print!("{}", report.render());
+            Ok(ExitCode::SUCCESS)
+        }
+        Which::Onnx { model, iters, batches, threads } => {
+            anyhow::ensure!(batches.iter().all(|b| *b > 0), "--batches must be positive");
+            let opts = crate::bench::onnx::OnnxBenchOptions { model, iters, batches, threads, ..Default::default() };
+            print!("{}", crate::bench::onnx::run(&opts)?.render());
             Ok(ExitCode::SUCCESS)
         }
     }

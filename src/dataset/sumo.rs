@@ -7,7 +7,8 @@
 //! psi = `corridor.frame.psi_from_sumo_angle(angle, s)`; v = `speed`; a = SUMO's `acceleration`
 //! attribute (m/s^2, the same value TraCI's getAcceleration gives a live episode). Lengths and
 //! widths come from the run's sampled vTypes (SUMO's passenger defaults 5.0 x 1.8 m where a type
-//! does not set them). Only vehicles on corridor lanes within `s_window_m` are kept.
+//! does not set them). Lane changes last `lane_change_duration_s` (SUMO `--lanechange.duration`,
+//! default 3 s in `record`) so that y and psi move continuously. Only vehicles on corridor lanes within `s_window_m` are kept.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -37,6 +38,9 @@ pub struct RecordRequest {
     pub warmup_s: f64,
     /// Keep vehicles whose s lies in this range (m).
     pub s_window_m: (f64, f64),
+    /// SUMO `--lanechange.duration` (s): lane changes move laterally over this time (0 =
+    /// SUMO's instantaneous lane change, which makes y jump by a lane width in one step).
+    pub lane_change_duration_s: f64,
 }
 
 /// Runs SUMO for `req` in `dir` (created) and returns the recording (FCD deleted unless `keep`).
@@ -70,6 +74,7 @@ pub fn record_run(world: &World, req: &RecordRequest, dir: &Path, keep: bool) ->
         .args(["--seed", &req.seed.to_string()])
         .args(["--no-step-log", "true", "--duration-log.disable", "true", "--no-warnings", "true"])
         .args(["--collision.action", "warn", "--time-to-teleport", "300"])
+        .args(["--lanechange.duration", &req.lane_change_duration_s.to_string()])
         .args(["--fcd-output", "fcd.xml", "--device.fcd.begin", &begin.to_string()])
         .args(["--fcd-output.attributes", "id,x,y,angle,type,speed,acceleration,lane"]);
     let output = cmd.output().map_err(io(&sumo))?;

@@ -1,0 +1,119 @@
+//! Trajectory sources: the NGSIM reader on a hand-made 18-column fixture
+//! (tests/fixtures/ngsim_tiny.csv: 3 vehicles x 12 frames in feet, written by hand from simple
+//! formulas: vehicle 1 in lane 2 at 40 ft/s, vehicle 2 in lane 6 (auxiliary) accelerating at
+//! 2 ft/s^2, vehicle 3 in lane 1 with frames 6-7 missing), on the first rows of the shared metric
+//! subset (read in place from `<repo>/../shared/ngsim` or `$MPCFORMER_SHARED/ngsim`), and a short
+//! real SUMO recording of the calibrated world.
+
+use std::path::Path;
+
+use mpcformer::dataset::ngsim::{read_rows, recording, shared_ngsim_dir, FT_M};
+use mpcformer::dataset::sumo::{record_run, RecordRequest};
+use mpcformer::dataset::{windows, write_dataset, WindowSettings};
+use mpcformer::traffic::{us101_world_file, World};
+
+#[test]
+fn ngsim_standard_file_maps_onto_the_corridor_frame() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/ngsim_tiny.csv");
+    let rows = read_rows(&file, None).unwrap();
+    assert_eq!(rows.len(), 12 + 12 + 10);
+    let rec = recording(&rows, "tiny");
+    assert_eq!(rec.frames.len(), 12);
+    assert!((rec.frames[1].time_s - rec.frames[0].time_s - 0.1).abs() < 1e-9);
+    let ids = rec.vehicle_ids();
+    assert_eq!(ids, vec!["1", "2", "3", "3#1"]);
+    let f0 = &rec.frames[0].vehicles;
+    let v1 = f0.iter().find(|o| o.id == "1").unwrap();
+    // Lane 2 (second from the left) = main lane 3 of the corridor: centre y = 3.5 * 3.66.
+    assert!((v1.y - (18.3 - 18.0 * FT_M)).abs() < 1e-9);
+    assert!((v1.y - 3.5 * 3.66).abs() < 0.01, "{}", v1.y);
+    // s is the centre: front (100 ft) minus half the length (15 ft).
+    assert!((v1.s - (100.0 - 7.5) * FT_M).abs() < 1e-9);
+    assert!((v1.v - 40.0 * FT_M).abs() < 1e-9);
+    assert!((v1.length_m - 15.0 * FT_M).abs() < 1e-9);
+    assert_eq!(v1.psi, 0.0);
+    let v2 = f0.iter().find(|o| o.id == "2").unwrap();
+    assert!((v2.y + 1.83).abs() < 0.02, "auxiliary lane centre, got {}", v2.y);
+    assert!((v2.a - 2.0 * FT_M).abs() < 1e-9);
+    // Vehicle 3's gap splits it; frames 6 and 7 hold no vehicle 3.
+    assert!(rec.frames[5].vehicles.iter().all(|o| !o.id.starts_with('3')));
+    assert!(rec.frames[7].vehicles.iter().any(|o| o.id == "3#1"));
+}
+
+#[test]
+fn ngsim_bad_rows_name_file_line_and_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("bad.txt");
+    std::fs::write(&f, "1 1 12 0 18 100 0 0 15 6 2 40 0 2 0 0 0 0\n1 2 12 0 18 x 0 0 15 6 2 40 0 2 0 0 0 0\n").unwrap();
+    let e = read_rows(&f, None).unwrap_err().to_string();
+    assert!(e.contains("bad.txt:2") && e.contains("column 6 (Local_Y)") && e.contains("`x`"), "{e}");
+    std::fs::write(&f, "1 1 12 0 18 100\n").unwrap();
+    let e = read_rows(&f, None).unwrap_err().to_string();
+    assert!(e.contains("bad.txt:1") && e.contains("6 columns, expected 18"), "{e}");
+}
+
+#[test]
+fn ngsim_shared_subset_reads_in_place() {
+    let file = shared_ngsim_dir().join("us101_subset/trajectories.csv");
+    let rows = read_rows(&file, Some(4000)).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(rows.len(), 4000);
+    let rec = recording(&rows, "subset");
+    let world = World::load(&us101_world_file()).unwrap();
+    let mut n_obs = 0;
+    for f in &rec.frames {
+        for o in &f.vehicles {
+            n_obs += 1;
+            assert!(o.y > -3.7 && o.y < 18.4, "lateral {} of {} outside the carriageway", o.y, o.id);
+            assert!(o.s > -5.0 && o.s < 660.0, "s {} of {}", o.s, o.id);
+            assert!(o.v >= 0.0 && o.v < 40.0 && o.psi.abs() <= 0.3);
+        }
+    }
+    assert_eq!(n_obs, 4000);
+    let ids = rec.vehicle_ids();
+    let settings = WindowSettings { sample_every_s: 2.0, ..WindowSettings::default() };
+    let samples = windows(&world.corridor, &rec, &settings, &|id| ids.iter().position(|x| x == id).unwrap() as i64);
+    assert!(!samples.is_empty(), "the first 4000 rows hold whole trajectories of a few vehicles");
+    // The ego's recovered controls follow the recorded speeds.
+    let s = &samples[0];
+    let a0 = (s.x_future[1] - s.x_now[1]) / 0.2;
+    assert!((s.u_ego[0] - a0).abs() < 1e-4);
+}
+
+#[test]
+fn sumo_recording_of_the_world_makes_a_loadable_dataset() {
+    let world = World::load(&us101_world_file()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let req = RecordRequest {
+        case: world.case("case3").unwrap().clone(),
+        seed: 7,
+        duration_s: 12.0,
+        warmup_s: 60.0,
+        s_window_m: (-250.0, 900.0),
+        lane_change_duration_s: 3.0,
+    };
+    let rec = record_run(&world, &req, &dir.path().join("run"), false).unwrap();
+    assert!(!dir.path().join("run/fcd.xml").exists(), "the FCD is removed unless kept");
+    // Frames every 0.1 s from warm-up - 4 s.
+    assert!((rec.frames[0].time_s - 56.0).abs() < 1e-6, "{}", rec.frames[0].time_s);
+    assert!(rec.frames.windows(2).all(|w| (w[1].time_s - w[0].time_s - 0.1).abs() < 1e-6));
+    let ids = rec.vehicle_ids();
+    assert!(ids.len() > 20, "{} vehicles", ids.len());
+    for o in rec.frames.iter().flat_map(|f| &f.vehicles) {
+        // Ramps lie right of the carriageway (y well below 0); nothing is left of its left edge.
+        assert!(o.y < 18.4 && o.psi.abs() < 0.6 && o.length_m >= 3.5, "{o:?}");
+    }
+    let settings = WindowSettings { horizon_steps: 10, sample_every_s: 2.0, ..WindowSettings::default() };
+    let samples = windows(&world.corridor, &rec, &settings, &|id| ids.iter().position(|x| x == id).unwrap() as i64);
+    assert!(samples.len() > 10, "{} samples", samples.len());
+    let out = dir.path().join("ds");
+    write_dataset(&out, &samples, 10, "sumo-fcd", &serde_json::Map::new()).unwrap();
+    let python = mpcformer::tools::python().unwrap();
+    let res = std::process::Command::new(python)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["-c", "import sys\nfrom scripts.model import dataset as D\nm, a = D.load(sys.argv[1])\nprint(m['num_samples'])"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    assert_eq!(String::from_utf8_lossy(&res.stdout).trim(), samples.len().to_string());
+}
