@@ -1,0 +1,139 @@
+//! Open-loop evaluation: the ADE/FDE bookkeeping on a constructed dataset whose truth is known
+//! in closed form, and the `eval-prediction` / `explain` commands end to end with the real
+//! ONNX Runtime and models/test/tiny.onnx (untrained: only the plumbing is checked).
+
+use std::path::Path;
+
+use mpcformer::cli::eval_prediction::{self, EvalPredictionArgs, SplitArg};
+use mpcformer::cli::explain::{self, ExplainArgs};
+use mpcformer::dataset::{windows, write_dataset, Dataset, Frame, Recording, WindowSettings};
+use mpcformer::eval::{counterfactual_plan, default_road, evaluate, predict_states, Method};
+use mpcformer::road::{us101_corridor_file, Corridor};
+use mpcformer::scene::builder::Observation;
+
+fn obs(id: &str, s: f64, lane: u8, v: f64, a: f64) -> Observation {
+    Observation { id: id.into(), s, y: (lane as f64 + 0.5) * 3.66, v, psi: 0.0, a, length_m: 4.5, width_m: 1.8 }
+}
+
+/// Ego in lane 2 at 15 m/s; FV and LFV at constant speed; RV accelerating at 1 m/s^2 from t = 4 s.
+fn dataset(dir: &Path) -> Dataset {
+    let corridor = Corridor::load(&us101_corridor_file()).unwrap();
+    let mut frames = Vec::new();
+    for f in 0..100usize {
+        let t = f as f64 * 0.1;
+        let tr = (t - 4.0).max(0.0);
+        frames.push(Frame {
+            time_s: t,
+            vehicles: vec![
+                obs("e", 100.0 + 15.0 * t, 2, 15.0, 0.0),
+                obs("fv", 130.0 + 14.0 * t, 2, 14.0, 0.0),
+                obs("lfv", 110.0 + 16.0 * t, 3, 16.0, 0.0),
+                obs("rv", 70.0 + 15.0 * t + 0.5 * tr * tr, 2, 15.0 + tr, if t > 4.0 { 1.0 } else { 0.0 }),
+            ],
+        });
+    }
+    let rec = Recording { name: "constructed".into(), step_s: 0.1, frames };
+    let settings = WindowSettings { sample_every_s: 1.0, ..WindowSettings::default() };
+    let samples: Vec<_> = windows(&corridor, &rec, &settings, &|id| if id == "e" { 0 } else { 1 + id.len() as i64 })
+        .into_iter()
+        .filter(|s| s.track_id == 0)
+        .collect();
+    assert_eq!(samples.len(), 1, "one ego sample at t = 4 s");
+    assert!((samples[0].time_s - 4.0).abs() < 1e-9);
+    write_dataset(dir, &samples, 25, "constructed", &serde_json::Map::new()).unwrap();
+    Dataset::read(dir).unwrap()
+}
+
+#[test]
+fn ade_and_fde_follow_the_closed_form_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dataset(dir.path());
+    let errs = evaluate(&d, &[0], &[Method::ConstantVelocity, Method::PhysicsOnly], default_road(29.0), &|| {});
+    for e in &errs {
+        assert_eq!(e.points(), 3 * 25, "{}", e.method);
+        // Only the RV deviates: 0.5 * 1 * t^2 at t = 0.2 (k + 1); three neighbours per step.
+        let want_ade_1s = [0.2f64, 0.4, 0.6, 0.8, 1.0].iter().map(|t| 0.5 * t * t).sum::<f64>() / 15.0;
+        assert!((e.ade(5) - want_ade_1s).abs() < 2e-3, "{}: ADE@1s {} vs {want_ade_1s}", e.method, e.ade(5));
+        assert!((e.fde() - 12.5 / 3.0).abs() < 2e-3, "{}: FDE {}", e.method, e.fde());
+        assert!(e.ade(30).is_nan(), "beyond the horizon");
+    }
+}
+
+#[test]
+fn eval_prediction_and_explain_write_their_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let _ = dataset(&data);
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/test/tiny.onnx");
+    let out = dir.path().join("eval");
+    eval_prediction::run(EvalPredictionArgs {
+        model: model.clone(),
+        data: data.clone(),
+        out: out.clone(),
+        split: SplitArg::All,
+        seed: 0,
+        max_samples: None,
+        speed_limit_mps: 29.0,
+        threads: 1,
+    })
+    .unwrap();
+    let csv = std::fs::read_to_string(out.join("prediction.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "method,ade_1s,ade_2s,ade_3s,ade_4s,ade_5s,fde");
+    let methods: Vec<&str> = lines[1..].iter().map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(methods, vec!["mpcformer-onnx", "constant-velocity", "physics-only", "physics-idm"]);
+    for l in &lines[1..] {
+        let vals: Vec<f64> = l.split(',').skip(1).map(|x| x.parse().unwrap()).collect();
+        assert_eq!(vals.len(), 6);
+        assert!(vals.iter().all(|v| v.is_finite() && *v >= 0.0), "{l}");
+    }
+    let md = std::fs::read_to_string(out.join("prediction.md")).unwrap();
+    assert!(md.contains("| MPCFormer | 0.12 | 0.28 | 0.48 | 0.69 | 0.86 | 2.20 |"), "{md}");
+    assert!(md.contains("| VCIFormer | - | - | - | - | 0.95 | 2.22 |"));
+
+    let out2 = dir.path().join("explain");
+    explain::run(ExplainArgs {
+        model,
+        data,
+        out: out2.clone(),
+        sample: Some(0),
+        split: SplitArg::All,
+        seed: 0,
+        extra_accel: 0.5,
+        lane_change_m: 3.66,
+        lane_change_s: 4.0,
+    })
+    .unwrap();
+    let norms = std::fs::read_to_string(out2.join("explain_norms.csv")).unwrap();
+    assert!(norms.starts_with("slot,present,b_ego_on_neighbour,c_from_ego,c_on_ego\nFV,true,"), "{norms}");
+    assert!(norms.contains("RFV,false,,,"));
+    let cf = std::fs::read_to_string(out2.join("explain_counterfactual.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = cf.lines().skip(1).filter(|l| l.contains(",true,")).map(|l| l.split(',').skip(2).map(|x| x.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 4, "{cf}");
+    assert!(rows.iter().flatten().all(|v| v.is_finite()), "{cf}");
+    assert!(std::fs::read_to_string(out2.join("explain.md")).unwrap().contains("paper Table 6"));
+}
+
+/// The counterfactual plan of Table 5 under the physics-only dynamics: the ego ends exactly one
+/// lane (3.66 m) further left and 0.5 * 0.5 * sum of steps farther along, 2.5 m/s faster.
+#[test]
+fn counterfactual_plan_is_an_accelerating_left_lane_change() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dataset(dir.path());
+    let scene = d.scene(0, default_road(29.0));
+    let plan = d.ego_controls(0);
+    let v = scene.ego().state[1];
+    let cf = counterfactual_plan(&plan, v, 2.8, 0.5, 3.66, 20);
+    let a = predict_states(&Method::PhysicsOnly, &scene, &plan).unwrap();
+    let b = predict_states(&Method::PhysicsOnly, &scene, &cf).unwrap();
+    let n = plan.len();
+    let (ds, dy, dv) = (b[n - 1][0] - a[n - 1][0], b[n - 1][2] - a[n - 1][2], b[n - 1][1] - a[n - 1][1]);
+    // Discrete: v gains 0.1 m/s per step; s gains dt * sum_{k<25} 0.1 k = 0.2 * 0.1 * 300 = 6 m.
+    assert!((dv - 2.5).abs() < 1e-9, "{dv}");
+    assert!((ds - 6.0).abs() < 1e-9, "{ds}");
+    assert!((dy - 3.66).abs() < 1e-9, "{dy}");
+    // Half-way through the manoeuvre it is half-way across.
+    assert!((b[10][2] - a[10][2] - 1.83).abs() < 1e-9, "{}", b[10][2] - a[10][2]);
+    // Neighbours do not move under the physics-only model.
+    assert!((b[n - 1][4] - a[n - 1][4]).abs() < 1e-12);
+}
