@@ -77,13 +77,13 @@ pub fn run(args: ExplainArgs) -> anyhow::Result<ExitCode> {
 
     std::fs::create_dir_all(&args.out)?;
     let mut ncsv = String::from("slot,present,b_ego_on_neighbour,c_from_ego,c_on_ego\n");
-    for j in 1..N_VEH {
+    for (j, name) in SLOT_NAMES.iter().enumerate().skip(1) {
         match norms.per_neighbour[j] {
             Some(v) => {
-                let _ = writeln!(ncsv, "{},true,{:.4},{:.4},{:.4}", SLOT_NAMES[j], v.b_ego_on_neighbour, v.c_from_ego, v.c_on_ego);
+                let _ = writeln!(ncsv, "{name},true,{:.4},{:.4},{:.4}", v.b_ego_on_neighbour, v.c_from_ego, v.c_on_ego);
             }
             None => {
-                let _ = writeln!(ncsv, "{},false,,,", SLOT_NAMES[j]);
+                let _ = writeln!(ncsv, "{name},false,,,");
             }
         }
     }

@@ -33,9 +33,15 @@ pub enum DatasetError {
     #[error(transparent)]
     Npy(#[from] npy::NpyError),
     #[error(transparent)]
-    Xml(#[from] crate::road::XmlError),
+    Xml(Box<crate::road::XmlError>),
     #[error("{0}")]
     Sumo(String),
     #[error("invalid dataset: {what}")]
     Invalid { what: String },
+}
+
+impl From<crate::road::XmlError> for DatasetError {
+    fn from(e: crate::road::XmlError) -> Self {
+        DatasetError::Xml(Box::new(e))
+    }
 }

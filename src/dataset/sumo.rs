@@ -94,6 +94,7 @@ pub fn record_run(world: &World, req: &RecordRequest, dir: &Path, keep: bool) ->
 
 /// Reads a SUMO FCD file (attributes id, x, y, angle, type, speed, acceleration, lane) into a
 /// recording on `corridor`. `dims` maps vType id -> (length, width) m.
+#[allow(clippy::result_large_err)] // the crate's XmlError, as in traffic::measure
 pub fn read_fcd(
     corridor: &Corridor,
     file: &Path,

@@ -203,8 +203,8 @@ pub fn windows(corridor: &Corridor, rec: &Recording, settings: &WindowSettings, 
                     if let Some(&j) = index[f].get(id) {
                         let o = &rec.frames[f].vehicles[j];
                         let x = [o.s, o.v, o.y, o.psi];
-                        for c in 0..4 {
-                            s.x_future[k * 28 + 4 * i + c] = x[c] as f32;
+                        for (c, xc) in x.iter().enumerate() {
+                            s.x_future[k * 28 + 4 * i + c] = *xc as f32;
                         }
                         s.future_valid[k * N_VEH + i] = true;
                     }

@@ -135,6 +135,7 @@ const MAP_LEN: usize = N_VEH * MAP_LANES * MAP_POINTS * F_MAP;
 
 impl OnnxInputs {
     /// The scene's tensors repeated once per candidate plan (batch = `plans.len()`).
+    #[allow(clippy::needless_range_loop)]
     pub fn from_scene(scene: &Scene, plans: &[Vec<Control>]) -> Self {
         let batch = plans.len();
         let horizon = plans.first().map_or(0, |p| p.len());
@@ -375,6 +376,7 @@ impl OnnxSocialModel {
     /// types, ranks, fixed and dynamic dims, and the `mpcformer` metadata: schema,
     /// schema_version, num_modes, history_steps, horizon_max, dt, l_f, l_r, linearisation).
     /// Every mismatch is listed in [`OnnxError::Contract`].
+    #[allow(clippy::result_large_err)] // ort's builder error carries the builder back
     pub fn load(path: &Path, settings: OnnxSettings) -> Result<Self, OnnxError> {
         let file = path.to_path_buf();
         if !path.is_file() {
