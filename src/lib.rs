@@ -12,6 +12,7 @@ pub mod dynamics;
 pub mod model;
 pub mod mpc;
 pub mod planner;
+pub mod episode;
 pub mod bench;
 pub mod metrics;
 pub mod sweep;

@@ -2,12 +2,16 @@
 //! the MPCFormer planner over the socially-aware MPC.
 //!
 //! Names (selectable by the episode/CLI): `mpcformer` (learned ONNX social model) and
-//! `mpcformer-physics` (the physics-only ablation, [`crate::model::PhysicsModel`]). The PAS and
-//! NS baselines live in their own modules (other helpers).
+//! `mpcformer-physics` (the physics-only ablation, [`crate::model::PhysicsModel`]), and the PAS
+//! baseline `pas` (IDM + MOBIL, [`pas`]) with the shared lateral controller ([`lateral`]).
 
+pub mod lateral;
 pub mod mpcformer;
+pub mod pas;
 
+pub use lateral::LateralController;
 pub use mpcformer::MpcFormerPlanner;
+pub use pas::PasPlanner;
 
 use crate::dynamics::{Control, SocialNorms, State};
 use crate::mpc::FastStats;

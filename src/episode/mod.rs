@@ -1,0 +1,10 @@
+//! Closed-loop off-ramp episodes (paper Section III.B): the scenario file, one episode on SUMO
+//! with the ego actuated through the kinematic bicycle model, and the ego's footprint check.
+
+pub mod footprint;
+pub mod run;
+pub mod spec;
+
+pub use footprint::Footprint;
+pub use run::{observation, route_lane_y, route_outcome, EpisodeError, EpisodeResult, EpisodeRunner, TraceStep, EGO_ID};
+pub use spec::{offramp_scenario_file, EpisodeSpec, OffRampScenario, OffRampSpec, ScenarioError};

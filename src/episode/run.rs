@@ -1,0 +1,453 @@
+//! One closed-loop off-ramp episode: SUMO with the case's background traffic, warm-up, the ego
+//! inserted at its start with SUMO's own speed and lane-change control off, then every 0.1 s
+//! step: read the scene by subscription, ask the planner every planning interval, integrate the
+//! nonlinear kinematic bicycle (eq. 5) and write the pose back with moveToXY so the background
+//! traffic sees the ego and reacts to it. Ends in success, failure or collision.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::footprint::Footprint;
+use super::spec::OffRampScenario;
+use crate::dynamics::{bicycle, Control, State, VehicleGeometry};
+use crate::metrics::{EpisodeMetrics, EpisodeRecorder, FailureReason, MetricSettings, Outcome};
+use crate::planner::Planner;
+use crate::road::{Corridor, CorridorLane};
+use crate::scene::builder::nearest_lane;
+use crate::scene::{Observation, SceneBuilder, SceneBuilderSettings};
+use crate::sweep::PlannerStats;
+use crate::traci::constants::{domain, var};
+use crate::traci::{launch, Client, LaunchOptions, NewVehicle, StepResults, Value, VehicleRecord, VehicleVar};
+use crate::traffic::demand::{case_types, departures, od_routes, route_file_xml};
+
+/// SUMO id of the ego.
+pub const EGO_ID: &str = "ego";
+
+/// A step of the ego for traces and replays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TraceStep {
+    /// Simulation time (s).
+    pub time_s: f64,
+    /// Ego state (s, v, y, psi) and the control applied.
+    pub ego: State,
+    pub control: Control,
+    /// Neighbour ids per slot at the last planning step.
+    pub slots: [Option<String>; 7],
+    /// Time-averaged Frobenius norm of B_{slot,ego} (the ego's control effect on each neighbour,
+    /// the paper's Table 6/10 explanation) at the last planning step; 0 without a social model.
+    pub social_norm: [f64; 7],
+}
+
+/// How an episode went.
+#[derive(Debug, Clone)]
+pub struct EpisodeResult {
+    pub metrics: EpisodeMetrics,
+    pub planner: PlannerStats,
+    /// Ego trace, when requested.
+    pub trace: Vec<TraceStep>,
+    /// SUMO teleports during the episode (background traffic).
+    pub teleports: usize,
+    /// For a collision: the other vehicle and who detected it ("footprint" or "sumo").
+    pub collision_with: Option<(String, &'static str)>,
+}
+
+/// Why an episode could not be run.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    #[error(transparent)]
+    Traci(#[from] crate::traci::TraciError),
+    #[error("writing {file}: {source}")]
+    Io { file: PathBuf, source: std::io::Error },
+    #[error("{0}")]
+    Setup(String),
+    #[error("SUMO found no room for the ego at s = {s_m:.0} m (main lane {lane}) within {waited_s:.0} s, also after moving the start upstream")]
+    NoRoomForEgo { s_m: f64, lane: u8, waited_s: f64 },
+}
+
+/// Runs episodes of one scenario on one SUMO process (reloaded per episode).
+pub struct EpisodeRunner<'s> {
+    scenario: &'s OffRampScenario,
+    dir: PathBuf,
+    client: Option<Client>,
+    /// Use `sumo-gui` instead of `sumo` (replays).
+    pub gui: bool,
+    /// Record an ego trace.
+    pub record_trace: bool,
+    pub metric_settings: MetricSettings,
+    /// Ego geometry for the bicycle model.
+    pub geom: VehicleGeometry,
+}
+
+/// Front-bumper pose in the world frame and the SUMO angle for a Frenet centre state.
+fn sumo_pose(corridor: &Corridor, x: &State, length_m: f64) -> (f64, f64, f64) {
+    let (s, y, psi) = (x[0], x[2], x[3]);
+    let c = corridor.frame.world_from_frenet(s, y);
+    let heading = corridor.frame.tangent_angle_at(s) + psi;
+    let front = [c[0] + length_m / 2.0 * heading.cos(), c[1] + length_m / 2.0 * heading.sin()];
+    (front[0], front[1], corridor.frame.sumo_angle_from_psi(psi, s))
+}
+
+/// The centre observation of a SUMO record (front bumper -> centre, world -> Frenet).
+pub fn observation(corridor: &Corridor, r: &VehicleRecord) -> Observation {
+    let heading = (90.0 - r.angle).to_radians();
+    let centre = [r.x - r.length / 2.0 * heading.cos(), r.y - r.length / 2.0 * heading.sin()];
+    let (s, y) = corridor.frame.frenet_from_world(centre);
+    let a = if r.acceleration.is_finite() { r.acceleration } else { 0.0 };
+    Observation { id: r.id.clone(), s, y, v: r.speed, psi: corridor.frame.psi_from_sumo_angle(r.angle, s), a, length_m: r.length, width_m: r.width }
+}
+
+/// Distance before the off-ramp's start (m) from which a vehicle on an exit lane aims at the
+/// ramp itself.
+const RAMP_APPROACH_M: f64 = 80.0;
+
+/// The centre (Frenet y) of the lane the route wants at (s, y): approaching the off-ramp on a
+/// lane that leads to it, the ramp; on another lane that leads to the exit, that lane;
+/// elsewhere the exit lane nearest to the ego, so planners head right lane by lane.
+pub fn route_lane_y(corridor: &Corridor, s: f64, y: f64) -> f64 {
+    let current = nearest_lane(corridor, s, y);
+    if current == Some(CorridorLane::OffRamp) {
+        return corridor.lane_centre_y(CorridorLane::OffRamp, s).unwrap_or(y);
+    }
+    let on_exit_lane = current.is_some_and(|l| corridor.leads_to_exit(l, s));
+    if let Some((ramp_start, _)) = corridor.lane_range(CorridorLane::OffRamp) {
+        if on_exit_lane && s >= ramp_start - RAMP_APPROACH_M {
+            if let Some(y_ramp) = corridor.lane_centre_y(CorridorLane::OffRamp, s.max(ramp_start + 1.0)) {
+                return y_ramp;
+            }
+        }
+    }
+    if on_exit_lane {
+        return current.and_then(|l| corridor.lane_centre_y(l, s)).unwrap_or(y);
+    }
+    let lanes = (0..5u8).map(CorridorLane::Main).chain(std::iter::once(CorridorLane::Aux));
+    lanes
+        .filter(|&l| corridor.leads_to_exit(l, s))
+        .filter_map(|l| corridor.lane_centre_y(l, s))
+        .min_by(|a, b| (a - y).abs().total_cmp(&(b - y).abs()))
+        .unwrap_or_else(|| corridor.lane_centre_y(CorridorLane::Main(0), s).unwrap_or(1.83))
+}
+
+/// Success once the ego's centre is on the off-ramp; a missed exit once it is
+/// `missed_exit_margin_m` past the ramp's start without being on it; else still going.
+pub fn route_outcome(lane: Option<CorridorLane>, s: f64, off_ramp_start_s: f64, missed_exit_margin_m: f64) -> Option<Outcome> {
+    if lane == Some(CorridorLane::OffRamp) {
+        Some(Outcome::Success)
+    } else if s > off_ramp_start_s + missed_exit_margin_m {
+        Some(Outcome::Failure(FailureReason::MissedExit))
+    } else {
+        None
+    }
+}
+
+impl<'s> EpisodeRunner<'s> {
+    /// A runner that keeps its route files in `dir`.
+    pub fn new(scenario: &'s OffRampScenario, dir: &Path) -> Self {
+        Self {
+            scenario,
+            dir: dir.to_path_buf(),
+            client: None,
+            gui: false,
+            record_trace: false,
+            metric_settings: MetricSettings { dt_s: scenario.world.spec.step_length_s, ..MetricSettings::default() },
+            geom: VehicleGeometry::default(),
+        }
+    }
+
+    /// Writes the route file of (case, seed) and returns the SUMO arguments.
+    fn prepare(&self, case_name: &str, seed: u64) -> Result<Vec<String>, EpisodeError> {
+        let world = &self.scenario.world;
+        let case = world.case(case_name).map_err(|e| EpisodeError::Setup(e.to_string()))?;
+        let ep = &self.scenario.spec.episode;
+        let end = ep.warmup_s + ep.insert_timeout_s + ep.time_limit_s + 30.0;
+        let types = case_types(world, case, seed);
+        let routes = od_routes(world).map_err(|e| EpisodeError::Setup(e.to_string()))?;
+        let flows = world.case_flows(case);
+        let vehicles = departures(world, case, &flows, &types, end, seed);
+        std::fs::create_dir_all(&self.dir).map_err(|source| EpisodeError::Io { file: self.dir.clone(), source })?;
+        let route_file = self.dir.join("episode.rou.xml");
+        std::fs::write(&route_file, route_file_xml(world, case, &types, &routes, &vehicles))
+            .map_err(|source| EpisodeError::Io { file: route_file.clone(), source })?;
+        let mut args: Vec<String> = vec![
+            "-n".into(),
+            world.net_file().display().to_string(),
+            "-r".into(),
+            route_file.display().to_string(),
+            "--step-length".into(),
+            world.spec.step_length_s.to_string(),
+            "--seed".into(),
+            seed.to_string(),
+            "--begin".into(),
+            "0".into(),
+            "--no-step-log".into(),
+            "true".into(),
+            "--duration-log.disable".into(),
+            "true".into(),
+            "--no-warnings".into(),
+            "true".into(),
+            "--collision.action".into(),
+            "warn".into(),
+            "--collision.check-junctions".into(),
+            "true".into(),
+        ];
+        if ep.lateral_resolution_m > 0.0 {
+            args.push("--lateral-resolution".into());
+            args.push(ep.lateral_resolution_m.to_string());
+        }
+        Ok(args)
+    }
+
+    fn client(&mut self, args: &[String]) -> Result<&mut Client, EpisodeError> {
+        match &mut self.client {
+            Some(c) => {
+                if let Err(e) = c.load(args) {
+                    self.client = None;
+                    return Err(e.into());
+                }
+            }
+            None => {
+                let binary = if self.gui {
+                    crate::tools::sumo_binary().map_err(|e| EpisodeError::Setup(e.to_string()))?.with_file_name("sumo-gui")
+                } else {
+                    crate::tools::sumo_binary().map_err(|e| EpisodeError::Setup(e.to_string()))?
+                };
+                self.client = Some(launch(&LaunchOptions::with_binary(binary, args.iter().cloned()))?);
+            }
+        }
+        Ok(self.client.as_mut().expect("client present"))
+    }
+
+    /// Inserts the ego at its start (moving it upstream in 20 m steps if SUMO finds no room)
+    /// and returns its initial centre state.
+    fn insert_ego(&mut self) -> Result<State, EpisodeError> {
+        let corridor = &self.scenario.world.corridor;
+        let start = corridor.spec.ego_start;
+        let ep = self.scenario.spec.episode;
+        let step = self.scenario.world.spec.step_length_s;
+        let lane = CorridorLane::Main(start.main_lane);
+        let client = self.client.as_mut().expect("client started");
+        let tries = 4;
+        let wait_steps = ((ep.insert_timeout_s / tries as f64) / step).ceil() as usize;
+        for attempt in 0..tries {
+            let s0 = start.s_m - 20.0 * attempt as f64;
+            let sumo_lane = corridor
+                .sumo_lane_at(lane, s0)
+                .ok_or_else(|| EpisodeError::Setup(format!("the corridor has no {lane} at the ego start s = {s0} m")))?
+                .to_string();
+            let (edge, index) = sumo_lane.rsplit_once('_').ok_or_else(|| EpisodeError::Setup(format!("odd lane id {sumo_lane}")))?;
+            let (_, s_begin, _) = corridor
+                .main_edges_in(s0 - 0.01, s0 + 0.01)
+                .into_iter()
+                .find(|(e, _, _)| e == edge)
+                .ok_or_else(|| EpisodeError::Setup(format!("edge {edge} not on the main line")))?;
+            let mut v = NewVehicle::on_route("main_off");
+            v.depart_lane = index.to_string();
+            v.depart_pos = format!("{:.2}", (s0 - s_begin).max(0.0));
+            // The mean speed on the lane: the ego joins the traffic's flow.
+            v.depart_speed = "avg".into();
+            client.add_vehicle(EGO_ID, &v)?;
+            for _ in 0..wait_steps {
+                client.step()?;
+                // A vehicle still waiting for insertion answers getters with invalid values:
+                // the ego is in only once it is in the network's vehicle list.
+                if client.vehicle_ids()?.iter().any(|id| id == EGO_ID) {
+                    let speed = client.vehicle_speed(EGO_ID)?;
+                    client.set_vehicle_speed_mode(EGO_ID, 32)?;
+                    client.set_vehicle_lane_change_mode(EGO_ID, 0)?;
+                    let rec = VehicleRecord {
+                        id: EGO_ID.into(),
+                        x: client.vehicle_position(EGO_ID)?.0,
+                        y: client.vehicle_position(EGO_ID)?.1,
+                        speed,
+                        angle: client.vehicle_angle(EGO_ID)?,
+                        length: client.vehicle_length(EGO_ID)?,
+                        width: client.vehicle_width(EGO_ID)?,
+                        ..VehicleRecord::default()
+                    };
+                    let o = observation(corridor, &rec);
+                    return Ok(State::new(o.s, o.v, o.y, 0.0));
+                }
+            }
+            client.remove_vehicle(EGO_ID)?;
+            client.step()?;
+        }
+        Err(EpisodeError::NoRoomForEgo { s_m: start.s_m, lane: start.main_lane, waited_s: ep.insert_timeout_s })
+    }
+
+    /// Runs one episode of `case` with `seed` under `planner`.
+    pub fn run(&mut self, case: &str, seed: u64, planner: &mut dyn Planner) -> Result<EpisodeResult, EpisodeError> {
+        let args = self.prepare(case, seed)?;
+        let scenario = self.scenario;
+        let ep = scenario.spec.episode;
+        let corridor = &scenario.world.corridor;
+        let step = scenario.world.spec.step_length_s;
+        {
+            let client = self.client(&args)?;
+            let mut out = StepResults::new();
+            client.step_into(ep.warmup_s, &mut out)?;
+        }
+        let mut x = self.insert_ego()?;
+        let client = self.client.as_mut().expect("client started");
+        let (ego_length, ego_width) = (client.vehicle_length(EGO_ID)?, client.vehicle_width(EGO_ID)?);
+        client.subscribe_vehicle_context(EGO_ID, ep.context_range_m, &VehicleVar::SCENE, &[])?;
+        client.subscribe(domain::SIMULATION, "", &[var::COLLIDING_VEHICLES_IDS, var::TELEPORT_STARTING_VEHICLES_IDS])?;
+        planner.reset();
+        // One step with the ego held at its state, so the first scene already has its neighbours.
+        let mut out = StepResults::new();
+        x = bicycle::step(&self.geom, &x, &Control::zeros(), step);
+        let (fx, fy, angle) = sumo_pose(corridor, &x, ego_length);
+        client.move_to_xy(EGO_ID, "", -1, fx, fy, angle, 2, 100.0)?;
+        client.set_vehicle_speed(EGO_ID, x[1])?;
+        client.step_into(0.0, &mut out)?;
+
+        let mut builder = SceneBuilder::new(corridor, SceneBuilderSettings { neighbour_range_m: ep.neighbour_range_m, sim_step_s: step });
+        let mut recorder = EpisodeRecorder::new(self.metric_settings);
+        let plan_every = (ep.planning_interval_s / step).round() as usize;
+        let max_steps = (ep.time_limit_s / step).round() as usize;
+        let off_ramp_start = corridor.lane_range(CorridorLane::OffRamp).map(|r| r.0).unwrap_or(f64::INFINITY);
+        let mut control = Control::zeros();
+        let mut slots: [Option<String>; 7] = Default::default();
+        let mut social_norm = [0.0; 7];
+        let mut trace = Vec::new();
+        let (mut plans, mut fallbacks, mut plan_ms) = (0u32, 0u32, 0.0f64);
+        let mut teleports = 0usize;
+        let sim_resp = domain::subscription_response(domain::SIMULATION);
+        let mut observations: Vec<Observation> = Vec::new();
+        let mut outcome = Outcome::Failure(FailureReason::Timeout);
+        let mut collision_with = None;
+        let t_start = client.time()?;
+
+        for k in 0..max_steps {
+            // The scene as SUMO has it now, with the ego from its own (exact) state.
+            observations.clear();
+            observations.push(Observation { id: EGO_ID.into(), s: x[0], y: x[2], v: x[1], psi: x[3], a: control[0], length_m: ego_length, width_m: ego_width });
+            if let Some(ctx) = out.contexts.first() {
+                observations.extend(ctx.vehicles.iter().filter(|r| r.id != EGO_ID).map(|r| observation(corridor, r)));
+            }
+            builder.push_step(t_start + k as f64 * step, &observations);
+
+            // Outcomes of the current state.
+            let ego_fp = Footprint { x: x[0], y: x[2], heading: x[3], length_m: ego_length, width_m: ego_width };
+            let hit_by_footprint = observations[1..]
+                .iter()
+                .find(|o| ego_fp.overlaps(&Footprint { x: o.s, y: o.y, heading: o.psi, length_m: o.length_m, width_m: o.width_m }))
+                .map(|o| (o.id.clone(), "footprint"));
+            let sumo_says_collision = match out.generic(sim_resp, "").and_then(|g| g.value(var::COLLIDING_VEHICLES_IDS)) {
+                Some(Value::StringList(ids)) if ids.iter().any(|i| i == EGO_ID) => {
+                    Some((ids.iter().find(|i| *i != EGO_ID).cloned().unwrap_or_default(), "sumo"))
+                }
+                _ => None,
+            };
+            if let Some(Value::StringList(ids)) = out.generic(sim_resp, "").and_then(|g| g.value(var::TELEPORT_STARTING_VEHICLES_IDS)) {
+                teleports += ids.len();
+            }
+            let lane = nearest_lane(corridor, x[0], x[2]);
+            if let Some(hit) = hit_by_footprint.or(sumo_says_collision) {
+                outcome = Outcome::Collision;
+                collision_with = Some(hit);
+                break;
+            }
+            if let Some(o) = route_outcome(lane, x[0], off_ramp_start, ep.missed_exit_margin_m) {
+                outcome = o;
+                break;
+            }
+
+            if k % plan_every == 0 {
+                let route_y = route_lane_y(corridor, x[0], x[2]);
+                slots = builder.assign_slots(EGO_ID).unwrap_or_default();
+                let scene = builder.scene_for_slots(&slots, route_y);
+                let t0 = Instant::now();
+                let plan = planner.plan(&scene);
+                plan_ms += t0.elapsed().as_secs_f64() * 1e3;
+                plans += 1;
+                if plan.is_fallback() {
+                    fallbacks += 1;
+                }
+                control = plan.control;
+                social_norm = std::array::from_fn(|i| plan.social_norms.per_neighbour[i].map_or(0.0, |n| n.b_ego_on_neighbour));
+            }
+
+            // Metrics of this step.
+            let leader_gap = slots[1].as_ref().and_then(|id| observations.iter().find(|o| &o.id == id)).map(|l| l.s - x[0] - (l.length_m + ego_length) / 2.0);
+            let (lane_index, offset) = match lane {
+                Some(l) => {
+                    let idx = match l {
+                        CorridorLane::Main(k) => k as i32 + 1,
+                        CorridorLane::Aux => 0,
+                        CorridorLane::OffRamp => -1,
+                        CorridorLane::OnRamp => -2,
+                    };
+                    (idx, corridor.lane_centre_y(l, x[0]).map_or(f64::INFINITY, |c| x[2] - c))
+                }
+                None => (i32::MIN, f64::INFINITY),
+            };
+            recorder.push(x[0], x[1], leader_gap, lane_index, offset);
+            if self.record_trace {
+                trace.push(TraceStep { time_s: t_start + k as f64 * step, ego: x, control, slots: slots.clone(), social_norm });
+            }
+
+            // Move the ego and let SUMO advance.
+            let mut u = control;
+            if x[1] + u[0] * step < 0.0 {
+                u[0] = -x[1] / step;
+            }
+            x = bicycle::step(&self.geom, &x, &u, step);
+            let (fx, fy, angle) = sumo_pose(corridor, &x, ego_length);
+            client.move_to_xy(EGO_ID, "", -1, fx, fy, angle, 2, 100.0)?;
+            client.set_vehicle_speed(EGO_ID, x[1].max(0.0))?;
+            client.step_into(0.0, &mut out)?;
+        }
+        let metrics = recorder.finish(outcome);
+        let planner_stats = PlannerStats { fallbacks, ms_mean: if plans > 0 { plan_ms / plans as f64 } else { f64::NAN } };
+        // Leave the network clean for the next episode (the next load resets it anyway).
+        let _ = client.remove_vehicle(EGO_ID);
+        Ok(EpisodeResult { metrics, planner: planner_stats, trace, teleports, collision_with })
+    }
+
+    /// Closes SUMO (waits for it to exit).
+    pub fn close(mut self) {
+        if let Some(c) = self.client.take() {
+            let _ = c.close();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::road::us101_corridor_file;
+
+    #[test]
+    fn outcomes_from_constructed_positions() {
+        let c = Corridor::load(&us101_corridor_file()).unwrap();
+        let start = c.lane_range(CorridorLane::OffRamp).unwrap().0;
+        let on = |s: f64, y: f64| route_outcome(nearest_lane(&c, s, y), s, start, 40.0);
+        assert_eq!(on(start + 10.0, -1.83), Some(Outcome::Success), "centre on the ramp");
+        assert_eq!(on(start - 50.0, -1.83), None, "still on the auxiliary lane");
+        assert_eq!(on(start + 10.0, 1.83), None, "beside the ramp, can still take it");
+        assert_eq!(on(start + 41.0, 1.83), Some(Outcome::Failure(FailureReason::MissedExit)));
+        assert_eq!(on(start + 41.0, 9.15), Some(Outcome::Failure(FailureReason::MissedExit)));
+    }
+
+    #[test]
+    fn the_route_heads_right_lane_by_lane_then_onto_the_ramp() {
+        let c = Corridor::load(&us101_corridor_file()).unwrap();
+        let start = c.lane_range(CorridorLane::OffRamp).unwrap().0;
+        // From main lane 3 the route lane is main lane 0, the option lane.
+        assert!((route_lane_y(&c, -150.0, 12.81) - 1.83).abs() < 1e-6);
+        // On main lane 0 far upstream: stay.
+        assert!((route_lane_y(&c, 0.0, 1.83) - 1.83).abs() < 1e-6);
+        // On main lane 0 or the auxiliary lane near the ramp: the ramp.
+        assert!((route_lane_y(&c, start - 30.0, 1.83) + 1.83).abs() < 1e-6);
+        assert!((route_lane_y(&c, start - 30.0, -1.83) + 1.83).abs() < 1e-6);
+    }
+
+    #[test]
+    fn sumo_pose_and_observation_are_inverse() {
+        let c = Corridor::load(&us101_corridor_file()).unwrap();
+        let x = State::new(120.0, 12.0, 5.0, 0.05);
+        let (fx, fy, angle) = sumo_pose(&c, &x, 4.5);
+        let rec = VehicleRecord { id: "e".into(), x: fx, y: fy, angle, speed: 12.0, length: 4.5, width: 1.8, ..VehicleRecord::default() };
+        let o = observation(&c, &rec);
+        assert!((o.s - 120.0).abs() < 1e-6 && (o.y - 5.0).abs() < 1e-6 && (o.psi - 0.05).abs() < 1e-9, "{o:?}");
+    }
+}

@@ -1,0 +1,182 @@
+//! The off-ramp scenario file (`scenarios/offramp.toml`): which world, which cases, how many
+//! episodes, and how one episode runs. Two stages: the serde spec as written, then
+//! [`OffRampScenario::load`] resolves and validates it into runtime values before any work.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::traffic::{World, WorldError};
+
+/// The file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OffRampSpec {
+    /// The world file (network, demand, styles, cases), relative to this file.
+    pub world: String,
+    /// Case names of the world to run (default: all of them).
+    #[serde(default)]
+    pub cases: Vec<String>,
+    /// Episodes per case and planner (the paper: 100).
+    pub episodes_per_case: u32,
+    /// Base seed from which every episode's seed is derived.
+    pub base_seed: u64,
+    pub episode: EpisodeSpec,
+}
+
+/// How one episode runs.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeSpec {
+    /// Simulated time before the ego is inserted (s): traffic reaches steady state.
+    pub warmup_s: f64,
+    /// Longest time from the ego's insertion to reaching the off-ramp (s).
+    pub time_limit_s: f64,
+    /// Planning interval (s); the paper's 0.2.
+    pub planning_interval_s: f64,
+    /// Radius of the ego's context subscription (m); must exceed the neighbour range.
+    pub context_range_m: f64,
+    /// Neighbours farther than this along s leave their slot empty (m).
+    pub neighbour_range_m: f64,
+    /// The ego has missed the exit once it is this far (m) past the start of the off-ramp
+    /// without being on it.
+    pub missed_exit_margin_m: f64,
+    /// Longest wait for SUMO to find room for the ego at its start (s).
+    pub insert_timeout_s: f64,
+    /// Use SUMO's sublane model (`--lateral-resolution`, m); 0 = off.
+    #[serde(default)]
+    pub lateral_resolution_m: f64,
+}
+
+/// A problem with the scenario file.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("cannot read {file}: {source}")]
+    Io { file: PathBuf, source: std::io::Error },
+    #[error("{file}:{line}:{column}: {message}")]
+    Parse { file: PathBuf, line: usize, column: usize, message: String },
+    #[error("{file}: field `{field}`: {message}")]
+    Field { file: PathBuf, field: &'static str, message: String },
+    #[error("{file}: unknown case `{case}` (the world {world} has: {known})")]
+    UnknownCase { file: PathBuf, case: String, world: PathBuf, known: String },
+    #[error(transparent)]
+    World(#[from] WorldError),
+}
+
+/// A resolved scenario.
+#[derive(Debug, Clone)]
+pub struct OffRampScenario {
+    pub file: PathBuf,
+    pub spec: OffRampSpec,
+    pub world: World,
+    /// The cases to run, in order.
+    pub cases: Vec<String>,
+}
+
+/// `<repo>/scenarios/offramp.toml`.
+pub fn offramp_scenario_file() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/offramp.toml")
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rfind('\n').map_or(before.len(), |i| before.len() - i - 1) + 1;
+    (line, column)
+}
+
+impl OffRampScenario {
+    /// Reads, resolves and validates a scenario file.
+    pub fn load(file: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(file).map_err(|source| ScenarioError::Io { file: file.into(), source })?;
+        let spec: OffRampSpec = toml::from_str(&text).map_err(|e| {
+            let (line, column) = e.span().map(|s| line_col(&text, s.start)).unwrap_or((0, 0));
+            ScenarioError::Parse { file: file.into(), line, column, message: e.message().to_string() }
+        })?;
+        let field = |field: &'static str, message: String| ScenarioError::Field { file: file.into(), field, message };
+        let ep = &spec.episode;
+        let positive = [
+            ("episode.warmup_s", ep.warmup_s),
+            ("episode.time_limit_s", ep.time_limit_s),
+            ("episode.planning_interval_s", ep.planning_interval_s),
+            ("episode.context_range_m", ep.context_range_m),
+            ("episode.neighbour_range_m", ep.neighbour_range_m),
+            ("episode.insert_timeout_s", ep.insert_timeout_s),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(field(name, format!("must be a positive number, got {v}")));
+            }
+        }
+        if !(ep.missed_exit_margin_m.is_finite() && ep.missed_exit_margin_m >= 0.0) {
+            return Err(field("episode.missed_exit_margin_m", "must be >= 0".into()));
+        }
+        if !(ep.lateral_resolution_m.is_finite() && ep.lateral_resolution_m >= 0.0) {
+            return Err(field("episode.lateral_resolution_m", "must be >= 0".into()));
+        }
+        if ep.context_range_m <= ep.neighbour_range_m {
+            return Err(field("episode.context_range_m", "must exceed episode.neighbour_range_m".into()));
+        }
+        if spec.episodes_per_case == 0 {
+            return Err(field("episodes_per_case", "must be at least 1".into()));
+        }
+        let world_file = file.parent().unwrap_or(Path::new(".")).join(&spec.world);
+        let world = World::load(&world_file)?;
+        let step = world.spec.step_length_s;
+        let ratio = ep.planning_interval_s / step;
+        if (ratio - ratio.round()).abs() > 1e-9 || ratio.round() < 1.0 {
+            return Err(field("episode.planning_interval_s", format!("must be a multiple of the world's step {step} s")));
+        }
+        let known: Vec<String> = world.spec.cases.iter().map(|c| c.name.clone()).collect();
+        let cases = if spec.cases.is_empty() { known.clone() } else { spec.cases.clone() };
+        for c in &cases {
+            if !known.contains(c) {
+                return Err(ScenarioError::UnknownCase { file: file.into(), case: c.clone(), world: world_file.clone(), known: known.join(", ") });
+            }
+        }
+        Ok(Self { file: file.into(), spec, world, cases })
+    }
+
+    /// (v/c, style name) of a case: the style is the mix's only style, or "mixed".
+    pub fn describe(&self, case: &str) -> (f64, String) {
+        match self.world.case(case) {
+            Ok(c) => {
+                let styles: Vec<&String> = c.mix.iter().filter(|(_, s)| **s > 0.0).map(|(n, _)| n).collect();
+                let style = if styles.len() == 1 { styles[0].clone() } else { "mixed".to_string() };
+                (c.vc, style)
+            }
+            Err(_) => (f64::NAN, "unknown".into()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_scenario_loads_with_the_six_cases() {
+        let s = OffRampScenario::load(&offramp_scenario_file()).unwrap();
+        assert_eq!(s.cases, vec!["case1", "case2", "case3", "case4", "case5", "case6"]);
+        assert_eq!(s.describe("case2"), (0.6, "aggressive".to_string()));
+        assert_eq!(s.describe("case4"), (0.4, "normal".to_string()));
+    }
+
+    #[test]
+    fn malformed_files_name_line_and_column_and_bad_fields_name_the_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("bad.toml");
+        std::fs::write(&f, "world = \"x.toml\"\nepisodes_per_case = [1\n").unwrap();
+        let e = OffRampScenario::load(&f).unwrap_err().to_string();
+        assert!(e.contains("bad.toml:2:"), "{e}");
+        let good = std::fs::read_to_string(offramp_scenario_file()).unwrap();
+        let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/us101_world.toml");
+        let text = good.replace("world = \"us101_world.toml\"", &format!("world = \"{}\"", world.display()));
+        std::fs::write(&f, text.replace("time_limit_s = ", "time_limit_s = -")).unwrap();
+        let e = OffRampScenario::load(&f).unwrap_err().to_string();
+        assert!(e.contains("episode.time_limit_s"), "{e}");
+        std::fs::write(&f, text.replace("cases = [", "cases = [\"case9\", ")).unwrap();
+        let e = OffRampScenario::load(&f).unwrap_err().to_string();
+        assert!(e.contains("unknown case `case9`"), "{e}");
+    }
+}

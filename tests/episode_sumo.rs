@@ -1,0 +1,91 @@
+//! Closed-loop episodes on the real US-101 network with real SUMO, and the reactive traffic
+//! the ego's actuation relies on.
+
+mod common;
+
+use mpcformer::episode::{offramp_scenario_file, EpisodeRunner, OffRampScenario};
+use mpcformer::metrics::Outcome;
+use mpcformer::mpc::MpcSettings;
+use mpcformer::planner::{MpcFormerPlanner, PasPlanner, Planner};
+
+fn scenario() -> OffRampScenario {
+    OffRampScenario::load(&offramp_scenario_file()).unwrap()
+}
+
+#[test]
+fn a_pas_episode_reaches_the_exit_and_the_same_seed_gives_the_same_numbers() {
+    let sc = scenario();
+    let dir = tempfile::tempdir().unwrap();
+    let mut runner = EpisodeRunner::new(&sc, dir.path());
+    let mut pas = PasPlanner::default();
+    let a = runner.run("case4", 13, &mut pas).unwrap();
+    let b = runner.run("case4", 13, &mut pas).unwrap();
+    // Debug text compares NaN fields (no headway below the threshold) as equal.
+    assert_eq!(format!("{:?}", a.metrics), format!("{:?}", b.metrics), "same seed, same numbers");
+    // This seed's traffic lets MOBIL accept all three gaps (main 3 -> 2 -> 1 -> 0).
+    assert_eq!(a.metrics.outcome, Outcome::Success);
+    assert!(a.metrics.lane_change_distances_m.len() >= 3, "{:?}", a.metrics.lane_change_distances_m);
+    assert!(a.metrics.offramp_duration_s.unwrap() > 20.0);
+    assert!(a.metrics.avg_speed_mps > 3.0 && a.metrics.avg_speed_mps < 35.0);
+    assert_eq!(a.planner.fallbacks, 0);
+    runner.close();
+}
+
+#[test]
+fn an_mpcformer_physics_episode_runs_to_an_outcome() {
+    let sc = scenario();
+    let dir = tempfile::tempdir().unwrap();
+    let mut runner = EpisodeRunner::new(&sc, dir.path());
+    runner.record_trace = true;
+    let mut mpc = MpcFormerPlanner::physics(MpcSettings { parallel: false, ..MpcSettings::default() }).unwrap();
+    assert_eq!(mpc.name(), "mpcformer-physics");
+    let r = runner.run("case4", 11, &mut mpc).unwrap();
+    assert!(r.planner.ms_mean.is_finite() && r.planner.ms_mean > 0.0);
+    assert!(!r.trace.is_empty());
+    // The ego moved forward along the corridor under the planner's control.
+    assert!(r.trace.last().unwrap().ego[0] > r.trace[0].ego[0] + 10.0);
+    if r.metrics.outcome == Outcome::Collision {
+        assert!(r.collision_with.is_some());
+    }
+    runner.close();
+}
+
+#[test]
+fn background_traffic_reacts_to_an_ego_that_cuts_in() {
+    use mpcformer::bench::straight_road::StraightRoad;
+    use mpcformer::traci::NewVehicle;
+    // A follower at 15 m/s in lane 0; the ego, placed by moveToXY exactly as episodes do
+    // (keepRoute 2, speed set, SUMO's checks off), cuts in 12 m ahead of it at 8 m/s.
+    let road = StraightRoad { lanes: 2, length_m: 1000.0, speed_limit: 30.0, flow_veh_h: 0.0, flow_end_s: 0.0 };
+    let (_d, built) = common::build(&road);
+    let mut c = common::start(&built, 1, &[]);
+    let mut add = |c: &mut mpcformer::traci::Client, id: &str, lane: &str, pos: &str, speed: &str| {
+        let mut v = NewVehicle::on_route("r0");
+        v.type_id = "car".into();
+        v.depart_lane = lane.into();
+        v.depart_pos = pos.into();
+        v.depart_speed = speed.into();
+        c.add_vehicle(id, &v).unwrap();
+    };
+    add(&mut c, "bg", "0", "100", "15");
+    add(&mut c, "ego", "1", "112", "8");
+    c.step().unwrap();
+    c.set_vehicle_speed_mode("ego", 32).unwrap();
+    c.set_vehicle_lane_change_mode("ego", 0).unwrap();
+    c.set_vehicle_lane_change_mode("bg", 0).unwrap();
+    let y_lane0 = -(2.0 - 0.5) * 3.2;
+    let (bx, _) = c.vehicle_position("bg").unwrap();
+    let mut ego_x = bx + 12.0 + 5.0;
+    let v_before = c.vehicle_speed("bg").unwrap();
+    let mut v_min = v_before;
+    for _ in 0..30 {
+        ego_x += 8.0 * 0.1;
+        c.move_to_xy("ego", "", -1, ego_x, y_lane0, 90.0, 2, 100.0).unwrap();
+        c.set_vehicle_speed("ego", 8.0).unwrap();
+        c.step().unwrap();
+        v_min = v_min.min(c.vehicle_speed("bg").unwrap());
+    }
+    assert_eq!(c.vehicle_lane_index("ego").unwrap(), 0, "SUMO maps the ego onto the lane it was moved to");
+    assert_eq!(c.vehicle_leader("bg", 100.0).unwrap().map(|l| l.0), Some("ego".to_string()));
+    assert!(v_min < v_before - 3.0, "the follower must brake for the ego: {v_before} -> {v_min}");
+}
