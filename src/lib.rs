@@ -16,4 +16,5 @@ pub mod episode;
 pub mod bench;
 pub mod metrics;
 pub mod sweep;
+pub mod report;
 pub mod cli;

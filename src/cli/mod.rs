@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 pub mod calibrate;
+mod sweep;
 
 /// MPCFormer socially-aware planning as a SUMO co-simulation controller.
 #[derive(Debug, Parser)]
@@ -20,6 +21,12 @@ struct Cli {
 enum Command {
     /// Calibrate the US-101 world against NGSIM (Table 7), optionally searching parameters.
     Calibrate(calibrate::CalibrateArgs),
+    /// Run closed-loop episodes: cases x planners x episodes, in parallel, resumable.
+    Sweep(sweep::SweepArgs),
+    /// Join the episodes.jsonl of several shards.
+    Merge(sweep::MergeArgs),
+    /// Tables and plots from a sweep directory.
+    Report(sweep::ReportArgs),
     /// Benchmarks that print a ratio against a peer measured in the same run.
     Bench(bench::BenchArgs),
 }
@@ -29,6 +36,9 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Calibrate(args) => calibrate::run(args),
+        Command::Sweep(args) => sweep::run_sweep(args),
+        Command::Merge(args) => sweep::run_merge(args),
+        Command::Report(args) => sweep::run_report(args),
         Command::Bench(args) => bench::run(args),
     };
     match result {

@@ -12,4 +12,4 @@ pub use case_stats::CaseStats;
 pub use headway::{HeadwaySpectrum, HeadwayStats};
 pub use lane_change::LaneChangeTracker;
 pub use outcome::{FailureReason, Outcome};
-pub use recorder::{EpisodeMetrics, EpisodeRecorder, MetricSettings};
+pub use recorder::{EpisodeMetrics, EpisodeRecorder, MetricSettings, PlannerStats};

@@ -48,6 +48,15 @@ pub struct EpisodeMetrics {
     pub speed_samples_mps: Vec<f64>,
 }
 
+/// What a planner reports about itself over an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlannerStats {
+    /// Planning steps where the planner used its safe fallback.
+    pub fallbacks: u32,
+    /// Mean planning time per decision (ms).
+    pub ms_mean: f64,
+}
+
 /// Band edges of [`EpisodeMetrics::headway_band_power`] (Hz).
 pub const HEADWAY_BANDS_HZ: [(f64, f64); 5] = [(0.0, 0.25), (0.25, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 5.0 + 1e-9)];
 

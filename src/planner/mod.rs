@@ -8,10 +8,12 @@
 pub mod lateral;
 pub mod mpcformer;
 pub mod pas;
+pub mod registry;
 
 pub use lateral::LateralController;
 pub use mpcformer::MpcFormerPlanner;
 pub use pas::PasPlanner;
+pub use registry::{PlannerError, PlannerOptions, PLANNER_NAMES};
 
 use crate::dynamics::{Control, SocialNorms, State};
 use crate::mpc::FastStats;

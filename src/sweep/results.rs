@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::job::JobKey;
-use crate::metrics::{EpisodeMetrics, HeadwayStats, Outcome};
+use crate::metrics::{EpisodeMetrics, HeadwayStats, Outcome, PlannerStats};
 
 pub const SCHEMA_VERSION: u32 = 1;
 
@@ -72,15 +72,6 @@ pub struct EpisodeRow {
 
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
-}
-
-/// What a planner reports about itself over an episode.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct PlannerStats {
-    /// Planning steps where the planner used its safe fallback.
-    pub fallbacks: u32,
-    /// Mean planning time per decision (ms).
-    pub ms_mean: f64,
 }
 
 /// Where and what a row is about.

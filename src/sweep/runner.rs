@@ -12,7 +12,8 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::job::{Job, JobKey};
-use super::results::{read_rows, EpisodeRow, PlannerStats, ResultsError, ResultsWriter, RowContext};
+use super::results::{read_rows, EpisodeRow, ResultsError, ResultsWriter, RowContext};
+use crate::metrics::PlannerStats;
 use crate::metrics::EpisodeMetrics;
 
 /// What a finished episode hands back.

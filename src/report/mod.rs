@@ -1,0 +1,81 @@
+//! `mpcformer report DIR`: tables and plots rebuilt from `DIR/episodes.jsonl` alone.
+//!
+//! Writes `table9.csv` (`case,vc,style,planner,episodes,success_pct,failure_pct,collision_pct`),
+//! `table9.md` (paper layout, the paper's figures beside), `metrics.csv`/`metrics.md`, and PNG
+//! plots: `fig12_offramp_duration.png`, `fig13_average_speed.png`, `fig14_time_headway.png`,
+//! `fig15_headway_spectrum.png`, `fig16_lane_change_distance.png`, `speed_distribution.png`.
+//! Files are written to a temporary name and renamed, so a failed report leaves no half file.
+
+pub mod plots;
+pub mod tables;
+
+use std::path::{Path, PathBuf};
+
+use crate::sweep::results::{latest_by_key, read_rows, ResultsError};
+pub use plots::PlotError;
+pub use tables::{group, Group};
+
+/// A report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error(transparent)]
+    Results(#[from] ResultsError),
+    #[error("{0} has no episodes")]
+    Empty(PathBuf),
+    #[error("writing {file}: {source}")]
+    Write { file: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+}
+
+fn write_atomic(file: &Path, text: &str) -> Result<(), ReportError> {
+    let tmp = file.with_extension("partial");
+    std::fs::write(&tmp, text).map_err(|source| ReportError::Write { file: file.into(), source })?;
+    std::fs::rename(&tmp, file).map_err(|source| ReportError::Write { file: file.into(), source })
+}
+
+fn plot_atomic(file: &Path, draw: impl FnOnce(&Path) -> Result<(), PlotError>) -> Result<(), ReportError> {
+    let tmp = file.with_extension("partial.png");
+    draw(&tmp)?;
+    std::fs::rename(&tmp, file).map_err(|source| ReportError::Write { file: file.into(), source })
+}
+
+/// Writes every table and plot into `dir` from `dir/episodes.jsonl`; returns the files written.
+pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    let results = dir.join("episodes.jsonl");
+    let rows: Vec<_> = latest_by_key(read_rows(&results)?).into_values().collect();
+    if rows.is_empty() {
+        return Err(ReportError::Empty(results));
+    }
+    let groups = group(&rows);
+    let mut written = Vec::new();
+    for (name, text) in [
+        ("table9.csv", tables::table9_csv(&groups)),
+        ("table9.md", tables::table9_md(&groups)),
+        ("metrics.csv", tables::metrics_csv(&groups)),
+        ("metrics.md", tables::metrics_md(&groups)),
+    ] {
+        let f = dir.join(name);
+        write_atomic(&f, &text)?;
+        written.push(f);
+    }
+    let f = dir.join("fig12_offramp_duration.png");
+    plot_atomic(&f, |p| plots::bars(p, "Off-ramp duration (successes)", "s", &groups, |g| g.stats.mean_offramp_duration_s))?;
+    written.push(f);
+    let f = dir.join("fig13_average_speed.png");
+    plot_atomic(&f, |p| plots::bars(p, "Average ego speed", "m/s", &groups, |g| g.stats.mean_avg_speed_mps))?;
+    written.push(f);
+    let f = dir.join("fig14_time_headway.png");
+    plot_atomic(&f, |p| plots::bars(p, "Mean time headway below 1 s (actual safety)", "s", &groups, |g| g.stats.mean_actual_safety_headway_s))?;
+    written.push(f);
+    let f = dir.join("fig15_headway_spectrum.png");
+    plot_atomic(&f, |p| plots::spectrum(p, &groups))?;
+    written.push(f);
+    let f = dir.join("fig16_lane_change_distance.png");
+    plot_atomic(&f, |p| plots::boxes(p, "Lane-change distance", "m", &groups, |g| g.stats.lane_change_distances_m.clone()))?;
+    written.push(f);
+    let f = dir.join("speed_distribution.png");
+    plot_atomic(&f, |p| plots::boxes(p, "Ego speed distribution", "m/s", &groups, |g| g.stats.speed_samples_mps.clone()))?;
+    written.push(f);
+    Ok(written)
+}
