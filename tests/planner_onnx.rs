@@ -1,0 +1,86 @@
+//! The `mpcformer` planner over the learned ONNX model (real ONNX Runtime): it plans with the
+//! shipped models/mpcformer.onnx on scenes recorded from real SUMO traffic, and a model that outputs NaN (models/test/nan.onnx) makes it
+//! apply the documented fallback with the model's error as the reason, instead of failing.
+
+use std::path::Path;
+
+use mpcformer::bench::onnx::bench_scene;
+use mpcformer::dataset::sumo::{record_run, RecordRequest};
+use mpcformer::dataset::{windows, write_dataset, Dataset, WindowSettings};
+use mpcformer::scene::builder::road_facts;
+use mpcformer::traffic::{us101_world_file, World};
+use mpcformer::model::onnx::{OnnxSettings, OnnxSocialModel};
+use mpcformer::mpc::MpcSettings;
+use mpcformer::planner::{FallbackReason, MpcFormerPlanner, PlanStatus, Planner};
+
+fn model(file: &str) -> OnnxSocialModel {
+    OnnxSocialModel::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(file), OnnxSettings::default()).unwrap()
+}
+
+fn settings(m: &OnnxSocialModel) -> MpcSettings {
+    // The dynamics must use the model's axle distances (the contract's 1.4 / 1.4 m).
+    MpcSettings { geom: m.info().geometry, parallel: false, ..MpcSettings::default() }
+}
+
+/// Scenes from a short real SUMO recording of the world (case 2), through the dataset path.
+fn recorded_scenes() -> Vec<mpcformer::scene::Scene> {
+    let world = World::load(&us101_world_file()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let req = RecordRequest {
+        case: world.case("case2").unwrap().clone(),
+        seed: 3,
+        duration_s: 15.0,
+        warmup_s: 90.0,
+        s_window_m: (-250.0, 900.0),
+        lane_change_duration_s: 3.0,
+    };
+    let rec = record_run(&world, &req, &dir.path().join("run"), false).unwrap();
+    let ids = rec.vehicle_ids();
+    let settings = WindowSettings { sample_every_s: 5.0, ..WindowSettings::default() };
+    let samples = windows(&world.corridor, &rec, &settings, &|id| ids.iter().position(|x| x == id).unwrap() as i64);
+    write_dataset(&dir.path().join("ds"), &samples, 25, "sumo-fcd", &serde_json::Map::new()).unwrap();
+    let d = Dataset::read(&dir.path().join("ds")).unwrap();
+    (0..d.num_samples.min(12))
+        .map(|i| {
+            let x = &d.x_now[i * 28..];
+            d.scene(i, road_facts(&world.corridor, x[0] as f64, x[2] as f64, 1.83))
+        })
+        .collect()
+}
+
+#[test]
+fn planner_plans_with_the_shipped_model() {
+    let m = model("models/mpcformer.onnx");
+    assert_eq!(m.info().trained_on.as_deref(), Some("sumo-fcd"));
+    let s = settings(&m);
+    let mut p = MpcFormerPlanner::new(m, s).unwrap();
+    let scenes = recorded_scenes();
+    assert!(scenes.len() >= 8, "{} scenes", scenes.len());
+    let mut solved = 0;
+    for sc in &scenes {
+        p.reset();
+        let out = p.plan(sc);
+        assert!(out.control.iter().all(|x| x.is_finite()));
+        if matches!(out.status, PlanStatus::Solved { .. }) {
+            solved += 1;
+            assert_eq!(out.planned_controls.len(), p.settings().horizon_steps);
+            assert!(out.social_norms.per_neighbour.iter().flatten().count() > 0 || sc.mask()[1..].iter().all(|m| !m));
+        }
+    }
+    assert_eq!(solved, scenes.len(), "the learned model must let the MPC plan on recorded traffic");
+    assert_eq!(p.name(), "mpcformer");
+}
+
+#[test]
+fn nan_model_output_triggers_the_fallback() {
+    let m = model("models/test/nan.onnx");
+    let s = settings(&m);
+    let mut p = MpcFormerPlanner::new(m, s).unwrap();
+    let out = p.plan(&bench_scene(1));
+    match &out.status {
+        PlanStatus::Fallback(FallbackReason::ModelFailed(msg)) => assert!(msg.contains("`C` is not finite"), "{msg}"),
+        other => panic!("expected the model-failure fallback, got {other:?}"),
+    }
+    assert!(out.control[0] < 0.0, "the fallback brakes: {:?}", out.control);
+    assert_eq!(p.fallbacks, 1);
+}
