@@ -142,3 +142,29 @@ fn written_dataset_passes_the_python_loader_and_reads_back() {
     let e = Dataset::read(dir.path()).unwrap_err().to_string();
     assert!(e.contains("x_now.npy") && e.contains("shape [1, 28]"), "{e}");
 }
+
+/// tests/fixtures/rust_dataset/ is the dataset Rust writes for the ego `e` of the constructed
+/// recording (3 samples); tests/python/test_rust_dataset.py loads it with the Python loader.
+/// This test fails when the writer's output changes; regenerate with
+/// `MPCFORMER_REGEN_FIXTURES=1 cargo test --test dataset_windows rust_written_fixture`.
+#[test]
+fn rust_written_fixture_is_current() {
+    let (rec, samples) = cut();
+    let e = rec.vehicle_ids().iter().position(|x| x == "e").unwrap() as i64;
+    let ego: Vec<_> = samples.into_iter().filter(|s| s.track_id == e).collect();
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/rust_dataset");
+    let mut extra = serde_json::Map::new();
+    extra.insert("note".into(), serde_json::json!("tests/dataset_windows.rs constructed recording, ego `e` (regenerate: see rust_written_fixture_is_current)"));
+    if std::env::var_os("MPCFORMER_REGEN_FIXTURES").is_some() {
+        write_dataset(&fixture, &ego, 25, "constructed", &extra).unwrap();
+    }
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path(), &ego, 25, "constructed", &extra).unwrap();
+    let mut names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    names.sort();
+    assert_eq!(names.len(), 11);
+    for name in names {
+        let want = std::fs::read(fixture.join(&name)).unwrap_or_else(|e| panic!("{}: {e}", fixture.join(&name).display()));
+        assert!(std::fs::read(dir.path().join(&name)).unwrap() == want, "{name} differs from the committed fixture");
+    }
+}
