@@ -80,7 +80,12 @@ where
     let todo: Vec<&Job> = jobs.iter().filter(|j| !done.contains(&j.key())).collect();
     let mut summary = SweepSummary { planned: jobs.len(), skipped: jobs.len() - todo.len(), ..Default::default() };
     let writer = Mutex::new(ResultsWriter::open(results)?);
-    let bar = if show_progress { ProgressBar::new(todo.len() as u64) } else { ProgressBar::hidden() };
+    // A bar on a terminal; plain lines every 5 % in logs (CI, cluster jobs).
+    let on_terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let plain_progress = show_progress && !on_terminal;
+    let started = Instant::now();
+    let bar = if show_progress && on_terminal { ProgressBar::new(todo.len() as u64) } else { ProgressBar::hidden() };
+    bar.set_length(todo.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes, eta {eta} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -142,10 +147,12 @@ where
                         }
                         None => {
                             errors.fetch_add(1, Ordering::SeqCst);
-                            bar.println(format!(
-                                "episode {} {} #{} (seed {}) failed twice: {last_err}",
-                                job.case, job.planner, job.episode, job.seed
-                            ));
+                            bar.suspend(|| {
+                                eprintln!(
+                                    "episode {} {} #{} (seed {}) failed twice: {last_err}",
+                                    job.case, job.planner, job.episode, job.seed
+                                )
+                            });
                             EpisodeRow::error(&ctx, &last_err)
                         }
                     };
@@ -155,6 +162,13 @@ where
                         return;
                     }
                     bar.inc(1);
+                    if plain_progress {
+                        let done = bar.position() as usize;
+                        let step = (todo.len() / 20).max(1);
+                        if done % step == 0 || done == todo.len() {
+                            eprintln!("sweep: {done}/{} episodes ({:.0} s)", todo.len(), started.elapsed().as_secs_f64());
+                        }
+                    }
                 }
             });
         }

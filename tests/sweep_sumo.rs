@@ -1,0 +1,187 @@
+//! The sweep end to end with the real binary and real SUMO: resume after SIGKILL, shards and
+//! merge, a SUMO killed mid-episode, and bad input named clearly.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use mpcformer::sweep::read_rows;
+
+const BIN: &str = env!("CARGO_BIN_EXE_mpcformer");
+
+/// A short version of the shipped scenario (shorter warm-up and time limit) in `dir`.
+fn short_scenario(dir: &Path) -> PathBuf {
+    let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/us101_world.toml");
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/offramp.toml"))
+        .unwrap()
+        .replace("world = \"us101_world.toml\"", &format!("world = \"{}\"", world.display()))
+        .replace("warmup_s = 180.0", "warmup_s = 60.0")
+        .replace("time_limit_s = 90.0", "time_limit_s = 25.0");
+    let f = dir.join("short.toml");
+    std::fs::write(&f, text).unwrap();
+    f
+}
+
+fn sweep(scenario: &Path, out: &Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(BIN);
+    c.env("MPCFORMER_VENV", mpcformer::tools::venv().unwrap())
+        .arg("sweep")
+        .arg(scenario)
+        .args(["--planner", "pas", "--case", "case1", "case4", "--episodes", "3", "--out"])
+        .arg(out)
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    c
+}
+
+fn rows_in(out: &Path) -> Vec<mpcformer::sweep::EpisodeRow> {
+    let f = out.join("episodes.jsonl");
+    if f.exists() {
+        read_rows(&f).unwrap()
+    } else {
+        Vec::new()
+    }
+}
+
+#[test]
+fn a_sweep_killed_with_sigkill_resumes_and_records_every_episode_exactly_once() {
+    let d = tempfile::tempdir().unwrap();
+    let sc = short_scenario(d.path());
+    let out = d.path().join("out");
+    let mut child = sweep(&sc, &out, &["--workers", "2"]).spawn().unwrap();
+    let t0 = Instant::now();
+    while rows_in(&out).is_empty() && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let before = rows_in(&out).len();
+    assert!(before >= 1 && before < 6, "killed after {before} of 6 episodes");
+    let st = sweep(&sc, &out, &["--workers", "2"]).status().unwrap();
+    assert!(st.success(), "{st}");
+    let rows = rows_in(&out);
+    let mut keys: Vec<_> = rows.iter().map(|r| r.key()).collect();
+    keys.sort();
+    let n = keys.len();
+    keys.dedup();
+    assert_eq!(keys.len(), n, "an episode appears twice");
+    assert_eq!(n, 6);
+    assert!(rows.iter().all(|r| r.is_ok()));
+    // A third run has nothing left to do.
+    let out3 = sweep(&sc, &out, &[]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out3.stderr).contains("6 already done"), "{}", String::from_utf8_lossy(&out3.stderr));
+    assert_eq!(rows_in(&out).len(), 6);
+}
+
+#[test]
+fn shards_merge_into_the_same_results_as_one_run() {
+    let d = tempfile::tempdir().unwrap();
+    let sc = short_scenario(d.path());
+    let full = d.path().join("full");
+    assert!(sweep(&sc, &full, &["--workers", "2"]).status().unwrap().success());
+    let mut parts = Vec::new();
+    for i in 0..2 {
+        let o = d.path().join(format!("shard{i}"));
+        assert!(sweep(&sc, &o, &["--workers", "1", "--shard", &format!("{i}/2")]).status().unwrap().success());
+        assert_eq!(rows_in(&o).len(), 3);
+        parts.push(o.join("episodes.jsonl"));
+    }
+    let merged = d.path().join("merged.jsonl");
+    let st = Command::new(BIN).arg("merge").arg("--out").arg(&merged).args(&parts).status().unwrap();
+    assert!(st.success());
+    let strip = |mut rows: Vec<mpcformer::sweep::EpisodeRow>| {
+        rows.sort_by_key(|r| r.key());
+        rows.into_iter()
+            .map(|mut r| {
+                r.wall_s = 0.0;
+                r.planner_ms_mean = None;
+                serde_json::to_string(&r).unwrap()
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(read_rows(&merged).unwrap()), strip(rows_in(&full)), "same seeds, same numbers, whatever the sharding");
+    // The report is rebuilt from the merged file alone.
+    let rep = d.path().join("rep");
+    std::fs::create_dir_all(&rep).unwrap();
+    std::fs::copy(&merged, rep.join("episodes.jsonl")).unwrap();
+    assert!(Command::new(BIN).arg("report").arg(&rep).stdout(Stdio::null()).status().unwrap().success());
+    let t9 = std::fs::read_to_string(rep.join("table9.csv")).unwrap();
+    assert_eq!(t9.lines().next().unwrap(), "case,vc,style,planner,episodes,success_pct,failure_pct,collision_pct");
+    assert_eq!(t9.lines().count(), 3);
+    for f in ["fig12_offramp_duration.png", "fig16_lane_change_distance.png", "table9.md", "metrics.csv"] {
+        assert!(rep.join(f).metadata().unwrap().len() > 100, "{f}");
+    }
+}
+
+/// SUMO processes that are children of `parent`.
+fn sumo_children(parent: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
+        let Some((name, rest)) = stat.split_once(") ") else { continue };
+        let ppid: u32 = rest.split_whitespace().nth(1).and_then(|p| p.parse().ok()).unwrap_or(0);
+        if ppid == parent && name.ends_with("(sumo") && !rest.starts_with('Z') {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+#[test]
+fn a_sumo_killed_mid_episode_is_retried_once_then_recorded_as_an_error_and_the_sweep_finishes() {
+    let d = tempfile::tempdir().unwrap();
+    let sc = short_scenario(d.path());
+    let out = d.path().join("out");
+    let mut child = sweep(&sc, &out, &["--workers", "1"]).spawn().unwrap();
+    // Kill the first two SUMOs (the first episode and its retry) once each has run a moment.
+    let mut killed = Vec::new();
+    let t0 = Instant::now();
+    while killed.len() < 2 && t0.elapsed() < Duration::from_secs(120) {
+        for pid in sumo_children(child.id()) {
+            if !killed.contains(&pid) {
+                std::thread::sleep(Duration::from_millis(300));
+                let _ = Command::new("kill").arg("-9").arg(pid.to_string()).status();
+                killed.push(pid);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let status = child.wait().unwrap();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+    assert_eq!(status.code(), Some(2), "a partial sweep exits 2: {stderr}");
+    let rows = rows_in(&out);
+    assert_eq!(rows.len(), 6, "the sweep went on: {stderr}");
+    let errors: Vec<_> = rows.iter().filter(|r| !r.is_ok()).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    assert_eq!(errors[0].attempts, 2);
+    assert!(errors[0].error.as_deref().unwrap().contains("SUMO"), "{:?}", errors[0].error);
+    assert!(stderr.contains("failed twice"), "{stderr}");
+}
+
+#[test]
+fn unknown_planners_cases_and_malformed_scenarios_are_named() {
+    let d = tempfile::tempdir().unwrap();
+    let sc = short_scenario(d.path());
+    let out = d.path().join("o");
+    let run = |args: &[&str]| {
+        let o = Command::new(BIN).env("MPCFORMER_VENV", mpcformer::tools::venv().unwrap()).args(args).output().unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let s = sc.to_str().unwrap();
+    let o = out.to_str().unwrap();
+    let (code, err) = run(&["sweep", s, "--planner", "teleporter", "--out", o]);
+    assert_eq!(code, Some(1));
+    assert!(err.contains("unknown planner `teleporter`"), "{err}");
+    let (code, err) = run(&["sweep", s, "--planner", "pas", "--case", "case7", "--out", o]);
+    assert_eq!(code, Some(1));
+    assert!(err.contains("unknown case `case7`"), "{err}");
+    let bad = d.path().join("bad.toml");
+    std::fs::write(&bad, "world = \"x\"\n[episode\n").unwrap();
+    let (code, err) = run(&["sweep", bad.to_str().unwrap(), "--planner", "pas", "--out", o]);
+    assert_eq!(code, Some(1));
+    assert!(err.contains("bad.toml:2:"), "{err}");
+    assert!(!out.join("episodes.jsonl").exists(), "nothing written on bad input");
+}
