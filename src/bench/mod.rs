@@ -4,9 +4,11 @@
 //! - [`traci`]: the TraCI client against SUMO alone, Python traci and libsumo.
 //! - [`plan`]: per-step planning latency of MPCFormer for horizons 1, 3, 5 s (paper Table 11).
 //! - [`mpc_gap`]: the fast MPC solver's cost against the exact branch and bound.
+//! - [`sweep`]: episodes per minute with 1 and W workers (scaling efficiency).
 //! - [`scenes`]: the seeded synthetic scene sampler both use.
 //! - [`straight_road`]: the netconvert-built straight road of the TraCI benchmark and tests.
 
 pub mod scenes;
 pub mod straight_road;
+pub mod sweep;
 pub mod traci;

@@ -14,6 +14,22 @@ pub struct BenchArgs {
 
 #[derive(Debug, Subcommand)]
 enum Which {
+    /// Episodes per minute of the off-ramp sweep with 1 and with W workers.
+    Sweep {
+        /// The scenario file.
+        #[arg(long, default_value = "scenarios/offramp.toml")]
+        scenario: std::path::PathBuf,
+        #[arg(long = "planner", num_args = 1.., default_value = "pas")]
+        planners: Vec<String>,
+        #[arg(long = "case", num_args = 1.., default_values = ["case1", "case2", "case4", "case5"])]
+        cases: Vec<String>,
+        /// Episodes per case.
+        #[arg(long, default_value_t = 3)]
+        episodes: u32,
+        /// The larger worker count (default: the number of cores).
+        #[arg(long)]
+        workers: Option<usize>,
+    },
     /// TraCI client vs SUMO alone, Python traci and libsumo on the anchor scenario.
     Traci {
         /// Steps of 0.1 s.
@@ -33,6 +49,14 @@ enum Which {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     match args.which {
+        Which::Sweep { scenario, planners, cases, episodes, workers } => {
+            let sc = crate::episode::OffRampScenario::load(&scenario)?;
+            let w = workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            eprintln!("bench sweep: {} episodes with 1 and {w} workers ...", episodes as usize * cases.len() * planners.len());
+            let rates = crate::bench::sweep::run(&sc, &planners, &cases, episodes, w)?;
+            print!("{}", crate::bench::sweep::render(&rates));
+            Ok(ExitCode::SUCCESS)
+        }
         Which::Traci { steps, repeats, flow, seed } => {
             anyhow::ensure!(steps > 0, "--steps must be positive");
             anyhow::ensure!(flow >= 0.0 && flow.is_finite(), "--flow must be a non-negative number of veh/h");
