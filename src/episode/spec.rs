@@ -127,6 +127,14 @@ impl OffRampScenario {
         if (ratio - ratio.round()).abs() > 1e-9 || ratio.round() < 1.0 {
             return Err(field("episode.planning_interval_s", format!("must be a multiple of the world's step {step} s")));
         }
+        if ep.lateral_resolution_m > 0.0 {
+            if let Some((name, _)) = world.spec.styles.iter().find(|(_, st)| st.lane_change_model == "LC2013") {
+                return Err(field(
+                    "episode.lateral_resolution_m",
+                    format!("the sublane model needs lane-change model SL2015, but style `{name}` of {} uses LC2013", world_file.display()),
+                ));
+            }
+        }
         let known: Vec<String> = world.spec.cases.iter().map(|c| c.name.clone()).collect();
         let cases = if spec.cases.is_empty() { known.clone() } else { spec.cases.clone() };
         for c in &cases {
@@ -178,5 +186,8 @@ mod tests {
         std::fs::write(&f, text.replace("cases = [", "cases = [\"case9\", ")).unwrap();
         let e = OffRampScenario::load(&f).unwrap_err().to_string();
         assert!(e.contains("unknown case `case9`"), "{e}");
+        std::fs::write(&f, text.replace("lateral_resolution_m = 0.0", "lateral_resolution_m = 0.8")).unwrap();
+        let e = OffRampScenario::load(&f).unwrap_err().to_string();
+        assert!(e.contains("SL2015") && e.contains("LC2013"), "{e}");
     }
 }
