@@ -101,6 +101,21 @@ fn shards_merge_into_the_same_results_as_one_run() {
             .collect::<Vec<_>>()
     };
     assert_eq!(strip(read_rows(&merged).unwrap()), strip(rows_in(&full)), "same seeds, same numbers, whatever the sharding");
+    // Any episode replays from its saved seed to the same outcome (exit 0), with its trace.
+    let trace = d.path().join("trace.csv");
+    let st = Command::new(BIN)
+        .env("MPCFORMER_VENV", mpcformer::tools::venv().unwrap())
+        .arg("replay")
+        .arg(&sc)
+        .arg("--from")
+        .arg(&full)
+        .args(["--case", "case4", "--planner", "pas", "--episode", "1", "--trace"])
+        .arg(&trace)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success(), "replay differs from the sweep: {st}");
+    assert!(std::fs::read_to_string(&trace).unwrap().lines().count() > 10);
     // The report is rebuilt from the merged file alone.
     let rep = d.path().join("rep");
     std::fs::create_dir_all(&rep).unwrap();

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 pub mod calibrate;
+mod replay;
 mod sweep;
 
 /// MPCFormer socially-aware planning as a SUMO co-simulation controller.
@@ -27,6 +28,8 @@ enum Command {
     Merge(sweep::MergeArgs),
     /// Tables and plots from a sweep directory.
     Report(sweep::ReportArgs),
+    /// Re-run one episode of a sweep from its seed (optionally in sumo-gui, with a trace).
+    Replay(replay::ReplayArgs),
     /// Benchmarks that print a ratio against a peer measured in the same run.
     Bench(bench::BenchArgs),
 }
@@ -39,6 +42,7 @@ pub fn main() -> ExitCode {
         Command::Sweep(args) => sweep::run_sweep(args),
         Command::Merge(args) => sweep::run_merge(args),
         Command::Report(args) => sweep::run_report(args),
+        Command::Replay(args) => replay::run(args),
         Command::Bench(args) => bench::run(args),
     };
     match result {

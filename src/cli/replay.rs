@@ -1,0 +1,79 @@
+//! `mpcformer replay`: re-runs one episode of a sweep from its saved seed (same seed, same
+//! numbers), optionally in sumo-gui, optionally writing the ego's trace.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Args;
+
+use crate::episode::{EpisodeRunner, OffRampScenario};
+use crate::planner::{registry, PlannerOptions};
+use crate::sweep::results::{latest_by_key, read_rows, EpisodeRow};
+use crate::sweep::JobKey;
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The scenario file the sweep ran.
+    pub scenario: PathBuf,
+    /// The sweep directory (with episodes.jsonl).
+    #[arg(long)]
+    pub from: PathBuf,
+    #[arg(long)]
+    pub case: String,
+    #[arg(long)]
+    pub planner: String,
+    #[arg(long)]
+    pub episode: u32,
+    /// Show it in sumo-gui (needs a display).
+    #[arg(long)]
+    pub gui: bool,
+    /// Write the ego's trace (CSV: time, state, control, neighbour slots, social norms).
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+    /// The learned model for `mpcformer` (default models/mpcformer.onnx).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+}
+
+pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
+    let scenario = OffRampScenario::load(&args.scenario)?;
+    let rows = latest_by_key(read_rows(&args.from.join("episodes.jsonl"))?);
+    let key = JobKey { case: args.case.clone(), planner: args.planner.clone(), episode: args.episode };
+    let row: &EpisodeRow = rows
+        .get(&key)
+        .ok_or_else(|| anyhow::anyhow!("{} has no episode {} #{} of planner {}", args.from.display(), args.case, args.episode, args.planner))?;
+    let mut opts = PlannerOptions::default();
+    if let Some(m) = args.model {
+        opts.model_file = m;
+    }
+    let mut planner = registry::build(&args.planner, &opts)?;
+    let dir = tempfile::tempdir()?;
+    let mut runner = EpisodeRunner::new(&scenario, dir.path());
+    runner.gui = args.gui;
+    runner.record_trace = args.trace.is_some();
+    let r = runner.run(&args.case, row.seed, planner.as_mut())?;
+    runner.close();
+    let outcome = r.metrics.outcome.name();
+    println!("replay {} {} #{} (seed {}): {outcome} after {:.1} s; the sweep recorded {}", args.case, args.planner, args.episode, row.seed, r.metrics.duration_s, row.outcome.as_deref().unwrap_or("an error"));
+    if let Some((other, by)) = &r.collision_with {
+        println!("collision with {other} (detected by {by})");
+    }
+    if let Some(path) = args.trace {
+        let mut s = String::from("time_s,s_m,v_mps,y_m,psi_rad,a_mps2,delta_rad,fv,rv,lfv,lrv,rfv,rrv,norm_fv,norm_rv,norm_lfv,norm_lrv,norm_rfv,norm_rrv\n");
+        for t in &r.trace {
+            let _ = write!(s, "{:.2},{:.4},{:.4},{:.4},{:.5},{:.4},{:.5}", t.time_s, t.ego[0], t.ego[1], t.ego[2], t.ego[3], t.control[0], t.control[1]);
+            for slot in &t.slots[1..] {
+                let _ = write!(s, ",{}", slot.as_deref().unwrap_or(""));
+            }
+            for n in &t.social_norm[1..] {
+                let _ = write!(s, ",{n:.4}");
+            }
+            s.push('\n');
+        }
+        std::fs::write(&path, s)?;
+        println!("trace: {} ({} steps)", path.display(), r.trace.len());
+    }
+    let same = row.outcome.as_deref() == Some(outcome) && row.duration_s.is_some_and(|d| (d - r.metrics.duration_s).abs() < 1e-9);
+    Ok(if same { ExitCode::SUCCESS } else { ExitCode::from(3) })
+}
