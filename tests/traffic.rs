@@ -78,6 +78,19 @@ fn demand_scales_with_vc_and_routes_are_deterministic() {
     }
     assert!(veh.windows(2).all(|p| p[0].depart_s <= p[1].depart_s));
     assert_eq!(case_types(&w, c2, 5).len(), w.spec.styles["aggressive"].types);
+    // The convenience writer gives the same file.
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("r.rou.xml");
+    let written = mpcformer::traffic::demand::write_route_file(&w, c2, 5, 3600.0, &f).unwrap();
+    assert_eq!(std::fs::read_to_string(&f).unwrap(), a);
+    assert_eq!(written, veh);
+    // A mixed population draws both styles.
+    let mut mixed = c2.clone();
+    mixed.mix = [("aggressive".to_string(), 0.5), ("normal".to_string(), 0.5)].into_iter().collect();
+    let types = case_types(&w, &mixed, 5);
+    let veh = departures(&w, &mixed, &f2, &types, 3600.0, 5);
+    let normal = veh.iter().filter(|v| v.type_id.starts_with("normal")).count() as f64 / veh.len() as f64;
+    assert!((normal - 0.5).abs() < 0.05, "{normal}");
 }
 
 fn short_run(case: &str, seed: u64, duration_s: f64, dir: &Path) -> mpcformer::traffic::sim::RunMeasures {
@@ -253,4 +266,29 @@ fn calibrate_rejects_bad_input_and_writes_nothing() {
     check(Path::new("/nonexistent/world.toml"), &[], "/nonexistent/world.toml");
     let (_d3, bad_style) = edited_world(|t| t.replacen("mix = { aggressive = 1.0 }", "mix = { calm = 1.0 }", 2));
     check(&bad_style, &[], "unknown style `calm`");
+}
+
+#[test]
+fn search_logs_resumes_and_writes_the_calibrated_file() {
+    // A copy of the scenarios so the shipped calibrated file is untouched.
+    let (dir, world) = edited_world(|t| t);
+    let calibrated = world.with_file_name("us101_calibrated.toml");
+    let _ = std::fs::remove_file(&calibrated);
+    let out = dir.path().join("out");
+    let args = ["--world", world.to_str().unwrap(), "--out", out.to_str().unwrap(), "--seeds", "1", "--duration-s", "60", "--search", "--max-iters", "1"];
+    let r = calibrate(&args);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let log = std::fs::read_to_string(out.join("search/evaluations.jsonl")).unwrap();
+    let n = log.lines().count();
+    assert!(n >= 4, "the 3-parameter simplex needs 4 evaluations, got {n}");
+    let cal = std::fs::read_to_string(&calibrated).expect("the best parameters are written");
+    assert!(cal.contains("[style_means.aggressive]") && cal.contains("desiredMaxSpeed"), "{cal}");
+    // The written overrides are applied by the world loader.
+    let w = World::load(&world).unwrap();
+    assert!(w.calibrated_applied);
+    // Resuming replays the log: no new evaluation, same result.
+    let r2 = calibrate(&args);
+    let stdout = String::from_utf8_lossy(&r2.stdout);
+    assert!(r2.status.success() && stdout.contains("(0 new evaluations"), "{stdout}");
+    assert_eq!(std::fs::read_to_string(out.join("search/evaluations.jsonl")).unwrap().lines().count(), n);
 }

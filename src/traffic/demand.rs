@@ -243,3 +243,26 @@ pub fn route_file_xml(world: &World, case: &CaseSpec, types: &[SampledType], rou
     let _ = writeln!(x, "</routes>");
     x
 }
+
+/// Writes the route file of one run of `case` (flows scaled by its v/c, types and departures
+/// sampled with `seed`, vehicles until `end_s`) to `file`, and returns the vehicles. The route
+/// ids are the OD names (`main_off` is the ego's route in the closed-loop test); vType
+/// distribution `background` holds the case's driver mix.
+pub fn write_route_file(world: &World, case: &CaseSpec, seed: u64, end_s: f64, file: &std::path::Path) -> Result<Vec<Departure>, WriteError> {
+    let flows = world.case_flows(case);
+    let types = case_types(world, case, seed);
+    let routes = od_routes(world)?;
+    let vehicles = departures(world, case, &flows, &types, end_s, seed);
+    std::fs::write(file, route_file_xml(world, case, &types, &routes, &vehicles))
+        .map_err(|source| WriteError::Io { file: file.to_path_buf(), source })?;
+    Ok(vehicles)
+}
+
+/// A route file could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error(transparent)]
+    Demand(#[from] DemandError),
+    #[error("cannot write {file}: {source}")]
+    Io { file: std::path::PathBuf, source: std::io::Error },
+}

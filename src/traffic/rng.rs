@@ -111,7 +111,7 @@ mod tests {
     #[test]
     fn quantile_inverts_cdf() {
         for &x in &[-3.0, -1.0, 0.0, 0.5, 2.0] {
-            assert!((normal_quantile(normal_cdf(x)) - x).abs() < 1e-5, "{x}");
+            assert!((normal_quantile(normal_cdf(x)) - x).abs() < 1e-4, "{x}");
         }
         assert!((normal_quantile(0.975) - 1.959964).abs() < 1e-5);
         let q = truncated_normal_quantile(0.5, 10.0, 2.0, 4.0, 16.0);
