@@ -63,6 +63,11 @@ fn world_frenet_round_trips() {
     // Heading: driving along +x (SUMO angle 90) is psi = 0; 5 degrees to the left is +5 deg.
     assert!(c.frame.psi_from_sumo_angle(90.0, 100.0).abs() < 1e-12);
     assert!(close(c.frame.psi_from_sumo_angle(85.0, 100.0), 5f64.to_radians(), 1e-12));
+    // A 5 m car whose front bumper is at world (605, 5.49) heading along +x has its centre at
+    // s = 102.5 in main lane 1.
+    let (s, y, psi) = c.vehicle_frenet([605.0, 5.49], 90.0, 5.0);
+    assert!(close(s, 102.5, 1e-9) && close(y, 5.49, 1e-9) && psi.abs() < 1e-12);
+    assert_eq!(c.lane_at(s, y), Some(CorridorLane::Main(1)));
 }
 
 #[test]

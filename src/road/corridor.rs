@@ -475,6 +475,15 @@ impl Corridor {
         map
     }
 
+    /// Frenet state (s, y, psi) of a vehicle's centre from what SUMO reports: the front-bumper
+    /// world position (m), the SUMO angle (degrees, clockwise from north) and the length (m).
+    pub fn vehicle_frenet(&self, front_world: [f64; 2], sumo_angle_deg: f64, length_m: f64) -> (f64, f64, f64) {
+        let heading = (90.0 - sumo_angle_deg).to_radians();
+        let centre = [front_world[0] - 0.5 * length_m * heading.cos(), front_world[1] - 0.5 * length_m * heading.sin()];
+        let (s, y) = self.frame.frenet_from_world(centre);
+        (s, y, self.frame.psi_from_sumo_angle(sumo_angle_deg, s))
+    }
+
     /// The study section's s range (m): (0, study_length_m).
     pub fn study_section(&self) -> (f64, f64) {
         (0.0, self.spec.study_length_m)
