@@ -206,8 +206,11 @@ fn bad_world_files_name_the_field() {
     assert!(e.contains("cases[0] (case1).vc") && e.contains("v/c must be > 0"), "{e}");
     let e = load_err(|t| t.replacen("mix = { normal = 1.0 }", "mix = { sporty = 1.0 }", 1));
     assert!(e.contains("mix.sporty") && e.contains("unknown style"), "{e}");
+    let e = load_err(|t| t.replace("lcAssertive = { mean = 1.5", "lcAggressive = { mean = 1.5"));
+    assert!(e.contains("styles.aggressive.params.lcAggressive"), "{e}");
+    // The calibrated overrides must match the world's styles.
     let e = load_err(|t| t.replace("lcKeepRight = { mean = 0.3", "lcKeepLeft = { mean = 0.3"));
-    assert!(e.contains("styles.aggressive.params.lcKeepLeft"), "{e}");
+    assert!(e.contains("us101_calibrated.toml") && e.contains("style_means.aggressive.lcKeepRight"), "{e}");
     let e = load_err(|t| t.replace("corridor.toml", "nowhere.toml"));
     assert!(e.contains("nowhere.toml"), "{e}");
     let (_dir, file) = edited_world(|t| t.replace("reference_vc = 0.6", "reference_vc = -0.6"));

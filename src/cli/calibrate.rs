@@ -9,7 +9,7 @@ use anyhow::{bail, Context as _};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::traffic::calibration::{
-    compare, compare_fields, csv, field_png, load_matrix, markdown, mean_field, shared_ngsim_dir, write_atomic, Targets,
+    compare, compare_fields, csv, mean_sd, field_png, load_matrix, markdown, mean_field, shared_ngsim_dir, write_atomic, Targets,
 };
 use crate::traffic::search::{search, search_dir, SearchSettings};
 use crate::traffic::sim::run_seeds;
@@ -79,6 +79,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             duration_s: args.duration_s,
             max_iters: args.max_iters,
             out_dir: search_dir(&args.out),
+            command: std::env::args().collect::<Vec<_>>().join(" "),
         };
         let bar = ProgressBar::new_spinner();
         bar.set_style(ProgressStyle::with_template("{spinner} {elapsed_precise} {msg}").unwrap());
@@ -114,8 +115,12 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     }
     let rows = compare(&targets, &runs);
     let fields: Vec<_> = runs.iter().filter_map(|r| r.speed_field.as_ref()).collect();
+    // Per-seed comparisons (one realisation against NGSIM's one) and the seed-mean field.
+    let per_seed: Vec<_> = fields.iter().map(|f| compare_fields(&mean_field(&[*f]), &ngsim_field)).collect();
+    let (seed_rmse, seed_rmse_sd) = mean_sd(&per_seed.iter().map(|c| c.cell_rmse_kmh).collect::<Vec<_>>());
     let sim_field = mean_field(&fields);
     let field_cmp = compare_fields(&sim_field, &ngsim_field);
+    let first_seed_field = mean_field(&fields[..1]);
     let header = format!(
         "World `{}`, case `{}` (v/c {}), {} seeds, {} s measured after {} s warm-up. Targets: {}. Lane changes: {}. OD flows (veh/h): main->main {:.1}, main->off {:.1}, on->main {:.1}, on->off {:.1}; implied capacity {:.0} veh/h.",
         world.file.display(),
@@ -133,8 +138,13 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         world.implied_capacity_vph()
     );
     write_atomic(&args.out.join("calibration.csv"), csv(&rows).as_bytes())?;
-    write_atomic(&args.out.join("calibration.md"), markdown(&rows, &runs, Some(&field_cmp), &header).as_bytes())?;
-    write_atomic(&args.out.join("field.png"), &field_png(&sim_field, &ngsim_field, field_cmp.cols))?;
-    print!("{}", markdown(&rows, &runs, Some(&field_cmp), &header));
+    let mut md = markdown(&rows, &runs, Some(&field_cmp), &header);
+    md.push_str(&format!(
+        "Per seed (one simulated realisation against NGSIM's one): cell RMSE {seed_rmse:.2} ± {seed_rmse_sd:.2} km/h. `field.png` shows seed {}'s field.\n",
+        seeds[0]
+    ));
+    write_atomic(&args.out.join("calibration.md"), md.as_bytes())?;
+    write_atomic(&args.out.join("field.png"), &field_png(&first_seed_field, &ngsim_field, field_cmp.cols))?;
+    print!("{md}");
     Ok(ExitCode::SUCCESS)
 }

@@ -288,7 +288,7 @@ pub fn markdown(rows: &[Row], runs: &[RunMeasures], field: Option<&FieldComparis
     if let Some(f) = field {
         let _ = writeln!(
             s,
-            "\nSpeed field vs NGSIM macro field (`field.png`: NGSIM left, simulation right; {} time cells of 5 s x 104 cells of 20 ft): cell RMSE {:.2} km/h, time-mean profile RMSE {:.2} km/h; mean over compared cells NGSIM {:.2} km/h, simulation {:.2} km/h ({} cells).",
+            "\nSpeed field vs NGSIM macro field (`field.png`: NGSIM left, simulation right, red 0 .. green 80 km/h, downstream up; {} time cells of 5 s x 104 cells of 20 ft): seed-mean field: cell RMSE {:.2} km/h, time-mean profile RMSE {:.2} km/h; mean over compared cells NGSIM {:.2} km/h, simulation {:.2} km/h ({} cells).",
             f.cols, f.cell_rmse_kmh, f.profile_rmse_kmh, f.ngsim_mean_kmh, f.sim_mean_kmh, f.cells
         );
     }

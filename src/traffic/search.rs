@@ -40,6 +40,8 @@ pub struct SearchSettings {
     /// Maximum Nelder-Mead iterations.
     pub max_iters: u64,
     pub out_dir: PathBuf,
+    /// The command line, recorded in the calibrated file's provenance.
+    pub command: String,
 }
 
 /// One logged evaluation.
@@ -247,6 +249,7 @@ pub fn search(
     let (evaluations, replayed) = *result.problem.problem.as_ref().map(|p| p.count.lock().unwrap()).unwrap();
     let (_, mut cal) = apply(world, &spec.params, &best_theta);
     cal.provenance.insert("written_by".into(), "mpcformer calibrate --search".into());
+    cal.provenance.insert("command".into(), settings.command.clone());
     cal.provenance.insert("objective_pct2".into(), format!("{best_objective:.4}"));
     cal.provenance.insert("seeds".into(), format!("{:?}", settings.seeds));
     cal.provenance.insert("duration_s".into(), settings.duration_s.to_string());
