@@ -6,3 +6,5 @@
 //!   exist yet).
 
 pub mod scenes;
+pub mod mpc_gap;
+pub mod plan;

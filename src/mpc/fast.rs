@@ -4,9 +4,10 @@
 //!
 //! A candidate ([`Manoeuvre`]) is a lateral plan, "keep the lane" or "change one lane left or
 //! right, starting at one of a few times (`change_start_s`)", plus an insertion gap among the
-//! target lane's vehicles. It fixes the half-plane of every (neighbour, step) pair: the ego
-//! occupies its lane until the start, both lanes during a window of `change_window_s`, and the
-//! target lane after it. A neighbour in an occupied lane at that step gets a longitudinal
+//! target lane's vehicles, and a time after which the ego must be laterally clear of its current
+//! lane's vehicles (`change_window_s`, or never within the horizon). It fixes the half-plane of
+//! every (neighbour, step) pair: the ego occupies its lane until the start, both lanes during
+//! the window, and the target lane after it. A neighbour in an occupied lane at that step gets a longitudinal
 //! half-plane (ahead of or behind it, by the gap choice; the current order for neighbours in the
 //! ego's own lane); a neighbour in another lane gets the lateral half-plane on its side. The QP
 //! then decides the motion within that topology. Each candidate's answer is feasible for the
@@ -62,6 +63,26 @@ impl std::fmt::Display for Manoeuvre {
     }
 }
 
+/// Steps until the ego could reach lateral position `y_clear` moving in direction `d`, with the
+/// fastest lateral motion the ranges allow (steering at its lateral-acceleration bound until the
+/// heading reaches psi_max, linear model of eq. 13 at the current speed); `n` if not within `n`.
+fn earliest_clearance(settings: &MpcSettings, x: &crate::dynamics::State, d: i32, y_clear: f64, n: usize) -> usize {
+    let dt = settings.dt;
+    let wb = settings.geom.wheelbase();
+    let v = x[crate::dynamics::V].abs().max(1.0);
+    let d_b = settings.delta_max.min(settings.a_lat_max * wb / (v * v));
+    let dir = f64::from(d);
+    let (mut y, mut psi) = (x[Y], x[crate::dynamics::PSI]);
+    for k in 1..=n {
+        y += dt * v * psi;
+        psi = (psi + dt * v / wb * d_b * dir).clamp(-settings.psi_max, settings.psi_max);
+        if (y - y_clear) * dir >= 0.0 {
+            return k;
+        }
+    }
+    n
+}
+
 fn lane_of(y: f64, w: f64) -> i32 {
     (y / w).floor() as i32
 }
@@ -80,9 +101,12 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
     }
     let keep = Manoeuvre { lane_change: 0, start_step: n, end_step: n, gap: 0, ahead_of };
     let mut out = vec![keep];
-    let window = ((settings.change_window_s / settings.dt).round() as usize).max(1);
     let half = 0.5 * ego.width_m;
+    let lane_route = lane_of(scene.road.route_lane_y_m, w);
     for d in [-1i32, 1] {
+        // A change away from the route lane adds w_y ((2w)^2 - w^2) / 2, about 2000 per step, to
+        // the cost; it is only an escape, so it gets one start time (now).
+        let away = lane_route != lane0 && (lane_route - lane0).signum() != d;
         let centre = (f64::from(lane0 + d) + 0.5) * w;
         if centre < scene.road.y_right_edge_m + half - 1e-9 || centre > scene.road.y_left_edge_m - half + 1e-9 {
             continue;
@@ -97,13 +121,34 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
         let mut starts: Vec<usize> = settings.change_start_s.iter().map(|t| ((t / settings.dt).round() as usize).min(n - 1)).collect();
         starts.sort_unstable();
         starts.dedup();
+        if away {
+            starts.truncate(1);
+        }
+        // Current-lane neighbours the ego must clear laterally: the y it must pass.
+        let clear_y: Option<f64> = (1..N_VEH)
+            .filter(|&j| prob.pred.mask[j])
+            .filter_map(|j| scene.vehicles[j])
+            .filter(|v| lane_of(v.state[Y], w) == lane0)
+            .map(|v| v.state[Y] + f64::from(d) * (0.5 * (ego.width_m + v.width_m) + settings.y_margin_m))
+            .reduce(|a, b| if d > 0 { a.max(b) } else { a.min(b) });
         for &k_s in &starts {
-            for gap in 0..=in_target.len() {
-                let mut a = ahead_of;
-                for (rank, (_, j)) in in_target.iter().enumerate() {
-                    a[*j] = rank < gap;
+            let mut windows: Vec<usize> = match clear_y {
+                Some(yc) => {
+                    let k_c = earliest_clearance(settings, &ego.state, d, yc, n);
+                    // Pairs at steps after `end_step` are lateral: the first clear step is k_c.
+                    settings.change_window_s.iter().map(|t| (k_c + (t / settings.dt).round() as usize).saturating_sub(1)).collect()
                 }
-                out.push(Manoeuvre { lane_change: d, start_step: k_s, end_step: (k_s + window).min(n), gap, ahead_of: a });
+                None => Vec::new(),
+            };
+            windows.push(usize::MAX / 2);
+            for &win in &windows {
+                for gap in 0..=in_target.len() {
+                    let mut a = ahead_of;
+                    for (rank, (_, j)) in in_target.iter().enumerate() {
+                        a[*j] = rank < gap;
+                    }
+                    out.push(Manoeuvre { lane_change: d, start_step: k_s, end_step: (k_s + win).min(n), gap, ahead_of: a });
+                }
             }
         }
     }
@@ -114,6 +159,11 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
 /// The half-planes manoeuvre `m` fixes, as rows for `prob`, judged on the neighbours' lanes
 /// predicted for controls `u_ref`.
 pub fn manoeuvre_rows(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &[f64]) -> Vec<LinRow> {
+    manoeuvre_sides(scene, prob, m, u_ref).into_iter().map(|(i, side)| prob.side_row(i, side)).collect()
+}
+
+/// The (pair index, half-plane) choices manoeuvre `m` fixes (pairs that always hold omitted).
+pub fn manoeuvre_sides(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &[f64]) -> Vec<(usize, Side)> {
     let w = scene.road.lane_width_m;
     let lane0 = lane_of(scene.ego().state[Y], w);
     let mut rows = Vec::new();
@@ -136,7 +186,7 @@ pub fn manoeuvre_rows(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &[
         } else {
             Side::EgoLeft
         };
-        rows.push(prob.side_row(i, side));
+        rows.push((i, side));
     }
     rows
 }
@@ -186,7 +236,10 @@ impl FastSolver {
     /// Solves every candidate against one fixed problem (no model re-query): the form compared
     /// with the exact solver. Returns all candidates' results in enumeration order.
     pub fn solve_fixed(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<CandidateResult> {
-        let cands = enumerate(scene, settings, prob, u_ref);
+        let mut cands = enumerate(scene, settings, prob, u_ref);
+        // Candidates that fix the same half-planes are the same QP: keep the first.
+        let mut seen = std::collections::HashSet::new();
+        cands.retain(|m| seen.insert(manoeuvre_sides(scene, prob, m, u_ref)));
         let jobs = cands.iter().enumerate().map(|(i, m)| (i, prob, *m, u_ref.to_vec())).collect();
         let mut r = self.solve_jobs(scene, jobs, settings.parallel);
         r.sort_by_key(|(i, _)| *i);

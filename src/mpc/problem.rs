@@ -156,8 +156,10 @@ pub struct MpcProblem {
     pub q: DVector<f64>,
     /// Constant cost c0, so that J(U) = 1/2 U'PU + q'U + c0 is eq. 37's value.
     pub c0: f64,
-    /// Convex constraints (control, speed, heading and road-edge ranges).
+    /// Control-box rows (one non-zero each; always in the QP).
     pub rows: Vec<LinRow>,
+    /// Speed, heading and road-edge range rows (dense in U; added lazily by the QP solver).
+    pub state_rows: Vec<LinRow>,
     /// Collision-avoidance disjunctions of the present neighbours.
     pub pairs: Vec<Pair>,
     /// Control box lower bounds (2N).
@@ -247,6 +249,7 @@ impl MpcProblem {
             rows.push(LinRow { g: unit(2 * k + 1, 1.0), h: d_b });
             rows.push(LinRow { g: unit(2 * k + 1, -1.0), h: d_b });
         }
+        let mut state_rows = Vec::new();
         // State ranges with a start envelope: a state already outside a range at t is allowed
         // to return at the rate the controls allow, instead of making the QP infeasible.
         let v_max = scene.road.speed_limit_mps * settings.speed_limit_factor;
@@ -268,17 +271,27 @@ impl MpcProblem {
             let y_lo_k = y_lo - env(y_lo - y1, y_rec) - 1e-6;
             for (row, lo, hi) in [(V, v_lo_k, v_hi_k), (PSI, -psi_k, psi_k), (Y, y_lo_k, y_hi_k)] {
                 let a = affine_row(&pred, k, 4 * EGO + row);
-                rows.push(LinRow { g: a.g.clone(), h: hi - a.c });
-                rows.push(LinRow { g: a.g.iter().map(|x| -x).collect(), h: a.c - lo });
+                state_rows.push(LinRow { g: a.g.clone(), h: hi - a.c });
+                state_rows.push(LinRow { g: a.g.iter().map(|x| -x).collect(), h: a.c - lo });
             }
         }
         // Collision-avoidance pairs.
         let mut pairs = Vec::new();
         for slot in 1..N_VEH {
             let Some(sv) = scene.vehicles[slot].filter(|_| pred.mask[slot]) else { continue };
-            let s_ref = 0.5 * (ego.length_m + sv.length_m) + settings.s_margin_m;
-            let y_ref = 0.5 * (ego.width_m + sv.width_m) + settings.y_margin_m;
+            let s_ref0 = 0.5 * (ego.length_m + sv.length_m) + settings.s_margin_m;
+            let y_ref0 = 0.5 * (ego.width_m + sv.width_m) + settings.y_margin_m;
+            // Start envelope: X_1 does not depend on U (eq. 13 is explicit), so if the
+            // prediction of step 1 is already inside the reference box (the plant drifted a few
+            // cm past a plan that rode the boundary), shrink both references by that intrusion
+            // plus 5 cm and let them recover at 5 cm per step (well within the lateral authority
+            // the steering range gives) instead of declaring every plan infeasible.
+            let ds1 = pred.f[1][4 * slot + S] - pred.f[1][4 * EGO + S];
+            let dy1 = pred.f[1][4 * slot + Y] - pred.f[1][4 * EGO + Y];
+            let intrusion = (s_ref0 - ds1.abs()).min(y_ref0 - dy1.abs());
             for k in 1..=n {
+                let shrink = if intrusion > 0.0 && intrusion <= MAX_INTRUSION_M { (intrusion + 0.05 - 0.05 * (k as f64 - 1.0)).max(0.0) } else { 0.0 };
+                let (s_ref, y_ref) = ((s_ref0 - shrink).max(0.0), (y_ref0 - shrink).max(0.0));
                 let ds = diff(&affine_row(&pred, k, 4 * slot + S), &affine_row(&pred, k, 4 * EGO + S));
                 let dy = diff(&affine_row(&pred, k, 4 * slot + Y), &affine_row(&pred, k, 4 * EGO + Y));
                 let (s_lo, s_hi) = ds.range(&u_lo, &u_hi);
@@ -287,7 +300,7 @@ impl MpcProblem {
                 pairs.push(Pair { slot, k, ds, dy, s_ref, y_ref, always_satisfied: always });
             }
         }
-        Self { n, p, q, c0, rows, pairs, u_lo, u_hi, pred }
+        Self { n, p, q, c0, rows, state_rows, pairs, u_lo, u_hi, pred }
     }
 
     /// Eq. 37's value J(U).
@@ -322,7 +335,7 @@ impl MpcProblem {
 
     /// Worst violation of the convex rows.
     pub fn max_row_violation(&self, u: &[f64]) -> f64 {
-        self.rows.iter().map(|r| r.violation(u)).fold(f64::NEG_INFINITY, f64::max)
+        self.rows.iter().chain(&self.state_rows).map(|r| r.violation(u)).fold(f64::NEG_INFINITY, f64::max)
     }
 
     /// True if `side` of pair `i` cannot hold for any U in the control box.
@@ -337,6 +350,10 @@ impl MpcProblem {
         (self.pairs[i].ds.eval(u), self.pairs[i].dy.eval(u))
     }
 }
+
+/// Largest step-1 intrusion into a reference box that the start envelope absorbs (m); deeper
+/// intrusions are genuine conflicts and leave the MIQP infeasible.
+pub const MAX_INTRUSION_M: f64 = 0.5;
 
 fn affine_row(pred: &HorizonPrediction, k: usize, row: usize) -> Affine {
     let g = &pred.g[k];

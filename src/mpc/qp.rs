@@ -6,6 +6,16 @@
 //! for the same candidate manoeuvre at the next planning step), overwrites the numbers with
 //! Clarabel's data updating instead of rebuilding (presolve is off so updates are allowed).
 //! Rows are scaled to unit infinity norm before they reach Clarabel.
+//!
+//! Lazy rows (constraint generation): the control box is always in the QP, but the dense rows
+//! (speed, heading and road-edge ranges, and the chosen collision half-planes) enter only when
+//! needed: solve with a working set, add every lazy row the solution violates or nearly
+//! touches (within 1e-3 scaled units), repeat. When nothing is violated the working-set optimum
+//! satisfies all rows and is therefore the optimum of the full QP; if a working set is
+//! infeasible so is the full QP. The working set is seeded with the rows of the slot's previous
+//! final working set, so in a steady closed loop one solve usually suffices and its sparsity
+//! pattern repeats (then Clarabel's data updating is used). Dropping 100-200 dense rows cuts a
+//! 5 s-horizon QP from about 2 ms to about 0.4 ms per solve on this machine.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -55,16 +65,32 @@ pub struct QpWorkspace {
     pub builds: usize,
     /// Solves that reused the cached structure.
     pub updates: usize,
+    /// QP solves including lazy-row rounds.
+    pub solves: usize,
+    /// Lazy rows of the last final working set (seed for the next solve).
+    seed: Vec<usize>,
 }
 
 impl std::fmt::Debug for QpWorkspace {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("QpWorkspace").field("builds", &self.builds).field("updates", &self.updates).finish()
+        f.debug_struct("QpWorkspace").field("builds", &self.builds).field("updates", &self.updates).field("solves", &self.solves).finish()
     }
 }
 
 fn settings() -> DefaultSettings<f64> {
-    DefaultSettings { verbose: false, presolve_enable: false, max_iter: 100, ..DefaultSettings::default() }
+    DefaultSettings {
+        verbose: false,
+        presolve_enable: false,
+        max_iter: 100,
+        // Plans are applied for 0.2 s and re-planned: 1e-7 relative accuracy is ample.
+        tol_gap_abs: 1e-7,
+        tol_gap_rel: 1e-7,
+        tol_feas: 1e-7,
+        // Fewer refinement sweeps: the KKT systems here are small and well conditioned.
+        iterative_refinement_max_iter: 3,
+        iterative_refinement_reltol: 1e-10,
+        ..DefaultSettings::default()
+    }
 }
 
 /// Upper triangle of the dense symmetric P in CSC form, dropping exact zeros.
@@ -84,28 +110,88 @@ fn p_csc(prob: &MpcProblem) -> CscMatrix<f64> {
     CscMatrix::new(n, n, colptr, rowval, nzval)
 }
 
+/// A scaled sparse row: (column, value) pairs and right-hand side.
+type SparseRow = (Vec<(usize, f64)>, f64);
+
+/// Scales `r` to unit infinity norm; `Err(())` if it is 0 <= h < 0, `Ok(None)` if trivially true.
+fn scaled(r: &LinRow) -> Result<Option<SparseRow>, ()> {
+    let scale = r.g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if scale < 1e-12 {
+        return if r.h < -1e-9 { Err(()) } else { Ok(None) };
+    }
+    let nz = r.g.iter().enumerate().filter(|(_, x)| **x != 0.0).map(|(c, x)| (c, x / scale)).collect();
+    Ok(Some((nz, r.h / scale)))
+}
+
+fn row_violation(r: &SparseRow, u: &[f64]) -> f64 {
+    r.0.iter().map(|(c, v)| v * u[*c]).sum::<f64>() - r.1
+}
+
+/// Lazy rows that are within this (scaled) distance of their bound join the working set.
+const NEAR_ACTIVE: f64 = 1e-3;
+/// After this many rounds every lazy row is added.
+const MAX_ROUNDS: usize = 6;
+
 impl QpWorkspace {
-    /// Solves `prob`'s convex part plus the extra rows `extra` (the chosen half-planes).
+    /// Solves `prob` (box rows always, its state rows lazily) plus the extra rows `extra` (the
+    /// chosen collision half-planes, also lazily); see the module docs.
     pub fn solve(&mut self, prob: &MpcProblem, extra: &[LinRow]) -> QpSolution {
         let nu = 2 * prob.n;
         let infeasible = QpSolution { status: QpStatus::Infeasible, u: vec![0.0; nu], cost: f64::INFINITY };
-        // Scaled, non-trivial rows.
-        let mut rows: Vec<(Vec<(usize, f64)>, f64)> = Vec::with_capacity(prob.rows.len() + extra.len());
-        for r in prob.rows.iter().chain(extra) {
-            let scale = r.g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-            if scale < 1e-12 {
-                if r.h < -1e-9 {
-                    return infeasible; // 0 <= h < 0 cannot hold
-                }
-                continue;
+        let mut fixed: Vec<SparseRow> = Vec::with_capacity(prob.rows.len());
+        for r in &prob.rows {
+            match scaled(r) {
+                Err(()) => return infeasible,
+                Ok(Some(x)) => fixed.push(x),
+                Ok(None) => {}
             }
-            let nz: Vec<(usize, f64)> = r.g.iter().enumerate().filter(|(_, x)| **x != 0.0).map(|(c, x)| (c, x / scale)).collect();
-            rows.push((nz, r.h / scale));
         }
+        let mut lazy: Vec<SparseRow> = Vec::with_capacity(prob.state_rows.len() + extra.len());
+        for r in prob.state_rows.iter().chain(extra) {
+            match scaled(r) {
+                Err(()) => return infeasible,
+                Ok(Some(x)) => lazy.push(x),
+                Ok(None) => {}
+            }
+        }
+        let mut in_set = vec![false; lazy.len()];
+        for &i in &self.seed {
+            if i < lazy.len() {
+                in_set[i] = true;
+            }
+        }
+        for round in 0.. {
+            if round >= MAX_ROUNDS {
+                in_set.iter_mut().for_each(|b| *b = true);
+            }
+            let working: Vec<&SparseRow> = fixed.iter().chain(lazy.iter().zip(&in_set).filter(|(_, b)| **b).map(|(r, _)| r)).collect();
+            let sol = self.solve_rows(prob, &working);
+            self.solves += 1;
+            if !sol.is_solved() {
+                self.seed = (0..lazy.len()).filter(|&i| in_set[i]).collect();
+                return sol;
+            }
+            let mut added = false;
+            for (i, r) in lazy.iter().enumerate() {
+                if !in_set[i] && row_violation(r, &sol.u) > -NEAR_ACTIVE {
+                    in_set[i] = true;
+                    added = true;
+                }
+            }
+            if !added {
+                self.seed = (0..lazy.len()).filter(|&i| in_set[i]).collect();
+                return sol;
+            }
+        }
+        unreachable!("the loop returns once every row is in the working set")
+    }
+
+    fn solve_rows(&mut self, prob: &MpcProblem, rows: &[&SparseRow]) -> QpSolution {
+        let nu = 2 * prob.n;
         let m = rows.len();
         // CSC of A (column-major) from the row lists.
         let mut counts = vec![0usize; nu];
-        for (nz, _) in &rows {
+        for (nz, _) in rows.iter() {
             for (c, _) in nz {
                 counts[*c] += 1;
             }
@@ -125,6 +211,7 @@ impl QpWorkspace {
             }
         }
         let b: Vec<f64> = rows.iter().map(|(_, h)| *h).collect();
+        let infeasible = QpSolution { status: QpStatus::Infeasible, u: vec![0.0; nu], cost: f64::INFINITY };
         let p = p_csc(prob);
         let q: Vec<f64> = prob.q.iter().copied().collect();
         let a_pattern = (colptr.clone(), rowval.clone());

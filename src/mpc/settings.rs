@@ -72,7 +72,9 @@ pub struct MpcSettings {
     pub speed_limit_factor: f64,
     /// Longitudinal safety margin (m): s_ref = (L_ego + L_sv) / 2 + this. Default 2.0.
     pub s_margin_m: f64,
-    /// Lateral safety margin (m): y_ref = (W_ego + W_sv) / 2 + this. Default 0.3.
+    /// Lateral safety margin (m): y_ref = (W_ego + W_sv) / 2 + this. Default 1.0, so y_ref =
+    /// 2.9 m for two 1.9 m cars: an ego kept laterally clear of a neighbour on the adjacent lane
+    /// centre (3.66 m away) stays within its own lane instead of hanging 0.6 m over the line.
     pub y_margin_m: f64,
     /// Model query + QP rounds per step (see [`crate::mpc::fast`]). Default 2.
     pub model_iterations: usize,
@@ -80,9 +82,11 @@ pub struct MpcSettings {
     pub refine_top: usize,
     /// Lane-change start times of the fast solver's candidates (s from now). Default 0, 1, 2, 3.
     pub change_start_s: Vec<f64>,
-    /// Duration of the window in which a changing ego must keep longitudinal distance to the
-    /// vehicles of both lanes (s). Default 2.5.
-    pub change_window_s: f64,
+    /// When a changing ego must be laterally clear of its current lane's vehicles, as extra time
+    /// (s) after the earliest clearance its fastest lateral motion allows; one candidate per
+    /// value, plus one that stays longitudinally separated from them to the end of the horizon.
+    /// Default 0, 0.4, 1.0.
+    pub change_window_s: Vec<f64>,
     /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 4.
     pub fallback_decel: f64,
     /// Node limit of the exact branch and bound. Default 20000.
@@ -108,11 +112,11 @@ impl Default for MpcSettings {
             v_min: 0.0,
             speed_limit_factor: 1.0,
             s_margin_m: 2.0,
-            y_margin_m: 0.3,
+            y_margin_m: 1.0,
             model_iterations: 2,
             refine_top: 4,
             change_start_s: vec![0.0, 1.0, 2.0, 3.0],
-            change_window_s: 2.5,
+            change_window_s: vec![0.0, 0.4, 1.0],
             fallback_decel: 4.0,
             bnb_node_limit: 20_000,
             parallel: true,
@@ -168,7 +172,7 @@ impl MpcSettings {
         if self.refine_top == 0 {
             return err("refine_top", "must be at least 1");
         }
-        if self.change_start_s.iter().any(|t| !(*t >= 0.0)) || !(self.change_window_s > 0.0) {
+        if self.change_start_s.iter().any(|t| !(*t >= 0.0)) || self.change_window_s.iter().any(|t| !(*t >= 0.0)) {
             return err("change_start_s/change_window_s", "must be non-negative / positive");
         }
         if !(self.fallback_decel > 0.0) {

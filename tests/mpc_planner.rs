@@ -1,0 +1,336 @@
+//! Behaviour of the socially-aware MPC and the MPCFormer planner on small scenes with known
+//! answers (physics-only social model, the real Clarabel solver, the nonlinear bicycle as plant).
+
+use mpcformer::bench::scenes::{car, corridor_scene, lane_centre, SceneSampler, LANE_W, SPEED_LIMIT};
+use mpcformer::dynamics::{bicycle, Control, SocialMatrices, N_VEH, PSI, S, V, Y};
+use mpcformer::model::{ModelError, PhysicsModel, SocialModel, SocialPrediction};
+use mpcformer::mpc::fast::cheapest;
+use mpcformer::mpc::{linearise, solve_exact, ExactStatus, FastSolver, MpcSettings, QpWorkspace, Targets};
+use mpcformer::planner::{FallbackReason, MpcFormerPlanner, PlanStatus, Planner};
+use mpcformer::scene::{Scene, SceneVehicle};
+
+/// Closed loop: plan, apply the first control to the nonlinear bicycle (eq. 5) for 0.2 s,
+/// move neighbours at constant speed; returns the per-step (scene, outcome) pairs.
+fn closed_loop(
+    planner: &mut impl Planner,
+    mut vehicles: [Option<SceneVehicle>; N_VEH],
+    route_y: f64,
+    aux: bool,
+    steps: usize,
+) -> Vec<(Scene, mpcformer::planner::PlanOutcome)> {
+    let geom = bicycle::VehicleGeometry::default();
+    let mut out = Vec::new();
+    for _ in 0..steps {
+        let scene = corridor_scene(vehicles, route_y, aux);
+        let plan = planner.plan(&scene);
+        for (i, v) in vehicles.iter_mut().enumerate() {
+            let Some(v) = v else { continue };
+            let prev = v.state;
+            if i == 0 {
+                v.state = bicycle::step(&geom, &v.state, &plan.control, 0.2);
+            } else {
+                v.state[S] += v.state[V] * 0.2;
+            }
+            v.state_prev = prev;
+        }
+        out.push((scene, plan));
+    }
+    out
+}
+
+fn only_ego(ego: SceneVehicle) -> [Option<SceneVehicle>; N_VEH] {
+    [Some(ego), None, None, None, None, None, None]
+}
+
+#[test]
+fn free_road_accelerates_to_v_des_within_bounds() {
+    let settings = MpcSettings::default();
+    let mut p = MpcFormerPlanner::physics(settings.clone()).unwrap();
+    let run = closed_loop(&mut p, only_ego(car(0.0, 12.0, lane_centre(2))), lane_centre(2), false, 80);
+    let mut last_v = 0.0;
+    for (scene, out) in &run {
+        assert!(matches!(out.status, PlanStatus::Solved { .. }), "{:?}", out.status);
+        let a = out.control[0];
+        assert!(a >= settings.a_min - 1e-6 && a <= settings.a_max + 1e-6, "a = {a}");
+        for x in &out.planned_ego {
+            assert!(x[V] <= SPEED_LIMIT + 1e-3 && x[PSI].abs() <= settings.psi_max + 1e-6);
+        }
+        last_v = scene.ego().state[V];
+    }
+    assert!((last_v - SPEED_LIMIT).abs() < 0.3, "speed after 16 s: {last_v}");
+    // It accelerated (not stayed slow) and never exceeded the limit in the real plant.
+    assert!(run.iter().all(|(s, _)| s.ego().state[V] <= SPEED_LIMIT + 0.05));
+}
+
+#[test]
+fn lane_change_without_traffic_reaches_y_des_smoothly() {
+    let settings = MpcSettings::default();
+    let mut p = MpcFormerPlanner::physics(settings.clone()).unwrap();
+    let y0 = lane_centre(2);
+    let y_des = lane_centre(1);
+    let run = closed_loop(&mut p, only_ego(car(0.0, 25.0, y0)), y_des, false, 50);
+    let ys: Vec<f64> = run.iter().map(|(s, _)| s.ego().state[Y]).collect();
+    // Monotone towards the target (no weaving), no overshoot beyond 5 cm, settled within 5 cm.
+    for w in ys.windows(2) {
+        assert!(w[1] <= w[0] + 0.02, "lateral reversal: {ys:?}");
+    }
+    assert!(ys.iter().all(|y| *y >= y_des - 0.05), "overshoot: {ys:?}");
+    assert!((ys[ys.len() - 1] - y_des).abs() < 0.05, "final y {}", ys[ys.len() - 1]);
+    // Reached the lane within 6 s; steering stays within the lateral-acceleration range and
+    // changes smoothly between planning steps.
+    let k_in = ys.iter().position(|y| (y - y_des).abs() < 0.3).expect("reaches the lane");
+    assert!(k_in as f64 * 0.2 < 6.0, "lane change took {} s", k_in as f64 * 0.2);
+    let wb = settings.geom.wheelbase();
+    let mut prev_delta = 0.0;
+    for (s, out) in &run {
+        let v = s.ego().state[V];
+        let bound = settings.delta_max.min(settings.a_lat_max * wb / (v * v));
+        assert!(out.control[1].abs() <= bound + 1e-6);
+        assert!((out.control[1] - prev_delta).abs() <= 2.0 * bound + 1e-9);
+        prev_delta = out.control[1];
+        assert!(s.ego().state[PSI].abs() <= settings.psi_max + 0.02);
+    }
+}
+
+/// The target (right) lane holds a dense platoon moving at the ego's speed: whatever the plan,
+/// no predicted state of any plan violates Algorithm 1's disjunctions, and the real closed loop
+/// keeps the reference distances up to the model mismatch.
+#[test]
+fn blocked_target_lane_never_violates_collision_constraints() {
+    let settings = MpcSettings::default();
+    let mut p = MpcFormerPlanner::physics(settings.clone()).unwrap();
+    let v = 22.0;
+    let mut vehicles = only_ego(car(100.0, v, lane_centre(2)));
+    vehicles[5] = Some(car(104.0, v, lane_centre(1))); // RFV, nearly alongside
+    vehicles[6] = Some(car(95.0, v, lane_centre(1))); // RRV, nearly alongside
+    vehicles[1] = Some(car(130.0, v, lane_centre(2))); // FV
+    let run = closed_loop(&mut p, vehicles, lane_centre(1), false, 40);
+    let model = PhysicsModel::default();
+    let mut worst_actual: f64 = f64::NEG_INFINITY;
+    for (scene, out) in &run {
+        if out.is_fallback() {
+            continue;
+        }
+        // Re-linearise around the chosen plan exactly as the planner's last round did and check
+        // every disjunction on the plan.
+        let pred = model.predict(scene, &[out.planned_controls.clone()]).unwrap();
+        let targets = Targets::for_scene(scene, &settings);
+        let prob = linearise(scene, &settings, &pred[0], &out.planned_controls, &targets);
+        let u: Vec<f64> = out.planned_controls.iter().flat_map(|c| [c[0], c[1]]).collect();
+        assert!(prob.max_pair_violation(&u) <= 1e-3, "plan violates a disjunction by {}", prob.max_pair_violation(&u));
+        // Actual separation in the plant.
+        let e = scene.ego();
+        for slot in 1..N_VEH {
+            if let Some(sv) = &scene.vehicles[slot] {
+                let s_ref = 0.5 * (e.length_m + sv.length_m) + settings.s_margin_m;
+                let y_ref = 0.5 * (e.width_m + sv.width_m) + settings.y_margin_m;
+                let viol = (s_ref - (sv.state[S] - e.state[S]).abs()).min(y_ref - (sv.state[Y] - e.state[Y]).abs());
+                worst_actual = worst_actual.max(viol);
+            }
+        }
+    }
+    assert!(worst_actual <= 0.15, "closed loop came {worst_actual} m inside the reference box");
+    assert!(run.iter().filter(|(_, o)| o.is_fallback()).count() <= 2);
+}
+
+/// Two cars on a one-lane road, N = 2, by hand. The FV ahead is slower than the ego and
+/// reacts by the IDM free-road rule (no leader); the ego wants the speed limit. Eq. 13 (forward
+/// Euler) gives s_2 = s_0 + 2 dt v_0 + dt^2 a_0, so s_FV,2 - s_2 >= s_ref caps a_0; a_1 only
+/// moves v_2 and then minimises 1/2 [w_v (v_0 + dt a_0 + dt a_1 - v_des)^2 + w_a a_1^2].
+#[test]
+fn two_cars_one_lane_matches_hand_solution() {
+    let settings = MpcSettings { horizon_steps: 2, ..MpcSettings::default() };
+    let dt = settings.dt;
+    let (v0, v_fv, gap0) = (25.0, 20.0, 8.8);
+    let mut vehicles = only_ego(car(0.0, v0, lane_centre(0)));
+    vehicles[1] = Some(car(gap0, v_fv, lane_centre(0)));
+    let mut scene = corridor_scene(vehicles, lane_centre(0), false);
+    scene.road.y_left_edge_m = LANE_W; // one lane: no lateral way around
+    let model = PhysicsModel::default();
+    let u_ref = vec![Control::zeros(); 2];
+    let pred = model.predict(&scene, &[u_ref.clone()]).unwrap();
+    let targets = Targets::for_scene(&scene, &settings);
+    let prob = linearise(&scene, &settings, &pred[0], &u_ref, &targets);
+    let exact = solve_exact(&prob, 1000, None);
+    assert_eq!(exact.status, ExactStatus::Optimal);
+    let u = exact.best.unwrap().u;
+    // Hand solution.
+    let a_fv = model.idm.accel(v_fv, SPEED_LIMIT, None);
+    let s_fv2 = gap0 + dt * v_fv + dt * (v_fv + dt * a_fv);
+    let s_ref = 4.8 + settings.s_margin_m;
+    let a0 = (s_fv2 - s_ref - 2.0 * dt * v0) / (dt * dt);
+    assert!(a0 > 0.0 && a0 < settings.a_max, "test set-up: the collision cap {a0} must bind inside the box");
+    let (w_v, w_a) = (settings.weights.v, settings.weights.a);
+    let a1 = -w_v * dt * (v0 + dt * a0 - SPEED_LIMIT) / (w_v * dt * dt + w_a);
+    assert!((u[0] - a0).abs() < 1e-4, "a_0 = {} vs hand {a0}", u[0]);
+    assert!((u[2] - a1.clamp(settings.a_min, settings.a_max)).abs() < 1e-4, "a_1 = {} vs hand {a1}", u[2]);
+    assert!(u[1].abs() < 1e-6 && u[3].abs() < 1e-6, "no steering needed");
+    // The fast solver finds the same.
+    let mut fast = FastSolver::default();
+    let res = fast.solve_fixed(&scene, &settings, &prob, &[0.0; 4]);
+    let best = cheapest(&res).unwrap();
+    assert!((best.solution.u[0] - a0).abs() < 1e-4);
+}
+
+/// Ego alone, N = 1, by hand: v_1 = v_0 + dt a_0 and psi_1 = psi_0 + dt v/L delta_0 are the only
+/// states the controls move, so a_0 = -w_v dt (v_0 - v_des) / (w_v dt^2 + w_a) and
+/// delta_0 = -w_psi c psi_0 / (w_psi c^2 + w_delta) with c = dt v / L.
+#[test]
+fn single_step_double_integrator_matches_hand_solution() {
+    let settings = MpcSettings { horizon_steps: 1, ..MpcSettings::default() };
+    let mut ego = car(0.0, 20.0, lane_centre(2));
+    ego.state[PSI] = 0.05;
+    let scene = corridor_scene(only_ego(ego), lane_centre(2), false);
+    let model = PhysicsModel::default();
+    let u_ref = vec![Control::zeros(); 1];
+    let pred = model.predict(&scene, &[u_ref.clone()]).unwrap();
+    let targets = Targets::for_scene(&scene, &settings);
+    let prob = linearise(&scene, &settings, &pred[0], &u_ref, &targets);
+    let sol = QpWorkspace::default().solve(&prob, &[]);
+    assert!(sol.is_solved());
+    let w = settings.weights;
+    let dt = settings.dt;
+    let a = -w.v * dt * (20.0 - SPEED_LIMIT) / (w.v * dt * dt + w.a);
+    let c = dt * 20.0 / settings.geom.wheelbase();
+    let d = -w.psi * c * 0.05 / (w.psi * c * c + w.delta);
+    assert!((sol.u[0] - a.min(settings.a_max)).abs() < 1e-5, "{} vs {a}", sol.u[0]);
+    let bound = settings.a_lat_max * settings.geom.wheelbase() / 400.0;
+    assert!((sol.u[1] - d.clamp(-bound, bound)).abs() < 1e-6, "{} vs {d}", sol.u[1]);
+}
+
+#[test]
+fn exact_and_fast_agree_on_small_scenes() {
+    let settings = MpcSettings { horizon_steps: 8, parallel: false, ..MpcSettings::default() };
+    let model = PhysicsModel::default();
+    let mut sampler = SceneSampler::new(11);
+    let mut fast = FastSolver::default();
+    let (mut compared, mut equal) = (0, 0);
+    for _ in 0..25 {
+        let scene = sampler.sample();
+        let u_ref = vec![Control::zeros(); 8];
+        let pred = model.predict(&scene, &[u_ref.clone()]).unwrap();
+        let targets = Targets::for_scene(&scene, &settings);
+        let prob = linearise(&scene, &settings, &pred[0], &u_ref, &targets);
+        let res = fast.solve_fixed(&scene, &settings, &prob, &[0.0; 16]);
+        let f = cheapest(&res).map(|c| c.solution.clone());
+        let e = solve_exact(&prob, 5000, None);
+        assert_ne!(e.status, ExactStatus::NodeLimit);
+        match (&f, &e.best) {
+            (Some(f), Some(e)) => {
+                compared += 1;
+                assert!(f.cost >= e.cost - 1e-6 * e.cost.abs(), "exact {} worse than fast {}", e.cost, f.cost);
+                assert!(f.cost <= e.cost * 1.01 + 1e-6, "fast {} more than 1 % above exact {}", f.cost, e.cost);
+                equal += usize::from(f.cost <= e.cost * (1.0 + 1e-5) + 1e-6);
+                // Both solutions satisfy every disjunction.
+                assert!(prob.max_pair_violation(&f.u) <= 1e-3 && prob.max_pair_violation(&e.u) <= 1e-3);
+            }
+            (None, Some(_)) => panic!("fast infeasible where exact is feasible"),
+            (_, None) => assert_eq!(e.status, ExactStatus::Infeasible),
+        }
+    }
+    assert!(compared >= 20, "only {compared} feasible scenes");
+    assert!(equal * 10 >= compared * 8, "fast optimal in only {equal} of {compared}");
+}
+
+/// A model that writes huge social blocks and reactions into the rows and columns of absent
+/// vehicles: the mask must remove them, so plans are identical to the physics model's.
+struct GarbageForAbsent(PhysicsModel);
+
+impl SocialModel for GarbageForAbsent {
+    fn planner_name(&self) -> &'static str {
+        "garbage-for-absent"
+    }
+    fn predict(&self, scene: &Scene, plans: &[Vec<Control>]) -> Result<Vec<SocialPrediction>, ModelError> {
+        let mut out = self.0.predict(scene, plans)?;
+        let mask = scene.mask();
+        for p in &mut out {
+            let n = p.matrices.horizon();
+            let mut m = SocialMatrices::zeros(n);
+            for k in 0..n {
+                for i in 0..N_VEH {
+                    for j in 0..N_VEH {
+                        if !mask[i] || !mask[j] {
+                            m.set_c_block(k, i, j, &(nalgebra::Matrix4::identity() * 50.0));
+                            m.set_b_surr_block(k, i, j, &(nalgebra::Matrix4x2::repeat(9.0)));
+                        }
+                    }
+                    if !mask[i] {
+                        m.set_b_ego_block(k, i, &nalgebra::Matrix4x2::repeat(7.0));
+                    }
+                }
+                for j in 1..N_VEH {
+                    if !mask[j] {
+                        let o = (k * 6 + j - 1) * 2;
+                        p.modes[0].mu[o] = 1e3;
+                        p.modes[0].mu[o + 1] = -1.0;
+                    }
+                }
+            }
+            p.matrices = m;
+        }
+        Ok(out)
+    }
+}
+
+#[test]
+fn masked_neighbours_change_nothing() {
+    let settings = MpcSettings { horizon_steps: 15, parallel: false, ..MpcSettings::default() };
+    let mut vehicles = only_ego(car(50.0, 20.0, lane_centre(2)));
+    vehicles[1] = Some(car(75.0, 18.0, lane_centre(2)));
+    vehicles[5] = Some(car(45.0, 21.0, lane_centre(1)));
+    let scene = corridor_scene(vehicles, lane_centre(1), false);
+    let mut garbage_arrays = scene.clone();
+    for slot in [2, 3, 4, 6] {
+        garbage_arrays.history[slot] = [[123.0; 6]; 20];
+        garbage_arrays.maps[slot] = [[[-7.0; 5]; 10]; 3];
+    }
+    let mut a = MpcFormerPlanner::new(PhysicsModel::default(), settings.clone()).unwrap();
+    let mut b = MpcFormerPlanner::new(GarbageForAbsent(PhysicsModel::default()), settings.clone()).unwrap();
+    let mut c = MpcFormerPlanner::new(PhysicsModel::default(), settings).unwrap();
+    let (oa, ob, oc) = (a.plan(&scene), b.plan(&scene), c.plan(&garbage_arrays));
+    assert!(!oa.is_fallback());
+    assert_eq!(oa.planned_controls, ob.planned_controls);
+    assert_eq!(oa.planned_controls, oc.planned_controls);
+    assert_eq!(oa.social_norms, ob.social_norms);
+    assert!(oa.social_norms.per_neighbour[2].is_none() && oa.social_norms.per_neighbour[1].is_some());
+}
+
+#[test]
+fn infeasible_case_yields_the_fallback_not_a_panic() {
+    let settings = MpcSettings::default();
+    let mut p = MpcFormerPlanner::physics(settings.clone()).unwrap();
+    // One-lane road, a leader 3 m ahead (centre to centre; overlapping bodies) and a follower
+    // 3 m behind: no half-plane can hold at step 1.
+    let mut vehicles = only_ego(car(50.0, 20.0, lane_centre(0)));
+    vehicles[1] = Some(car(53.0, 20.0, lane_centre(0)));
+    vehicles[2] = Some(car(47.0, 20.0, lane_centre(0)));
+    let mut scene = corridor_scene(vehicles, lane_centre(0), false);
+    scene.road.y_left_edge_m = LANE_W;
+    let out = p.plan(&scene);
+    assert_eq!(out.status, PlanStatus::Fallback(FallbackReason::NoFeasibleCandidate));
+    assert!((out.control[0] + settings.fallback_decel).abs() < 1e-12, "brakes: {:?}", out.control);
+    assert!(out.control[1].abs() < 1e-9, "centred and straight: no steering");
+    assert_eq!(p.fallbacks, 1);
+    // A scene with a NaN state is a bad scene, also answered by the fallback.
+    let mut bad = scene.clone();
+    bad.vehicles[1].as_mut().unwrap().state[S] = f64::NAN;
+    let out = p.plan(&bad);
+    assert!(matches!(out.status, PlanStatus::Fallback(FallbackReason::BadScene(_))), "{:?}", out.status);
+    assert_eq!(p.fallbacks, 2);
+    // The exact solver proves the infeasibility.
+    let model = PhysicsModel::default();
+    let u_ref = vec![Control::zeros(); settings.horizon_steps];
+    let pred = model.predict(&scene, &[u_ref.clone()]).unwrap();
+    let prob = linearise(&scene, &settings, &pred[0], &u_ref, &Targets::for_scene(&scene, &settings));
+    assert_eq!(solve_exact(&prob, 1000, None).status, ExactStatus::Infeasible);
+}
+
+#[test]
+fn same_scene_same_plan() {
+    let mut s1 = SceneSampler::new(4);
+    let scene = s1.sample();
+    let settings = MpcSettings::default();
+    let mut a = MpcFormerPlanner::physics(settings.clone()).unwrap();
+    let mut b = MpcFormerPlanner::physics(MpcSettings { parallel: false, ..settings }).unwrap();
+    assert_eq!(a.plan(&scene).planned_controls, b.plan(&scene).planned_controls);
+}
