@@ -3,9 +3,11 @@
 //! parallel), keep the cheapest feasible one.
 //!
 //! A candidate ([`Manoeuvre`]) is a lateral plan, "keep the lane" or "change one lane left or
-//! right, starting at one of a few times (`change_start_s`)", plus an insertion gap among the
-//! target lane's vehicles, and a time after which the ego must be laterally clear of its current
-//! lane's vehicles (`change_window_s`, or never within the horizon). It fixes the half-plane of
+//! right", with an insertion gap among the target lane's vehicles, an entry time (the earliest
+//! step at which that gap is open within the ego's reachable positions, plus the delays
+//! `change_start_s`), and a time after which the ego must be laterally clear of its current
+//! lane's vehicles (the earliest clearance its fastest lateral motion allows plus
+//! `change_window_s`, or never within the horizon). It fixes the half-plane of
 //! every (neighbour, step) pair: the ego occupies its lane until the start, both lanes during
 //! the window, and the target lane after it. A neighbour in an occupied lane at that step gets a longitudinal
 //! half-plane (ahead of or behind it, by the gap choice; the current order for neighbours in the
@@ -13,6 +15,12 @@
 //! then decides the motion within that topology. Each candidate's answer is feasible for the
 //! full MIQP, so the fast optimum is an upper bound of the exact one; `bench mpc-gap` measures
 //! the gap.
+//!
+//! Timing search: the switch between lateral and longitudinal half-planes is a per-step
+//! decision, and costs are sensitive to it (a step too early means braking for a car still
+//! alongside). From the cheapest lane-change candidate the entry and clearance steps are moved
+//! by one step at a time while the cost falls (`timing_search_moves` rounds of up to six
+//! probes).
 //!
 //! Iterations ([`plan_fast`]): round 0 linearises once around a reference plan (the previous
 //! plan shifted by one step) and solves every candidate against that shared model answer; each
@@ -46,6 +54,9 @@ pub struct Manoeuvre {
     pub gap: usize,
     /// Per slot: keep ahead of (true) or behind (false) that neighbour when longitudinal.
     pub ahead_of: [bool; N_VEH],
+    /// Per slot: entry step offset for target-lane neighbours (the ego may be longitudinal-only
+    /// to neighbour j from step start_step + enter_shift[j] + 1 on); set by the timing search.
+    pub enter_shift: [i8; N_VEH],
 }
 
 impl std::fmt::Display for Manoeuvre {
@@ -61,6 +72,59 @@ impl std::fmt::Display for Manoeuvre {
             ),
         }
     }
+}
+
+/// Bounds on the ego's s_k (k = 0..=n) under eq. 13 with a in [a_min, a_max] and v in
+/// [0, v_max]: full throttle up to v_max, full braking down to standstill.
+fn reachable_s(settings: &MpcSettings, x: &crate::dynamics::State, v_max: f64, n: usize) -> (Vec<f64>, Vec<f64>) {
+    let dt = settings.dt;
+    let v0 = x[crate::dynamics::V];
+    let (mut s_lo, mut v_lo, mut s_hi, mut v_hi) = (x[S], v0, x[S], v0);
+    let (mut lo, mut hi) = (vec![s_lo], vec![s_hi]);
+    for _ in 0..n {
+        s_lo += dt * v_lo;
+        s_hi += dt * v_hi;
+        v_lo = (v_lo + dt * settings.a_min).max(0.0_f64.min(v0));
+        v_hi = (v_hi + dt * settings.a_max).min(v_max.max(v0));
+        lo.push(s_lo);
+        hi.push(s_hi);
+    }
+    (lo, hi)
+}
+
+/// Steps k >= 1 at which the gap opens: some reachable ego position is at least s_ref behind
+/// every target-lane vehicle ranked >= `gap` and s_ref ahead of those ranked < `gap` (neighbour
+/// positions as predicted for `u_ref`) at k but not at k - 1. A gap can open, close (a faster
+/// follower catches up) and open again (it brakes for its own leader), hence several.
+fn gap_opens(prob: &MpcProblem, u_ref: &[f64], in_target: &[(f64, usize)], gap: usize, s_min: &[f64], s_max: &[f64]) -> Vec<usize> {
+    let n = prob.n;
+    let refs: Vec<(usize, f64)> = in_target
+        .iter()
+        .map(|(_, j)| (*j, prob.pairs.iter().find(|p| p.slot == *j).map_or(0.0, |p| p.s_ref)))
+        .collect();
+    let open = |k: usize| {
+        let mut lo = s_min[k];
+        let mut hi = s_max[k];
+        for (rank, (j, s_ref)) in refs.iter().enumerate() {
+            let s_j = prob.pred.entry(k, 4 * j + S, u_ref);
+            if rank < gap {
+                lo = lo.max(s_j + s_ref);
+            } else {
+                hi = hi.min(s_j - s_ref);
+            }
+        }
+        lo <= hi
+    };
+    let mut out = Vec::new();
+    let mut was_open = false;
+    for k in 1..=n {
+        let o = open(k);
+        if o && !was_open {
+            out.push(k);
+        }
+        was_open = o;
+    }
+    out
 }
 
 /// Steps until the ego could reach lateral position `y_clear` moving in direction `d`, with the
@@ -99,18 +163,21 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
             ahead_of[j] = ego.state[S] > v.state[S];
         }
     }
-    let keep = Manoeuvre { lane_change: 0, start_step: n, end_step: n, gap: 0, ahead_of };
+    let keep = Manoeuvre { lane_change: 0, start_step: n, end_step: n, gap: 0, ahead_of, enter_shift: [0; N_VEH] };
     let mut out = vec![keep];
     let half = 0.5 * ego.width_m;
     let lane_route = lane_of(scene.road.route_lane_y_m, w);
+    let steps = |t: &f64| (t / settings.dt).round() as i64;
+    let (s_min, s_max) = reachable_s(settings, &ego.state, scene.road.speed_limit_mps * settings.speed_limit_factor, n);
     for d in [-1i32, 1] {
         // A change away from the route lane adds w_y ((2w)^2 - w^2) / 2, about 2000 per step, to
-        // the cost; it is only an escape, so it gets one start time (now).
+        // the cost; it is only an escape: no delayed entries.
         let away = lane_route != lane0 && (lane_route - lane0).signum() != d;
         let centre = (f64::from(lane0 + d) + 0.5) * w;
         if centre < scene.road.y_right_edge_m + half - 1e-9 || centre > scene.road.y_left_edge_m - half + 1e-9 {
             continue;
         }
+        // Target-lane neighbours sorted by s: (s, slot).
         let mut in_target: Vec<(f64, usize)> = (1..N_VEH)
             .filter(|&j| prob.pred.mask[j])
             .filter_map(|j| scene.vehicles[j].map(|v| (v.state, j)))
@@ -118,12 +185,6 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
             .map(|(x, j)| (x[S], j))
             .collect();
         in_target.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut starts: Vec<usize> = settings.change_start_s.iter().map(|t| ((t / settings.dt).round() as usize).min(n - 1)).collect();
-        starts.sort_unstable();
-        starts.dedup();
-        if away {
-            starts.truncate(1);
-        }
         // Current-lane neighbours the ego must clear laterally: the y it must pass.
         let clear_y: Option<f64> = (1..N_VEH)
             .filter(|&j| prob.pred.mask[j])
@@ -131,23 +192,32 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
             .filter(|v| lane_of(v.state[Y], w) == lane0)
             .map(|v| v.state[Y] + f64::from(d) * (0.5 * (ego.width_m + v.width_m) + settings.y_margin_m))
             .reduce(|a, b| if d > 0 { a.max(b) } else { a.min(b) });
-        for &k_s in &starts {
-            let mut windows: Vec<usize> = match clear_y {
-                Some(yc) => {
-                    let k_c = earliest_clearance(settings, &ego.state, d, yc, n);
-                    // Pairs at steps after `end_step` are lateral: the first clear step is k_c.
-                    settings.change_window_s.iter().map(|t| (k_c + (t / settings.dt).round() as usize).saturating_sub(1)).collect()
-                }
-                None => Vec::new(),
-            };
-            windows.push(usize::MAX / 2);
-            for &win in &windows {
-                for gap in 0..=in_target.len() {
-                    let mut a = ahead_of;
-                    for (rank, (_, j)) in in_target.iter().enumerate() {
-                        a[*j] = rank < gap;
-                    }
-                    out.push(Manoeuvre { lane_change: d, start_step: k_s, end_step: (k_s + win).min(n), gap, ahead_of: a });
+        let k_clear = clear_y.map(|yc| earliest_clearance(settings, &ego.state, d, yc, n));
+        for gap in 0..=in_target.len() {
+            let mut a = ahead_of;
+            for (rank, (_, j)) in in_target.iter().enumerate() {
+                a[*j] = rank < gap;
+            }
+            // Earliest step at which the gap is open within the ego's reachable s range.
+            let entries = gap_opens(prob, u_ref, &in_target, gap, &s_min, &s_max);
+            let mut starts: Vec<usize> = entries
+                .iter()
+                .take(if away { 1 } else { 2 })
+                .flat_map(|&k_enter| {
+                    settings.change_start_s.iter().take(if away { 1 } else { usize::MAX }).map(move |t| (k_enter as i64 - 1 + steps(t)).clamp(0, n as i64 - 1) as usize)
+                })
+                .collect();
+            starts.sort_unstable();
+            starts.dedup();
+            for &k_s in &starts {
+                let mut ends: Vec<usize> = match k_clear {
+                    Some(k_c) => settings.change_window_s.iter().map(|t| (k_s as i64 + k_c as i64 - 1 + steps(t)).clamp(k_s as i64, n as i64) as usize).collect(),
+                    None => Vec::new(),
+                };
+                ends.push(n);
+                ends.dedup();
+                for &end in &ends {
+                    out.push(Manoeuvre { lane_change: d, start_step: k_s, end_step: end, gap, ahead_of: a, enter_shift: [0; N_VEH] });
                 }
             }
         }
@@ -172,19 +242,25 @@ pub fn manoeuvre_sides(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &
             continue;
         }
         let lane_j = lane_of(prob.pred.entry(pair.k, 4 * pair.slot + Y, u_ref), w);
-        let occ: &[i32] = if m.lane_change == 0 || pair.k <= m.start_step {
-            &[lane0]
-        } else if pair.k <= m.end_step {
-            &[lane0, lane0 + m.lane_change]
-        } else {
-            &[lane0 + m.lane_change]
-        };
-        let side = if occ.contains(&lane_j) {
+        let (k, d) = (pair.k as i64, m.lane_change);
+        let target = lane0 + d;
+        let in_origin = d == 0 || k <= m.end_step as i64;
+        let in_target = d != 0 && k > m.start_step as i64 + i64::from(m.enter_shift[pair.slot]);
+        let longitudinal = if lane_j == lane0 { in_origin } else { d != 0 && lane_j == target && in_target };
+        let side = if longitudinal {
             if m.ahead_of[pair.slot] { Side::EgoAhead } else { Side::EgoBehind }
-        } else if lane_j > *occ.iter().max().expect("non-empty") {
-            Side::EgoRight
         } else {
-            Side::EgoLeft
+            // The ego's lateral position relative to this neighbour's lane.
+            let ego_lane = if lane_j == lane0 && d != 0 {
+                target // left the current lane: on the target side of it
+            } else if lane_j == target && d != 0 {
+                lane0 // not yet entered for this neighbour: on the current-lane side
+            } else if in_target && !in_origin {
+                target
+            } else {
+                lane0
+            };
+            if lane_j > ego_lane { Side::EgoRight } else { Side::EgoLeft }
         };
         rows.push((i, side));
     }
@@ -243,7 +319,59 @@ impl FastSolver {
         let jobs = cands.iter().enumerate().map(|(i, m)| (i, prob, *m, u_ref.to_vec())).collect();
         let mut r = self.solve_jobs(scene, jobs, settings.parallel);
         r.sort_by_key(|(i, _)| *i);
-        r.into_iter().map(|(_, c)| c).collect()
+        let mut results: Vec<CandidateResult> = r.into_iter().map(|(_, c)| c).collect();
+        // Timing search: from the cheapest lane-change candidate, move its entry and clearance
+        // steps by one while that lowers the cost (each probe one QP, probes in parallel).
+        let mut slot = cands.len();
+        let start = results
+            .iter()
+            .filter(|c| c.solution.is_solved() && c.manoeuvre.lane_change != 0)
+            .min_by(|a, b| a.solution.cost.total_cmp(&b.solution.cost))
+            .cloned();
+        if let Some(mut current) = start {
+            for _ in 0..settings.timing_search_moves {
+                let m = current.manoeuvre;
+                let n = prob.n as i64;
+                let mut probes = Vec::new();
+                for (ds, de) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1), (-1, -1), (1, 1)] {
+                    let (st, en) = (m.start_step as i64 + ds, m.end_step as i64 + de);
+                    if st < 0 || st >= n || en < st || en > n {
+                        continue;
+                    }
+                    let probe = Manoeuvre { start_step: st as usize, end_step: en as usize, ..m };
+                    if seen.insert(manoeuvre_sides(scene, prob, &probe, u_ref)) {
+                        probes.push(probe);
+                    }
+                }
+                // Per-neighbour entry: enter behind one target-lane car a step earlier or later.
+                for j in 1..N_VEH {
+                    for dj in [-1i8, 1] {
+                        let mut probe = m;
+                        probe.enter_shift[j] = probe.enter_shift[j].saturating_add(dj);
+                        let e = m.start_step as i64 + i64::from(probe.enter_shift[j]);
+                        if e < 0 || e >= n {
+                            continue;
+                        }
+                        if seen.insert(manoeuvre_sides(scene, prob, &probe, u_ref)) {
+                            probes.push(probe);
+                        }
+                    }
+                }
+                if probes.is_empty() {
+                    break;
+                }
+                let jobs = probes.iter().enumerate().map(|(i, p)| (slot + i, prob, *p, u_ref.to_vec())).collect();
+                slot += probes.len();
+                let solved = self.solve_jobs(scene, jobs, settings.parallel);
+                let best = solved.iter().map(|(_, c)| c).filter(|c| c.solution.is_solved()).min_by(|a, b| a.solution.cost.total_cmp(&b.solution.cost)).cloned();
+                results.extend(solved.into_iter().map(|(_, c)| c));
+                match best {
+                    Some(b) if b.solution.cost < current.solution.cost - 1e-9 => current = b,
+                    _ => break,
+                }
+            }
+        }
+        results
     }
 }
 

@@ -80,13 +80,16 @@ pub struct MpcSettings {
     pub model_iterations: usize,
     /// Candidates carried into each refinement round (cheapest first). Default 4.
     pub refine_top: usize,
-    /// Lane-change start times of the fast solver's candidates (s from now). Default 0, 1, 2, 3.
+    /// Delays (s) of a candidate's lane-change entry after the earliest time its gap is open
+    /// (the first value also serves the single "away from the route" escape). Default 0, 0.6.
     pub change_start_s: Vec<f64>,
     /// When a changing ego must be laterally clear of its current lane's vehicles, as extra time
     /// (s) after the earliest clearance its fastest lateral motion allows; one candidate per
     /// value, plus one that stays longitudinally separated from them to the end of the horizon.
-    /// Default 0, 0.4, 1.0.
+    /// Default -0.4, 0, 0.6 (negative: the ego may pre-position laterally before entering).
     pub change_window_s: Vec<f64>,
+    /// Rounds of the fast solver's timing search (see [`crate::mpc::fast`]). Default 6.
+    pub timing_search_moves: usize,
     /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 4.
     pub fallback_decel: f64,
     /// Node limit of the exact branch and bound. Default 20000.
@@ -115,8 +118,9 @@ impl Default for MpcSettings {
             y_margin_m: 1.0,
             model_iterations: 2,
             refine_top: 4,
-            change_start_s: vec![0.0, 1.0, 2.0, 3.0],
-            change_window_s: vec![0.0, 0.4, 1.0],
+            change_start_s: vec![0.0, 0.6],
+            change_window_s: vec![-0.4, 0.0, 0.6],
+            timing_search_moves: 6,
             fallback_decel: 4.0,
             bnb_node_limit: 20_000,
             parallel: true,
@@ -172,7 +176,7 @@ impl MpcSettings {
         if self.refine_top == 0 {
             return err("refine_top", "must be at least 1");
         }
-        if self.change_start_s.iter().any(|t| !(*t >= 0.0)) || self.change_window_s.iter().any(|t| !(*t >= 0.0)) {
+        if self.change_start_s.iter().any(|t| !(*t >= 0.0)) || self.change_window_s.iter().any(|t| !t.is_finite()) {
             return err("change_start_s/change_window_s", "must be non-negative / positive");
         }
         if !(self.fallback_decel > 0.0) {
