@@ -1,56 +1,42 @@
-use mpcformer::bench::scenes::SceneSampler;
-use mpcformer::dynamics::Control;
-use mpcformer::model::{PhysicsModel, SocialModel};
-use mpcformer::mpc::*;
-use std::time::Instant;
-fn main() {
-    let settings = MpcSettings { parallel: false, ..MpcSettings::default() };
-    let model = PhysicsModel::default();
-    let mut s = SceneSampler::new(1);
-    let (mut t_pred, mut t_lin, mut t_fast, mut nc, mut nrows, mut npairs) = (0.0, 0.0, 0.0, 0, 0, 0);
-    let mut fast = FastSolver::default();
-    let scenes = 50;
-    for _ in 0..scenes {
-        let sc = s.sample();
-        let u = vec![Control::zeros(); 25];
-        let t = Instant::now();
-        let p = model.predict(&sc, &[u.clone()]).unwrap();
-        t_pred += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let tg = Targets::for_scene(&sc, &settings);
-        let prob = linearise(&sc, &settings, &p[0], &u, &tg);
-        t_lin += t.elapsed().as_secs_f64();
-        nrows += prob.rows.len();
-        npairs += prob.pairs.iter().filter(|p| !p.always_satisfied).count();
-        let t = Instant::now();
-        let r = fast.solve_fixed(&sc, &settings, &prob, &vec![0.0; 50]);
-        t_fast += t.elapsed().as_secs_f64();
-        nc += r.len();
-    }
-    let f = scenes as f64;
-    println!("pred {:.3} ms, linearise {:.3} ms, fast {:.3} ms for {:.1} candidates ({:.3} ms/QP), rows {:.0}, active pairs {:.0}", t_pred/f*1e3, t_lin/f*1e3, t_fast/f*1e3, nc as f64/f, t_fast*1e3/nc as f64, nrows as f64/f, npairs as f64/f);
-    println!("qp counts {:?}", fast.qp_counts());
-    // repeated solve of the same problem: build vs update
-    let sc = SceneSampler::new(1).sample();
-    let u = vec![Control::zeros(); 25];
-    let p = model.predict(&sc, &[u.clone()]).unwrap();
-    let tg = Targets::for_scene(&sc, &settings);
-    let prob = linearise(&sc, &settings, &p[0], &u, &tg);
-    let mut ws = QpWorkspace::default();
-    for i in 0..5 {
-        let t = Instant::now();
-        let r = ws.solve(&prob, &[]);
-        println!("solve {i}: {:.3} ms status {:?} cost {:.2}", t.elapsed().as_secs_f64()*1e3, r.status, r.cost);
-    }
-    println!("{:?}", ws);
-    let mut small = prob.clone();
-    small.rows.truncate(100);
-    let mut ws2 = QpWorkspace::default();
-    for i in 0..5 {
-        let t = Instant::now();
-        let r = ws2.solve(&small, &[]);
-        println!("box-only solve {i}: {:.3} ms status {:?} cost {:.2}", t.elapsed().as_secs_f64()*1e3, r.status, r.cost);
-    }
+//! Development profiler: single-thread CPU time per planning step and fast-vs-exact gap for
+//! settings variants (not part of the product; `cargo run --release --example prof`).
+use mpcformer::bench::{mpc_gap, plan::advance, scenes::SceneSampler};
+use mpcformer::model::PhysicsModel;
+use mpcformer::mpc::MpcSettings;
+use mpcformer::planner::{MpcFormerPlanner, Planner};
+
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat").ok().and_then(|s| s.split_whitespace().next()?.parse().ok()).unwrap_or(0)
 }
-#[allow(dead_code)]
-fn unused() {}
+
+fn main() {
+    let variants: Vec<(&str, MpcSettings)> = vec![
+        ("default", MpcSettings::default()),
+        ("refine2", MpcSettings { refine_top: 2, ..MpcSettings::default() }),
+        ("start0", MpcSettings { change_start_s: vec![0.0], ..MpcSettings::default() }),
+        ("start0-refine2-moves4", MpcSettings { change_start_s: vec![0.0], refine_top: 2, timing_search_moves: 4, ..MpcSettings::default() }),
+    ];
+    for (name, s) in variants {
+        let s = MpcSettings { parallel: false, ..s };
+        let mut p = MpcFormerPlanner::physics(s.clone()).unwrap();
+        let mut sampler = SceneSampler::new(1);
+        let (mut cpu, mut steps, mut qps, mut fb) = (0u64, 0usize, 0usize, 0usize);
+        for _ in 0..40 {
+            let mut scene = sampler.sample();
+            p.reset();
+            for _ in 0..3 {
+                let t = thread_cpu_ns();
+                let out = p.plan(&scene);
+                cpu += thread_cpu_ns() - t;
+                steps += 1;
+                qps += out.stats.qp_solves;
+                fb += usize::from(out.is_fallback());
+                scene = advance(&scene, &out.control, s.dt);
+            }
+        }
+        let (b, u) = p.qp_counts();
+        println!("{name}: cpu {:.2} ms/step, {:.1} candidate QPs/step, solver builds {b} updates {u}, fallbacks {fb}", cpu as f64 / steps as f64 / 1e6, qps as f64 / steps as f64);
+    }
+    let _ = mpc_gap::GapBenchConfig::default();
+    let _ = PhysicsModel::default();
+}

@@ -1,34 +1,42 @@
 //! Fast solver for the closed loop: enumerate a small set of candidate manoeuvres, each of
 //! which fixes every collision disjunction, solve one small convex QP per candidate (in
-//! parallel), keep the cheapest feasible one.
+//! parallel with rayon), keep the cheapest feasible one.
 //!
 //! A candidate ([`Manoeuvre`]) is a lateral plan, "keep the lane" or "change one lane left or
-//! right", with an insertion gap among the target lane's vehicles, an entry time (the earliest
-//! step at which that gap is open within the ego's reachable positions, plus the delays
+//! right", with an insertion gap among the target lane's vehicles, an entry time (a step at
+//! which that gap opens within the ego's reachable positions, plus the delays
 //! `change_start_s`), and a time after which the ego must be laterally clear of its current
 //! lane's vehicles (the earliest clearance its fastest lateral motion allows plus
-//! `change_window_s`, or never within the horizon). It fixes the half-plane of
-//! every (neighbour, step) pair: the ego occupies its lane until the start, both lanes during
-//! the window, and the target lane after it. A neighbour in an occupied lane at that step gets a longitudinal
-//! half-plane (ahead of or behind it, by the gap choice; the current order for neighbours in the
-//! ego's own lane); a neighbour in another lane gets the lateral half-plane on its side. The QP
-//! then decides the motion within that topology. Each candidate's answer is feasible for the
-//! full MIQP, so the fast optimum is an upper bound of the exact one; `bench mpc-gap` measures
-//! the gap.
+//! `change_window_s`, or never within the horizon). It fixes the half-plane of every
+//! (neighbour, step) pair: a neighbour in a lane the ego occupies at that step gets a
+//! longitudinal half-plane (ahead of or behind it, by the gap choice; the current order for the
+//! ego's own lane), any other neighbour the lateral half-plane on its side. The QP then decides
+//! the motion within that topology. Candidates that fix identical half-planes are solved once.
+//! Each candidate's answer is feasible for the full MIQP, so the fast optimum is an upper bound
+//! of the exact one; `bench mpc-gap` measures the gap.
+//!
+//! Changes to "away from the route lane" are enumerated only as an escape (no delays).
 //!
 //! Timing search: the switch between lateral and longitudinal half-planes is a per-step
 //! decision, and costs are sensitive to it (a step too early means braking for a car still
-//! alongside). From the cheapest lane-change candidate the entry and clearance steps are moved
-//! by one step at a time while the cost falls (`timing_search_moves` rounds of up to six
-//! probes).
+//! alongside). From the cheapest lane-change candidate a pattern search moves the entry step,
+//! the clearance step, both, or the entry behind/ahead of one target-lane neighbour, by one step
+//! (all moves probed in parallel, the best repeated while it improves), for
+//! `timing_search_moves` rounds.
+//!
+//! Separable problems (the physics-only model: neighbours do not respond to U inside the QP, so
+//! no cost term or row couples accelerations and steering): each candidate splits into a
+//! longitudinal QP in the N accelerations and a lateral QP in the N steering angles; equal
+//! halves across candidates are solved once per planning step.
 //!
 //! Iterations ([`plan_fast`]): round 0 linearises once around a reference plan (the previous
 //! plan shifted by one step) and solves every candidate against that shared model answer; each
-//! further round (up to `model_iterations`) re-queries the model with the `refine_top`
-//! cheapest candidates' own plans in one batch, re-linearises each around its own plan, and
-//! re-solves. Two rounds suffice in practice: the model's reactions to the ego (and the
-//! speeds in A, B) then belong to the plan being judged, which is what the leader-follower
-//! formulation needs; a third round changes costs by well under 1 % in our tests.
+//! further round (up to `model_iterations`, default 2) re-queries the model with the
+//! `refine_top` cheapest candidates' own plans in one batch, re-linearises each around its own
+//! plan (speeds in A, B and the reactions U_surr), and re-solves. After the second round the
+//! reactions the plan is judged against are the model's reactions *to that plan*, which is what
+//! the leader-follower formulation asks for; more rounds are possible but were not needed for
+//! the tests and cost one batched model query plus `refine_top` QPs each.
 
 use rayon::prelude::*;
 
@@ -37,7 +45,7 @@ use crate::model::{ModelError, SocialModel};
 use crate::scene::Scene;
 
 use super::problem::{linearise, LinRow, MpcProblem, Side, Targets};
-use super::qp::{QpSolution, QpWorkspace};
+use super::qp::{QpSolution, QpStatus, QpWorkspace};
 use super::settings::MpcSettings;
 
 /// A candidate manoeuvre of the fast solver.
@@ -276,21 +284,116 @@ pub struct CandidateResult {
     pub solution: QpSolution,
 }
 
-/// A pool of QP workspaces, one per candidate index, kept across planning steps.
+/// A pool of QP workspaces, one per candidate index, kept across planning steps, plus pools for
+/// the halves of separable problems.
 #[derive(Debug, Default)]
 pub struct FastSolver {
     workspaces: Vec<QpWorkspace>,
+    halves: [Vec<QpWorkspace>; 2],
+    /// Solved halves of the current problem (cleared whenever a new problem is started).
+    memo: [std::collections::HashMap<Vec<(usize, Side)>, QpSolution>; 2],
+    /// Box-only optimum of each half of the current problem.
+    free: [Option<Vec<f64>>; 2],
 }
 
 impl FastSolver {
     /// Total (builds, in-place updates) of the pool's QP solvers.
     pub fn qp_counts(&self) -> (usize, usize) {
-        self.workspaces.iter().fold((0, 0), |(b, u), w| (b + w.builds, u + w.updates))
+        self.workspaces.iter().chain(self.halves.iter().flatten()).fold((0, 0), |(b, u), w| (b + w.builds, u + w.updates))
+    }
+
+    /// Separable case: candidates of one problem share halves, so each distinct longitudinal
+    /// and lateral half-plane set is solved once (a QP in N variables), then combined.
+    fn solve_separable(&mut self, scene: &Scene, prob: &MpcProblem, jobs: &[(usize, Manoeuvre, Vec<f64>)], parallel: bool) -> Vec<(usize, CandidateResult)> {
+        let halves = prob.split();
+        let mut keys: [Vec<Vec<(usize, Side)>>; 2] = [Vec::new(), Vec::new()];
+        let mut index: [std::collections::HashMap<Vec<(usize, Side)>, usize>; 2] = Default::default();
+        let mut per_job: Vec<[usize; 2]> = Vec::with_capacity(jobs.len());
+        for (_, m, u) in jobs {
+            let sides = manoeuvre_sides(scene, prob, m, u);
+            let mut ids = [0usize; 2];
+            for class in 0..2 {
+                let key: Vec<(usize, Side)> = sides.iter().copied().filter(|(_, s)| s.class() == class).collect();
+                let next = keys[class].len();
+                ids[class] = *index[class].entry(key.clone()).or_insert_with(|| {
+                    keys[class].push(key);
+                    next
+                });
+            }
+            per_job.push(ids);
+        }
+        let mut tasks: Vec<(usize, usize, QpWorkspace)> = Vec::new();
+        for class in 0..2 {
+            if self.halves[class].len() < keys[class].len() {
+                self.halves[class].resize_with(keys[class].len(), QpWorkspace::default);
+            }
+            for i in 0..keys[class].len() {
+                if !self.memo[class].contains_key(&keys[class][i]) {
+                    tasks.push((class, i, std::mem::take(&mut self.halves[class][i])));
+                }
+            }
+        }
+        // Each half's optimum with the box rows only: shared by every candidate, and the rows it
+        // violates seed each candidate's working set (saving a lazy-row round per QP).
+        for class in 0..2 {
+            if self.free[class].is_none() {
+                let half = &halves[class];
+                let sol = QpWorkspace::default().solve_parts(&half.p, &half.q, &half.rows, &[], &[], None);
+                self.free[class] = Some(sol.u);
+            }
+        }
+        let free = &self.free;
+        let run = |(class, i, ws): &mut (usize, usize, QpWorkspace)| {
+            let half = &halves[*class];
+            let extra: Vec<_> = keys[*class][*i].iter().map(|(pi, side)| half.restrict(&prob.side_row(*pi, *side))).collect();
+            ws.solve_parts(&half.p, &half.q, &half.rows, &half.state_rows, &extra, free[*class].as_deref())
+        };
+        let sols: Vec<QpSolution> = if parallel { tasks.par_iter_mut().map(run).collect() } else { tasks.iter_mut().map(run).collect() };
+        for ((class, i, ws), sol) in tasks.into_iter().zip(sols) {
+            self.halves[class][i] = ws;
+            self.memo[class].insert(keys[class][i].clone(), sol);
+        }
+        let memo = &self.memo;
+        jobs.iter()
+            .zip(per_job)
+            .map(|((slot, m, _), ids)| {
+                let (lon, lat) = (&memo[0][&keys[0][ids[0]]], &memo[1][&keys[1][ids[1]]]);
+                let nu = 2 * prob.n;
+                let solution = if lon.is_solved() && lat.is_solved() {
+                    let mut u = vec![0.0; nu];
+                    for (c, x) in halves[0].cols.iter().zip(&lon.u) {
+                        u[*c] = *x;
+                    }
+                    for (c, x) in halves[1].cols.iter().zip(&lat.u) {
+                        u[*c] = *x;
+                    }
+                    let cost = prob.cost(&u);
+                    QpSolution { status: QpStatus::Solved, u, cost }
+                } else {
+                    let status = if lon.status == QpStatus::Infeasible || lat.status == QpStatus::Infeasible {
+                        QpStatus::Infeasible
+                    } else if !lon.is_solved() {
+                        lon.status.clone()
+                    } else {
+                        lat.status.clone()
+                    };
+                    QpSolution { status, u: vec![0.0; nu], cost: f64::INFINITY }
+                };
+                (*slot, CandidateResult { manoeuvre: *m, solution })
+            })
+            .collect()
     }
 
     /// Solves candidates `jobs` = (candidate index, problem, manoeuvre, u_ref for lane
     /// judgement), in parallel if `parallel`.
     fn solve_jobs(&mut self, scene: &Scene, jobs: Vec<(usize, &MpcProblem, Manoeuvre, Vec<f64>)>, parallel: bool) -> Vec<(usize, CandidateResult)> {
+        if let Some((_, first, _, _)) = jobs.first() {
+            let first: &MpcProblem = first;
+            if first.separable && jobs.iter().all(|j| std::ptr::eq(j.1, first)) {
+                let simple: Vec<(usize, Manoeuvre, Vec<f64>)> = jobs.iter().map(|(i, _, m, u)| (*i, *m, u.clone())).collect();
+                return self.solve_separable(scene, first, &simple, parallel);
+            }
+        }
         let need = jobs.iter().map(|j| j.0 + 1).max().unwrap_or(0);
         if self.workspaces.len() < need {
             self.workspaces.resize_with(need, QpWorkspace::default);
@@ -312,6 +415,8 @@ impl FastSolver {
     /// Solves every candidate against one fixed problem (no model re-query): the form compared
     /// with the exact solver. Returns all candidates' results in enumeration order.
     pub fn solve_fixed(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<CandidateResult> {
+        self.memo.iter_mut().for_each(|m| m.clear());
+        self.free = [None, None];
         let mut cands = enumerate(scene, settings, prob, u_ref);
         // Candidates that fix the same half-planes are the same QP: keep the first.
         let mut seen = std::collections::HashSet::new();
@@ -329,31 +434,39 @@ impl FastSolver {
             .min_by(|a, b| a.solution.cost.total_cmp(&b.solution.cost))
             .cloned();
         if let Some(mut current) = start {
-            for _ in 0..settings.timing_search_moves {
-                let m = current.manoeuvre;
-                let n = prob.n as i64;
-                let mut probes = Vec::new();
-                for (ds, de) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1), (-1, -1), (1, 1)] {
-                    let (st, en) = (m.start_step as i64 + ds, m.end_step as i64 + de);
-                    if st < 0 || st >= n || en < st || en > n {
-                        continue;
-                    }
-                    let probe = Manoeuvre { start_step: st as usize, end_step: en as usize, ..m };
-                    if seen.insert(manoeuvre_sides(scene, prob, &probe, u_ref)) {
-                        probes.push(probe);
+            // Moves: (start, end, neighbour slot for a per-neighbour entry shift or 0, step).
+            let n = prob.n as i64;
+            let apply = |m: &Manoeuvre, mv: (i64, i64, usize, i8)| -> Option<Manoeuvre> {
+                let (ds, de, j, dj) = mv;
+                let (st, en) = (m.start_step as i64 + ds, m.end_step as i64 + de);
+                if st < 0 || st >= n || en < st || en > n {
+                    return None;
+                }
+                let mut probe = Manoeuvre { start_step: st as usize, end_step: en as usize, ..*m };
+                if j > 0 {
+                    probe.enter_shift[j] = probe.enter_shift[j].saturating_add(dj);
+                    let e = st + i64::from(probe.enter_shift[j]);
+                    if e < 0 || e >= n {
+                        return None;
                     }
                 }
-                // Per-neighbour entry: enter behind one target-lane car a step earlier or later.
-                for j in 1..N_VEH {
-                    for dj in [-1i8, 1] {
-                        let mut probe = m;
-                        probe.enter_shift[j] = probe.enter_shift[j].saturating_add(dj);
-                        let e = m.start_step as i64 + i64::from(probe.enter_shift[j]);
-                        if e < 0 || e >= n {
-                            continue;
-                        }
-                        if seen.insert(manoeuvre_sides(scene, prob, &probe, u_ref)) {
-                            probes.push(probe);
+                Some(probe)
+            };
+            let mut all_moves: Vec<(i64, i64, usize, i8)> = vec![(-1, 0, 0, 0), (1, 0, 0, 0), (0, -1, 0, 0), (0, 1, 0, 0), (-1, -1, 0, 0), (1, 1, 0, 0)];
+            for j in 1..N_VEH {
+                all_moves.push((0, 0, j, -1));
+                all_moves.push((0, 0, j, 1));
+            }
+            // Pattern search: probe every move, then repeat the best one while it keeps
+            // improving; start over from there, for `timing_search_moves` full rounds.
+            for _ in 0..settings.timing_search_moves {
+                let mut probes = Vec::new();
+                let mut probe_moves = Vec::new();
+                for &mv in &all_moves {
+                    if let Some(p) = apply(&current.manoeuvre, mv) {
+                        if seen.insert(manoeuvre_sides(scene, prob, &p, u_ref)) {
+                            probes.push(p);
+                            probe_moves.push(mv);
                         }
                     }
                 }
@@ -363,11 +476,29 @@ impl FastSolver {
                 let jobs = probes.iter().enumerate().map(|(i, p)| (slot + i, prob, *p, u_ref.to_vec())).collect();
                 slot += probes.len();
                 let solved = self.solve_jobs(scene, jobs, settings.parallel);
-                let best = solved.iter().map(|(_, c)| c).filter(|c| c.solution.is_solved()).min_by(|a, b| a.solution.cost.total_cmp(&b.solution.cost)).cloned();
+                let best = solved
+                    .iter()
+                    .zip(&probe_moves)
+                    .filter(|((_, c), _)| c.solution.is_solved())
+                    .min_by(|a, b| a.0 .1.solution.cost.total_cmp(&b.0 .1.solution.cost))
+                    .map(|((_, c), mv)| (c.clone(), *mv));
                 results.extend(solved.into_iter().map(|(_, c)| c));
-                match best {
-                    Some(b) if b.solution.cost < current.solution.cost - 1e-9 => current = b,
-                    _ => break,
+                let Some((b, mv)) = best.filter(|(b, _)| b.solution.cost < current.solution.cost - 1e-9) else { break };
+                current = b;
+                // Line search along the improving move.
+                while let Some(p) = apply(&current.manoeuvre, mv) {
+                    if !seen.insert(manoeuvre_sides(scene, prob, &p, u_ref)) {
+                        break;
+                    }
+                    let solved = self.solve_jobs(scene, vec![(slot, prob, p, u_ref.to_vec())], settings.parallel);
+                    slot += 1;
+                    let c = solved.into_iter().next().expect("one job").1;
+                    results.push(c.clone());
+                    if c.solution.is_solved() && c.solution.cost < current.solution.cost - 1e-9 {
+                        current = c;
+                    } else {
+                        break;
+                    }
                 }
             }
         }

@@ -168,6 +168,55 @@ pub struct MpcProblem {
     pub u_hi: Vec<f64>,
     /// The prediction matrices the problem was built from.
     pub pred: HorizonPrediction,
+    /// True when the problem separates into a longitudinal QP in the accelerations and a
+    /// lateral QP in the steering angles (no cost or row couples them; the case for the
+    /// physics-only model, whose neighbours do not respond to U within the QP).
+    pub separable: bool,
+}
+
+/// One half of a separable problem: the QP in a subset of the controls.
+#[derive(Debug, Clone)]
+pub struct SubProblem {
+    /// Columns of U this half owns (even: a_k, odd: delta_k).
+    pub cols: Vec<usize>,
+    /// Hessian block.
+    pub p: DMatrix<f64>,
+    /// Linear cost block.
+    pub q: DVector<f64>,
+    /// Box rows restricted to the columns.
+    pub rows: Vec<LinRow>,
+    /// State-range rows restricted to the columns.
+    pub state_rows: Vec<LinRow>,
+}
+
+impl SubProblem {
+    /// `r` restricted to this half's columns.
+    pub fn restrict(&self, r: &LinRow) -> LinRow {
+        LinRow { g: self.cols.iter().map(|&c| r.g[c]).collect(), h: r.h }
+    }
+}
+
+/// Which columns a row touches: 0 only a's, 1 only delta's, 2 both, 3 none.
+fn row_class(g: &[f64]) -> u8 {
+    let a = g.iter().step_by(2).any(|x| *x != 0.0);
+    let d = g.iter().skip(1).step_by(2).any(|x| *x != 0.0);
+    match (a, d) {
+        (true, false) => 0,
+        (false, true) => 1,
+        (true, true) => 2,
+        (false, false) => 3,
+    }
+}
+
+impl Side {
+    /// The control class the half-plane constrains when the problem is separable: 0 for the
+    /// longitudinal sides (accelerations), 1 for the lateral ones (steering).
+    pub fn class(self) -> usize {
+        match self {
+            Side::EgoBehind | Side::EgoAhead => 0,
+            Side::EgoRight | Side::EgoLeft => 1,
+        }
+    }
 }
 
 impl MpcProblem {
@@ -300,7 +349,49 @@ impl MpcProblem {
                 pairs.push(Pair { slot, k, ds, dy, s_ref, y_ref, always_satisfied: always });
             }
         }
-        Self { n, p, q, c0, rows, state_rows, pairs, u_lo, u_hi, pred }
+        let mut prob = Self { n, p, q, c0, rows, state_rows, pairs, u_lo, u_hi, pred, separable: false };
+        prob.separable = prob.check_separable();
+        prob
+    }
+
+    fn check_separable(&self) -> bool {
+        let nu = 2 * self.n;
+        for a in (0..nu).step_by(2) {
+            for d in (1..nu).step_by(2) {
+                if self.p[(a, d)] != 0.0 {
+                    return false;
+                }
+            }
+        }
+        let rows_ok = self.rows.iter().chain(&self.state_rows).all(|r| row_class(&r.g) != 2);
+        let pairs_ok = self.pairs.iter().all(|p| matches!(row_class(&p.ds.g), 0 | 3) && matches!(row_class(&p.dy.g), 1 | 3));
+        rows_ok && pairs_ok
+    }
+
+    /// The two halves (accelerations, steering) of a separable problem.
+    pub fn split(&self) -> [SubProblem; 2] {
+        let nu = 2 * self.n;
+        std::array::from_fn(|class| {
+            let cols: Vec<usize> = (class..nu).step_by(2).collect();
+            let m = cols.len();
+            let p = DMatrix::from_fn(m, m, |i, j| self.p[(cols[i], cols[j])]);
+            let q = DVector::from_fn(m, |i, _| self.q[cols[i]]);
+            let pick = |rows: &[LinRow]| -> Vec<LinRow> {
+                rows.iter()
+                    .filter(|r| row_class(&r.g) as usize == class)
+                    .map(|r| LinRow { g: cols.iter().map(|&c| r.g[c]).collect(), h: r.h })
+                    .collect()
+            };
+            // Rows touching no column (constant checks) go to the first half.
+            let mut rows = pick(&self.rows);
+            let mut state_rows = pick(&self.state_rows);
+            if class == 0 {
+                let consts = |rs: &[LinRow]| -> Vec<LinRow> { rs.iter().filter(|r| row_class(&r.g) == 3).map(|r| LinRow { g: vec![0.0; m], h: r.h }).collect() };
+                rows.extend(consts(&self.rows));
+                state_rows.extend(consts(&self.state_rows));
+            }
+            SubProblem { cols, p, q, rows, state_rows }
+        })
     }
 
     /// Eq. 37's value J(U).

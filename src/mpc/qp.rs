@@ -20,6 +20,8 @@
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
+use nalgebra::{DMatrix, DVector};
+
 use super::problem::{LinRow, MpcProblem};
 
 /// Outcome of one QP.
@@ -94,12 +96,12 @@ fn settings() -> DefaultSettings<f64> {
 }
 
 /// Upper triangle of the dense symmetric P in CSC form, dropping exact zeros.
-fn p_csc(prob: &MpcProblem) -> CscMatrix<f64> {
-    let n = prob.p.ncols();
+fn p_csc(pm: &DMatrix<f64>) -> CscMatrix<f64> {
+    let n = pm.ncols();
     let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
     for c in 0..n {
         for r in 0..=c {
-            let v = prob.p[(r, c)];
+            let v = pm[(r, c)];
             if v != 0.0 {
                 rowval.push(r);
                 nzval.push(v);
@@ -136,18 +138,38 @@ impl QpWorkspace {
     /// Solves `prob` (box rows always, its state rows lazily) plus the extra rows `extra` (the
     /// chosen collision half-planes, also lazily); see the module docs.
     pub fn solve(&mut self, prob: &MpcProblem, extra: &[LinRow]) -> QpSolution {
-        let nu = 2 * prob.n;
+        let mut sol = self.solve_parts(&prob.p, &prob.q, &prob.rows, &prob.state_rows, extra, None);
+        if sol.is_solved() {
+            sol.cost = prob.cost(&sol.u);
+        }
+        sol
+    }
+
+    /// Solves min 1/2 x'Px + q'x subject to `fixed` rows (always in the working set) and
+    /// `lazy_a`, `lazy_b` rows (constraint generation). The returned `cost` is the QP objective
+    /// 1/2 x'Px + q'x (without any constant). `hint`: a point (e.g. the optimum without lazy
+    /// rows) whose violated or nearly active lazy rows seed the working set.
+    pub fn solve_parts(
+        &mut self,
+        pm: &DMatrix<f64>,
+        qv: &DVector<f64>,
+        fixed_rows: &[LinRow],
+        lazy_a: &[LinRow],
+        lazy_b: &[LinRow],
+        hint: Option<&[f64]>,
+    ) -> QpSolution {
+        let nu = qv.len();
         let infeasible = QpSolution { status: QpStatus::Infeasible, u: vec![0.0; nu], cost: f64::INFINITY };
-        let mut fixed: Vec<SparseRow> = Vec::with_capacity(prob.rows.len());
-        for r in &prob.rows {
+        let mut fixed: Vec<SparseRow> = Vec::with_capacity(fixed_rows.len());
+        for r in fixed_rows {
             match scaled(r) {
                 Err(()) => return infeasible,
                 Ok(Some(x)) => fixed.push(x),
                 Ok(None) => {}
             }
         }
-        let mut lazy: Vec<SparseRow> = Vec::with_capacity(prob.state_rows.len() + extra.len());
-        for r in prob.state_rows.iter().chain(extra) {
+        let mut lazy: Vec<SparseRow> = Vec::with_capacity(lazy_a.len() + lazy_b.len());
+        for r in lazy_a.iter().chain(lazy_b) {
             match scaled(r) {
                 Err(()) => return infeasible,
                 Ok(Some(x)) => lazy.push(x),
@@ -160,12 +182,19 @@ impl QpWorkspace {
                 in_set[i] = true;
             }
         }
+        if let Some(x) = hint {
+            for (i, r) in lazy.iter().enumerate() {
+                if row_violation(r, x) > -NEAR_ACTIVE {
+                    in_set[i] = true;
+                }
+            }
+        }
         for round in 0.. {
             if round >= MAX_ROUNDS {
                 in_set.iter_mut().for_each(|b| *b = true);
             }
             let working: Vec<&SparseRow> = fixed.iter().chain(lazy.iter().zip(&in_set).filter(|(_, b)| **b).map(|(r, _)| r)).collect();
-            let sol = self.solve_rows(prob, &working);
+            let sol = self.solve_rows(pm, qv, &working);
             self.solves += 1;
             if !sol.is_solved() {
                 self.seed = (0..lazy.len()).filter(|&i| in_set[i]).collect();
@@ -186,8 +215,8 @@ impl QpWorkspace {
         unreachable!("the loop returns once every row is in the working set")
     }
 
-    fn solve_rows(&mut self, prob: &MpcProblem, rows: &[&SparseRow]) -> QpSolution {
-        let nu = 2 * prob.n;
+    fn solve_rows(&mut self, pm: &DMatrix<f64>, qv: &DVector<f64>, rows: &[&SparseRow]) -> QpSolution {
+        let nu = qv.len();
         let m = rows.len();
         // CSC of A (column-major) from the row lists.
         let mut counts = vec![0usize; nu];
@@ -212,8 +241,8 @@ impl QpWorkspace {
         }
         let b: Vec<f64> = rows.iter().map(|(_, h)| *h).collect();
         let infeasible = QpSolution { status: QpStatus::Infeasible, u: vec![0.0; nu], cost: f64::INFINITY };
-        let p = p_csc(prob);
-        let q: Vec<f64> = prob.q.iter().copied().collect();
+        let p = p_csc(pm);
+        let q: Vec<f64> = qv.iter().copied().collect();
         let a_pattern = (colptr.clone(), rowval.clone());
         let p_pattern = (p.colptr.clone(), p.rowval.clone());
         let reuse = self.cached.as_ref().is_some_and(|c| c.a_pattern == a_pattern && c.p_pattern == p_pattern);
@@ -253,7 +282,8 @@ impl QpWorkspace {
                     .map(|(nz, h)| nz.iter().map(|(c, v)| v * u[*c]).sum::<f64>() - h)
                     .fold(f64::NEG_INFINITY, f64::max);
                 if worst <= 1e-5 {
-                    let cost = prob.cost(&u);
+                    let x = DVector::from_column_slice(&u);
+                    let cost = 0.5 * (x.transpose() * pm * &x)[0] + qv.dot(&x);
                     QpSolution { status: QpStatus::Solved, u, cost }
                 } else {
                     QpSolution { status: QpStatus::Failed(status), u, cost: f64::INFINITY }

@@ -78,17 +78,18 @@ pub struct MpcSettings {
     pub y_margin_m: f64,
     /// Model query + QP rounds per step (see [`crate::mpc::fast`]). Default 2.
     pub model_iterations: usize,
-    /// Candidates carried into each refinement round (cheapest first). Default 4.
+    /// Candidates carried into each refinement round (cheapest first). Default 2.
     pub refine_top: usize,
     /// Delays (s) of a candidate's lane-change entry after the earliest time its gap is open
-    /// (the first value also serves the single "away from the route" escape). Default 0, 0.6.
+    /// (the first value also serves the single "away from the route" escape). Default 0, 0.6
+    /// (with 0 alone the worst gap to the exact solver on 100 scenes grew from 2.5 % to 33 %).
     pub change_start_s: Vec<f64>,
     /// When a changing ego must be laterally clear of its current lane's vehicles, as extra time
     /// (s) after the earliest clearance its fastest lateral motion allows; one candidate per
     /// value, plus one that stays longitudinally separated from them to the end of the horizon.
     /// Default -0.4, 0, 0.6 (negative: the ego may pre-position laterally before entering).
     pub change_window_s: Vec<f64>,
-    /// Rounds of the fast solver's timing search (see [`crate::mpc::fast`]). Default 6.
+    /// Full probe rounds of the fast solver's timing search (see [`crate::mpc::fast`]). Default 3.
     pub timing_search_moves: usize,
     /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 4.
     pub fallback_decel: f64,
@@ -117,10 +118,10 @@ impl Default for MpcSettings {
             s_margin_m: 2.0,
             y_margin_m: 1.0,
             model_iterations: 2,
-            refine_top: 4,
+            refine_top: 2,
             change_start_s: vec![0.0, 0.6],
             change_window_s: vec![-0.4, 0.0, 0.6],
-            timing_search_moves: 6,
+            timing_search_moves: 3,
             fallback_decel: 4.0,
             bnb_node_limit: 20_000,
             parallel: true,
