@@ -164,6 +164,10 @@ pub fn write_report(rows: &[GapRow], s: &GapSummary, model_name: &str, horizon_s
     for r in worst.iter().take(5) {
         writeln!(out, "#   scene {}: fast {:.3} exact {:.3} gap {:.3} % ({} nodes)", r.scene, r.fast_cost.unwrap_or(f64::NAN), r.exact_cost.unwrap_or(f64::NAN), r.gap_pct().unwrap_or(f64::NAN), r.nodes)?;
     }
+    let missed: Vec<String> = rows.iter().filter(|r| r.fast_cost.is_none() && r.exact_cost.is_some()).map(|r| r.scene.to_string()).collect();
+    if !missed.is_empty() {
+        writeln!(out, "# fast infeasible where exact feasible: scenes {}", missed.join(", "))?;
+    }
     writeln!(
         out,
         "# time per scene (one core): fast {:.2} ms, exact {:.2} ms; paper (Gurobi, 5 s horizon): MPC 95.0 ms -> ratios {:.3} / {:.3}",

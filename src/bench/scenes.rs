@@ -99,7 +99,7 @@ pub fn corridor_scene(vehicles: [Option<SceneVehicle>; N_VEH], route_lane_y_m: f
             y_right_edge_m: if aux_lane { -LANE_W } else { 0.0 },
             y_left_edge_m: 5.0 * LANE_W,
             speed_limit_mps: SPEED_LIMIT,
-            route_lane_y_m: route_lane_y_m,
+            route_lane_y_m,
             lane_width_m: LANE_W,
         },
     }
@@ -144,7 +144,7 @@ impl SceneSampler {
             let y = lane_centre(lane) + 0.25 * r.normal();
             vehicles[slot] = Some(car(s0 + ds, v, y));
         }
-        let route = if r.uniform() < 0.6 && lane0 - 1 >= lowest { lane_centre(lane0 - 1) } else { lane_centre(lane0) };
+        let route = if r.uniform() < 0.6 && lane0 > lowest { lane_centre(lane0 - 1) } else { lane_centre(lane0) };
         corridor_scene(vehicles, route, aux)
     }
 }

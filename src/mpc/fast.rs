@@ -268,7 +268,18 @@ pub fn manoeuvre_sides(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &
             } else {
                 lane0
             };
-            if lane_j > ego_lane { Side::EgoRight } else { Side::EgoLeft }
+            let lateral = if lane_j > ego_lane { Side::EgoRight } else { Side::EgoLeft };
+            // A neighbour in another lane that is still longitudinally clear (at the reference)
+            // where the lateral half-plane is tight, e.g. a faster car approaching from behind
+            // in the next lane while the ego is over the line: keep the longitudinal side where
+            // the lateral one is violated at the reference within the first three steps (where
+            // the steering has almost no lateral authority yet).
+            let longi = if m.ahead_of[pair.slot] { Side::EgoAhead } else { Side::EgoBehind };
+            if pair.k <= 3 && prob.side_row(i, lateral).violation(u_ref) > 0.0 && prob.side_row(i, longi).violation(u_ref) < -0.05 {
+                longi
+            } else {
+                lateral
+            }
         };
         rows.push((i, side));
     }
