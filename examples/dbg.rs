@@ -43,5 +43,3 @@ fn main() {
         if c.manoeuvre.lane_change == 0 { for (i, sd) in &sides { let p = &prob.pairs[*i]; if (p.slot != 1 && p.slot != 2 && matches!(sd, Side::EgoAhead | Side::EgoBehind)) || p.k <= 1 { println!("      slot {} k {} {:?} ds {:.2} dy {:.2}", p.slot, p.k, sd, p.ds.c, p.dy.c); } } }
     }
 }
-#[allow(dead_code)]
-fn unused() {}

@@ -11,10 +11,10 @@ fn thread_cpu_ns() -> u64 {
 
 fn main() {
     let variants: Vec<(&str, MpcSettings)> = vec![
-        ("default", MpcSettings::default()),
-        ("refine2", MpcSettings { refine_top: 2, ..MpcSettings::default() }),
-        ("start0", MpcSettings { change_start_s: vec![0.0], ..MpcSettings::default() }),
-        ("start0-refine2-moves4", MpcSettings { change_start_s: vec![0.0], refine_top: 2, timing_search_moves: 4, ..MpcSettings::default() }),
+        ("5s", MpcSettings::default()),
+        ("5s-no-timing", MpcSettings { timing_search_moves: 0, ..MpcSettings::default() }),
+        ("5s-1round", MpcSettings { model_iterations: 1, ..MpcSettings::default() }),
+        ("3s", MpcSettings::with_horizon_s(3.0)),
     ];
     for (name, s) in variants {
         let s = MpcSettings { parallel: false, ..s };

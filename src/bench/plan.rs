@@ -60,6 +60,15 @@ pub struct PlanLatencyRow {
     /// Steps that used the fallback.
     #[serde(skip)]
     pub fallbacks: usize,
+    /// Median CPU time per step of the same planner run single-threaded (ms, Linux only, else
+    /// NaN): independent of other load on the machine.
+    #[serde(skip)]
+    pub cpu_single_thread_ms: f64,
+}
+
+/// CPU time consumed by the calling thread (ns), from /proc/thread-self/schedstat (Linux).
+fn thread_cpu_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/thread-self/schedstat").ok()?.split_whitespace().next()?.parse().ok()
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -99,6 +108,25 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
     let mut rows = Vec::new();
     for &h in &cfg.horizons_s {
         let settings = MpcSettings::with_horizon_s(h);
+        // Single-threaded pass for the load-independent CPU figure.
+        let mut cpu = Vec::new();
+        {
+            let st = MpcSettings { parallel: false, ..settings.clone() };
+            let mut planner = MpcFormerPlanner::new(make_model(&st), st.clone()).expect("default settings are valid");
+            let mut sampler = SceneSampler::new(cfg.seed);
+            for _ in 0..cfg.scenes {
+                let mut scene = sampler.sample();
+                planner.reset();
+                for _ in 0..cfg.steps_per_scene {
+                    let t0 = thread_cpu_ns();
+                    let out = planner.plan(&scene);
+                    if let (Some(a), Some(b)) = (t0, thread_cpu_ns()) {
+                        cpu.push((b - a) as f64 / 1e6);
+                    }
+                    scene = advance(&scene, &out.control, st.dt);
+                }
+            }
+        }
         let mut planner = MpcFormerPlanner::new(make_model(&settings), settings.clone()).expect("default settings are valid");
         let mut sampler = SceneSampler::new(cfg.seed);
         let (mut model, mut mpc, mut total) = (Vec::new(), Vec::new(), Vec::new());
@@ -123,6 +151,7 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
             mpc_ms: median(&mut mpc),
             total_ms: median(&mut total),
             fallbacks,
+            cpu_single_thread_ms: median(&mut cpu),
         });
     }
     rows
@@ -138,16 +167,17 @@ pub fn write_report(rows: &[PlanLatencyRow], model_name: &str, out: &mut impl Wr
     writeln!(out)?;
     writeln!(out, "# model: {model_name}; medians over sampled scenes (seeded synthetic dense traffic, not recorded SUMO scenes)")?;
     writeln!(out, "# paper Table 11: RTX 3050 laptop GPU + i5-12500H; Gurobi MIQP")?;
-    writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | steps | fallbacks")?;
+    writeln!(out, "# wall-clock medians with rayon over the machine's cores; cpu1 = median single-thread CPU time per step (independent of other load)")?;
+    writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | cpu1 ms | steps | fallbacks")?;
     for r in rows {
         let paper = PAPER_TABLE_11.iter().find(|p| (p.0 - r.horizon_s).abs() < 1e-9);
         match paper {
             Some(p) => writeln!(
                 out,
-                "# {:>4} | {:.2} / {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.3} | {:.3} | {} | {}",
-                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, p.1, p.2, p.3, r.mpc_ms / p.2, r.total_ms / p.3, r.steps, r.fallbacks
+                "# {:>4} | {:.2} / {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.3} | {:.3} | {:.2} | {} | {}",
+                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, p.1, p.2, p.3, r.mpc_ms / p.2, r.total_ms / p.3, r.cpu_single_thread_ms, r.steps, r.fallbacks
             )?,
-            None => writeln!(out, "# {:>4} | {:.2} / {:.2} / {:.2} | (no paper figure) | | | {} | {}", r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, r.steps, r.fallbacks)?,
+            None => writeln!(out, "# {:>4} | {:.2} / {:.2} / {:.2} | (no paper figure) | | | {:.2} | {} | {}", r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks)?,
         }
     }
     Ok(())

@@ -82,9 +82,9 @@ impl std::fmt::Display for Manoeuvre {
     }
 }
 
-/// Bounds on the ego's s_k (k = 0..=n) under eq. 13 with a in [a_min, a_max] and v in
-/// [0, v_max]: full throttle up to v_max, full braking down to standstill.
-fn reachable_s(settings: &MpcSettings, x: &crate::dynamics::State, v_max: f64, n: usize) -> (Vec<f64>, Vec<f64>) {
+/// Bounds on the ego's s_k (k = 0..=n) under eq. 13 with a in [a_lo, a_hi] and v in
+/// [0, v_max]: throttle up to v_max, braking down to standstill.
+fn reachable_s(settings: &MpcSettings, x: &crate::dynamics::State, v_max: f64, n: usize, a_lo: f64, a_hi: f64) -> (Vec<f64>, Vec<f64>) {
     let dt = settings.dt;
     let v0 = x[crate::dynamics::V];
     let (mut s_lo, mut v_lo, mut s_hi, mut v_hi) = (x[S], v0, x[S], v0);
@@ -92,8 +92,8 @@ fn reachable_s(settings: &MpcSettings, x: &crate::dynamics::State, v_max: f64, n
     for _ in 0..n {
         s_lo += dt * v_lo;
         s_hi += dt * v_hi;
-        v_lo = (v_lo + dt * settings.a_min).max(0.0_f64.min(v0));
-        v_hi = (v_hi + dt * settings.a_max).min(v_max.max(v0));
+        v_lo = (v_lo + dt * a_lo).max(0.0_f64.min(v0));
+        v_hi = (v_hi + dt * a_hi).min(v_max.max(v0));
         lo.push(s_lo);
         hi.push(s_hi);
     }
@@ -155,6 +155,9 @@ fn earliest_clearance(settings: &MpcSettings, x: &crate::dynamics::State, d: i32
     n
 }
 
+/// Acceleration bound (m/s^2) of the "comfortable" reachable set used to time lane-change entries.
+const COMFORT_ACCEL: f64 = 1.5;
+
 fn lane_of(y: f64, w: f64) -> i32 {
     (y / w).floor() as i32
 }
@@ -176,7 +179,11 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
     let half = 0.5 * ego.width_m;
     let lane_route = lane_of(scene.road.route_lane_y_m, w);
     let steps = |t: &f64| (t / settings.dt).round() as i64;
-    let (s_min, s_max) = reachable_s(settings, &ego.state, scene.road.speed_limit_mps * settings.speed_limit_factor, n);
+    let v_max = scene.road.speed_limit_mps * settings.speed_limit_factor;
+    let (s_min, s_max) = reachable_s(settings, &ego.state, v_max, n, settings.a_min, settings.a_max);
+    // Positions reachable with comfortable accelerations: a gap that opens only by hard braking
+    // early may open comfortably later, which is often the cheaper entry.
+    let (c_min, c_max) = reachable_s(settings, &ego.state, v_max, n, -COMFORT_ACCEL, COMFORT_ACCEL);
     for d in [-1i32, 1] {
         // A change away from the route lane adds w_y ((2w)^2 - w^2) / 2, about 2000 per step, to
         // the cost; it is only an escape: no delayed entries.
@@ -207,10 +214,13 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
                 a[*j] = rank < gap;
             }
             // Earliest step at which the gap is open within the ego's reachable s range.
-            let entries = gap_opens(prob, u_ref, &in_target, gap, &s_min, &s_max);
+            let mut entries = gap_opens(prob, u_ref, &in_target, gap, &s_min, &s_max);
+            entries.truncate(if away { 1 } else { 2 });
+            if !away {
+                entries.extend(gap_opens(prob, u_ref, &in_target, gap, &c_min, &c_max).into_iter().take(1));
+            }
             let mut starts: Vec<usize> = entries
                 .iter()
-                .take(if away { 1 } else { 2 })
                 .flat_map(|&k_enter| {
                     settings.change_start_s.iter().take(if away { 1 } else { usize::MAX }).map(move |t| (k_enter as i64 - 1 + steps(t)).clamp(0, n as i64 - 1) as usize)
                 })

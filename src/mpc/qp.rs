@@ -85,11 +85,11 @@ fn settings() -> DefaultSettings<f64> {
         presolve_enable: false,
         max_iter: 100,
         // Plans are applied for 0.2 s and re-planned: 1e-7 relative accuracy is ample.
-        tol_gap_abs: 1e-7,
         tol_gap_rel: 1e-7,
         tol_feas: 1e-7,
         // Fewer refinement sweeps: the KKT systems here are small and well conditioned.
         iterative_refinement_max_iter: 3,
+        tol_gap_abs: 1e-7,
         iterative_refinement_reltol: 1e-10,
         ..DefaultSettings::default()
     }
