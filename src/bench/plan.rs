@@ -60,8 +60,8 @@ pub struct PlanLatencyRow {
     /// Steps that used the fallback.
     #[serde(skip)]
     pub fallbacks: usize,
-    /// Median CPU time per step of the same planner run single-threaded (ms, Linux only, else
-    /// NaN): independent of other load on the machine.
+    /// Mean CPU time per step of the same planner run single-threaded (ms, Linux only, else
+    /// NaN): independent of other load on the machine (up to cache and SMT contention).
     #[serde(skip)]
     pub cpu_single_thread_ms: f64,
 }
@@ -109,22 +109,24 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
     for &h in &cfg.horizons_s {
         let settings = MpcSettings::with_horizon_s(h);
         // Single-threaded pass for the load-independent CPU figure.
-        let mut cpu = Vec::new();
+        let mut cpu_mean = f64::NAN;
         {
             let st = MpcSettings { parallel: false, ..settings.clone() };
             let mut planner = MpcFormerPlanner::new(make_model(&st), st.clone()).expect("default settings are valid");
             let mut sampler = SceneSampler::new(cfg.seed);
-            for _ in 0..cfg.scenes {
-                let mut scene = sampler.sample();
+            let scenes: Vec<Scene> = (0..cfg.scenes).map(|_| sampler.sample()).collect();
+            // The kernel's per-thread counter is only updated at scheduling events, so it is read
+            // around the whole pass (scene sampling excluded, scene advancing included).
+            let t0 = thread_cpu_ns();
+            for mut scene in scenes {
                 planner.reset();
                 for _ in 0..cfg.steps_per_scene {
-                    let t0 = thread_cpu_ns();
                     let out = planner.plan(&scene);
-                    if let (Some(a), Some(b)) = (t0, thread_cpu_ns()) {
-                        cpu.push((b - a) as f64 / 1e6);
-                    }
                     scene = advance(&scene, &out.control, st.dt);
                 }
+            }
+            if let (Some(a), Some(b)) = (t0, thread_cpu_ns()) {
+                cpu_mean = (b - a) as f64 / 1e6 / (cfg.scenes * cfg.steps_per_scene).max(1) as f64;
             }
         }
         let mut planner = MpcFormerPlanner::new(make_model(&settings), settings.clone()).expect("default settings are valid");
@@ -151,7 +153,7 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
             mpc_ms: median(&mut mpc),
             total_ms: median(&mut total),
             fallbacks,
-            cpu_single_thread_ms: median(&mut cpu),
+            cpu_single_thread_ms: cpu_mean,
         });
     }
     rows
@@ -167,7 +169,7 @@ pub fn write_report(rows: &[PlanLatencyRow], model_name: &str, out: &mut impl Wr
     writeln!(out)?;
     writeln!(out, "# model: {model_name}; medians over sampled scenes (seeded synthetic dense traffic, not recorded SUMO scenes)")?;
     writeln!(out, "# paper Table 11: RTX 3050 laptop GPU + i5-12500H; Gurobi MIQP")?;
-    writeln!(out, "# wall-clock medians with rayon over the machine's cores; cpu1 = median single-thread CPU time per step (independent of other load)")?;
+    writeln!(out, "# wall-clock medians with rayon over the machine's cores; cpu1 = mean single-thread CPU time per step (independent of other load)")?;
     writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | cpu1 ms | steps | fallbacks")?;
     for r in rows {
         let paper = PAPER_TABLE_11.iter().find(|p| (p.0 - r.horizon_s).abs() < 1e-9);
