@@ -334,3 +334,64 @@ fn same_scene_same_plan() {
     let mut b = MpcFormerPlanner::physics(MpcSettings { parallel: false, ..settings }).unwrap();
     assert_eq!(a.plan(&scene).planned_controls, b.plan(&scene).planned_controls);
 }
+
+/// A model with real social coupling: the rear vehicle copies half of the ego's acceleration and
+/// brakes when the ego steers (B_{RV,ego}, which mixes steering into a longitudinal state), and
+/// the ego's speed responds to the leader's speed changes (C_{ego,FV}). The problem is then not
+/// separable, the joint QP path runs, the plan respects Algorithm 1 under
+/// the coupled prediction, and the explanation reports the coupling per neighbour.
+struct CoupledModel(PhysicsModel);
+
+impl SocialModel for CoupledModel {
+    fn planner_name(&self) -> &'static str {
+        "coupled-test"
+    }
+    fn predict(&self, scene: &Scene, plans: &[Vec<Control>]) -> Result<Vec<SocialPrediction>, ModelError> {
+        let mut out = self.0.predict(scene, plans)?;
+        for p in &mut out {
+            for k in 0..p.matrices.horizon() {
+                let mut b = nalgebra::Matrix4x2::zeros();
+                b[(1, 0)] = 0.5;
+                b[(1, 1)] = -20.0;
+                p.matrices.set_b_ego_block(k, 2, &b);
+                let mut c = nalgebra::Matrix4::zeros();
+                c[(1, 1)] = 0.3;
+                p.matrices.set_c_block(k, 0, 1, &c);
+            }
+        }
+        Ok(out)
+    }
+}
+
+#[test]
+fn coupled_social_model_plans_safely_and_explains() {
+    let settings = MpcSettings { horizon_steps: 15, ..MpcSettings::default() };
+    let mut vehicles = only_ego(car(50.0, 22.0, lane_centre(1)));
+    vehicles[1] = Some(car(72.0, 20.0, lane_centre(1)));
+    vehicles[2] = Some(car(35.0, 22.0, lane_centre(1)));
+    vehicles[5] = Some(car(60.0, 22.0, lane_centre(0)));
+    let scene = corridor_scene(vehicles, lane_centre(0), false);
+    let model = CoupledModel(PhysicsModel::default());
+    let u_ref = vec![Control::zeros(); 15];
+    let pred = model.predict(&scene, &[u_ref.clone()]).unwrap();
+    let prob = linearise(&scene, &settings, &pred[0], &u_ref, &Targets::for_scene(&scene, &settings));
+    assert!(!prob.separable, "coupling through B_ego and C must make the QP non-separable");
+    let mut planner = MpcFormerPlanner::new(CoupledModel(PhysicsModel::default()), settings.clone()).unwrap();
+    let out = planner.plan(&scene);
+    assert!(!out.is_fallback(), "{:?}", out.status);
+    let pred = model.predict(&scene, &[out.planned_controls.clone()]).unwrap();
+    let prob = linearise(&scene, &settings, &pred[0], &out.planned_controls, &Targets::for_scene(&scene, &settings));
+    let u: Vec<f64> = out.planned_controls.iter().flat_map(|c| [c[0], c[1]]).collect();
+    assert!(prob.max_pair_violation(&u) <= 1e-3);
+    let rv = out.social_norms.per_neighbour[2].unwrap();
+    let fv = out.social_norms.per_neighbour[1].unwrap();
+    assert!((rv.b_ego_on_neighbour - (0.25f64 + 400.0).sqrt()).abs() < 1e-9 && (fv.c_on_ego - 0.3).abs() < 1e-12);
+    assert_eq!(out.social_norms.per_neighbour[5].unwrap().c_on_ego, 0.0);
+    // The coupled prediction differs from the physics-only one: RV's predicted speed follows
+    // the ego's planned acceleration and steering.
+    let pp = PhysicsModel::default().predict(&scene, &[out.planned_controls.clone()]).unwrap();
+    let prob_phys = linearise(&scene, &settings, &pp[0], &out.planned_controls, &Targets::for_scene(&scene, &settings));
+    let v_rv = |p: &mpcformer::mpc::MpcProblem| p.pred.entry(15, 4 * 2 + V, &u);
+    let shift: f64 = out.planned_controls.iter().map(|c| 0.5 * c[0] - 20.0 * c[1]).sum::<f64>() * settings.dt;
+    assert!((v_rv(&prob) - v_rv(&prob_phys) - shift).abs() < 1e-9, "{} vs {}", v_rv(&prob) - v_rv(&prob_phys), shift);
+}
