@@ -1,21 +1,24 @@
 //! One convex QP of the condensed MPC (a fixed choice of collision half-planes), solved with
 //! Clarabel: min 1/2 U'PU + q'U s.t. G U <= h.
 //!
-//! Build once, update per step (STYLE item 7): a [`QpWorkspace`] keeps the Clarabel solver of
-//! its last problem and, when the next problem has the same sparsity pattern (the usual case
-//! for the same candidate manoeuvre at the next planning step), overwrites the numbers with
-//! Clarabel's data updating instead of rebuilding (presolve is off so updates are allowed).
-//! Rows are scaled to unit infinity norm before they reach Clarabel.
+//! Structure reuse (STYLE item 7): a [`QpWorkspace`] keeps the Clarabel solver of its last
+//! problem and, when the next problem has the same sparsity pattern, overwrites the numbers with
+//! Clarabel's data updating instead of rebuilding (presolve is off so updates are allowed); it
+//! counts builds and updates. Rows are scaled to unit infinity norm before they reach Clarabel.
 //!
 //! Lazy rows (constraint generation): the control box is always in the QP, but the dense rows
 //! (speed, heading and road-edge ranges, and the chosen collision half-planes) enter only when
 //! needed: solve with a working set, add every lazy row the solution violates or nearly
 //! touches (within 1e-3 scaled units), repeat. When nothing is violated the working-set optimum
 //! satisfies all rows and is therefore the optimum of the full QP; if a working set is
-//! infeasible so is the full QP. The working set is seeded with the rows of the slot's previous
-//! final working set, so in a steady closed loop one solve usually suffices and its sparsity
-//! pattern repeats (then Clarabel's data updating is used). Dropping 100-200 dense rows cuts a
-//! 5 s-horizon QP from about 2 ms to about 0.4 ms per solve on this machine.
+//! infeasible so is the full QP. The working set is seeded with the slot's previous final
+//! working set and with the rows a hint point (e.g. the box-only optimum) violates.
+//!
+//! The trade-off, measured on this machine at the 5 s horizon: a QP with all ~250 rows present
+//! has a fixed pattern (always updatable) but costs about 1.8 ms per solve; with lazy rows a
+//! solve costs about 0.3-0.6 ms even when rebuilt, but patterns then vary with the data, so in
+//! the closed loop only about 5 % of the solves reuse a cached structure (the `bench plan`
+//! planner reports `qp_counts`). We chose the cheaper solves over the reuse.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
