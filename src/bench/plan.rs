@@ -64,6 +64,9 @@ pub struct PlanLatencyRow {
     /// NaN): independent of other load on the machine (up to cache and SMT contention).
     #[serde(skip)]
     pub cpu_single_thread_ms: f64,
+    /// Clarabel solvers built from scratch / updated in place during the timed pass.
+    #[serde(skip)]
+    pub qp_builds_updates: (usize, usize),
 }
 
 /// CPU time consumed by the calling thread (ns), from /proc/thread-self/schedstat (Linux).
@@ -154,6 +157,7 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
             total_ms: median(&mut total),
             fallbacks,
             cpu_single_thread_ms: cpu_mean,
+            qp_builds_updates: planner.qp_counts(),
         });
     }
     rows
@@ -170,16 +174,20 @@ pub fn write_report(rows: &[PlanLatencyRow], model_name: &str, out: &mut impl Wr
     writeln!(out, "# model: {model_name}; medians over sampled scenes (seeded synthetic dense traffic, not recorded SUMO scenes)")?;
     writeln!(out, "# paper Table 11: RTX 3050 laptop GPU + i5-12500H; Gurobi MIQP")?;
     writeln!(out, "# wall-clock medians with rayon over the machine's cores; cpu1 = mean single-thread CPU time per step (independent of other load)")?;
-    writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | cpu1 ms | steps | fallbacks")?;
+    writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | cpu1 ms | steps | fallbacks | QP builds/updates")?;
     for r in rows {
         let paper = PAPER_TABLE_11.iter().find(|p| (p.0 - r.horizon_s).abs() < 1e-9);
         match paper {
             Some(p) => writeln!(
                 out,
-                "# {:>4} | {:.2} / {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.3} | {:.3} | {:.2} | {} | {}",
-                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, p.1, p.2, p.3, r.mpc_ms / p.2, r.total_ms / p.3, r.cpu_single_thread_ms, r.steps, r.fallbacks
+                "# {:>4} | {:.2} / {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.3} | {:.3} | {:.2} | {} | {} | {} / {}",
+                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, p.1, p.2, p.3, r.mpc_ms / p.2, r.total_ms / p.3, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_builds_updates.0, r.qp_builds_updates.1
             )?,
-            None => writeln!(out, "# {:>4} | {:.2} / {:.2} / {:.2} | (no paper figure) | | | {:.2} | {} | {}", r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks)?,
+            None => writeln!(
+                out,
+                "# {:>4} | {:.2} / {:.2} / {:.2} | (no paper figure) | | | {:.2} | {} | {} | {} / {}",
+                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_builds_updates.0, r.qp_builds_updates.1
+            )?,
         }
     }
     Ok(())
