@@ -8,6 +8,8 @@
 //! - [`scenes`]: the seeded synthetic scene sampler both use.
 //! - [`straight_road`]: the netconvert-built straight road of the TraCI benchmark and tests.
 
+pub mod mpc_gap;
+pub mod plan;
 pub mod scenes;
 pub mod straight_road;
 pub mod sweep;

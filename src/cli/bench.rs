@@ -5,6 +5,8 @@ use std::process::ExitCode;
 use clap::{Args, Subcommand};
 
 use crate::bench::traci::{run as run_traci, TraciBenchOptions};
+use crate::bench::{mpc_gap, plan};
+use crate::model::PhysicsModel;
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -14,6 +16,33 @@ pub struct BenchArgs {
 
 #[derive(Debug, Subcommand)]
 enum Which {
+    /// Per-step planning latency for horizons 5, 3, 1 s beside the paper's Table 11.
+    Plan {
+        /// Sampled scenes per horizon.
+        #[arg(long, default_value_t = 200)]
+        scenes: usize,
+        /// Consecutive planning steps per scene.
+        #[arg(long, default_value_t = 5)]
+        steps: usize,
+        /// Sampler seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Fast MPC solver's cost relative to the exact branch and bound.
+    MpcGap {
+        /// Sampled scenes.
+        #[arg(long, default_value_t = 1000)]
+        scenes: usize,
+        /// Sampler seed.
+        #[arg(long, default_value_t = 2)]
+        seed: u64,
+        /// Horizon in steps of 0.2 s.
+        #[arg(long, default_value_t = 25)]
+        horizon_steps: usize,
+        /// Exact solver node limit per scene.
+        #[arg(long, default_value_t = 20_000)]
+        node_limit: usize,
+    },
     /// Episodes per minute of the off-ramp sweep with 1 and with W workers.
     Sweep {
         /// The scenario file.
@@ -49,6 +78,20 @@ enum Which {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     match args.which {
+        Which::Plan { scenes, steps, seed } => {
+            let mut out = std::io::stdout().lock();
+            let cfg = plan::PlanBenchConfig { scenes, steps_per_scene: steps, seed, ..Default::default() };
+            let rows = plan::plan_latency(|s| PhysicsModel { geom: s.geom, dt: s.dt, ..PhysicsModel::default() }, &cfg);
+            plan::write_report(&rows, "mpcformer-physics", &mut out)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Which::MpcGap { scenes, seed, horizon_steps, node_limit } => {
+            let mut out = std::io::stdout().lock();
+            let cfg = mpc_gap::GapBenchConfig { scenes, seed, horizon_steps, node_limit };
+            let (rows, summary) = mpc_gap::mpc_gap(&PhysicsModel::default(), &cfg);
+            mpc_gap::write_report(&rows, &summary, "mpcformer-physics", horizon_steps, &mut out)?;
+            Ok(ExitCode::SUCCESS)
+        }
         Which::Sweep { scenario, planners, cases, episodes, workers } => {
             let sc = crate::episode::OffRampScenario::load(&scenario)?;
             let w = workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));

@@ -1,25 +1,42 @@
 //! Fast solver for the closed loop: enumerate a small set of candidate manoeuvres, each of
 //! which fixes every collision disjunction, solve one small convex QP per candidate (in
-//! parallel), keep the cheapest feasible one.
+//! parallel with rayon), keep the cheapest feasible one.
 //!
 //! A candidate ([`Manoeuvre`]) is a lateral plan, "keep the lane" or "change one lane left or
-//! right, starting at one of a few times (`change_start_s`)", plus an insertion gap among the
-//! target lane's vehicles. It fixes the half-plane of every (neighbour, step) pair: the ego
-//! occupies its lane until the start, both lanes during a window of `change_window_s`, and the
-//! target lane after it. A neighbour in an occupied lane at that step gets a longitudinal
-//! half-plane (ahead of or behind it, by the gap choice; the current order for neighbours in the
-//! ego's own lane); a neighbour in another lane gets the lateral half-plane on its side. The QP
-//! then decides the motion within that topology. Each candidate's answer is feasible for the
-//! full MIQP, so the fast optimum is an upper bound of the exact one; `bench mpc-gap` measures
-//! the gap.
+//! right", with an insertion gap among the target lane's vehicles, an entry time (a step at
+//! which that gap opens within the ego's reachable positions, plus the delays
+//! `change_start_s`), and a time after which the ego must be laterally clear of its current
+//! lane's vehicles (the earliest clearance its fastest lateral motion allows plus
+//! `change_window_s`, or never within the horizon). It fixes the half-plane of every
+//! (neighbour, step) pair: a neighbour in a lane the ego occupies at that step gets a
+//! longitudinal half-plane (ahead of or behind it, by the gap choice; the current order for the
+//! ego's own lane), any other neighbour the lateral half-plane on its side. The QP then decides
+//! the motion within that topology. Candidates that fix identical half-planes are solved once.
+//! Each candidate's answer is feasible for the full MIQP, so the fast optimum is an upper bound
+//! of the exact one; `bench mpc-gap` measures the gap.
+//!
+//! Changes to "away from the route lane" are enumerated only as an escape (no delays).
+//!
+//! Timing search: the switch between lateral and longitudinal half-planes is a per-step
+//! decision, and costs are sensitive to it (a step too early means braking for a car still
+//! alongside). From the cheapest lane-change candidate a pattern search moves the entry step,
+//! the clearance step, both, or the entry behind/ahead of one target-lane neighbour, by one step
+//! (all moves probed in parallel, the best repeated while it improves), for
+//! `timing_search_moves` rounds.
+//!
+//! Separable problems (the physics-only model: neighbours do not respond to U inside the QP, so
+//! no cost term or row couples accelerations and steering): each candidate splits into a
+//! longitudinal QP in the N accelerations and a lateral QP in the N steering angles; equal
+//! halves across candidates are solved once per planning step.
 //!
 //! Iterations ([`plan_fast`]): round 0 linearises once around a reference plan (the previous
 //! plan shifted by one step) and solves every candidate against that shared model answer; each
-//! further round (up to `model_iterations`) re-queries the model with the `refine_top`
-//! cheapest candidates' own plans in one batch, re-linearises each around its own plan, and
-//! re-solves. Two rounds suffice in practice: the model's reactions to the ego (and the
-//! speeds in A, B) then belong to the plan being judged, which is what the leader-follower
-//! formulation needs; a third round changes costs by well under 1 % in our tests.
+//! further round (up to `model_iterations`, default 2) re-queries the model with the
+//! `refine_top` cheapest candidates' own plans in one batch, re-linearises each around its own
+//! plan (speeds in A, B and the reactions U_surr), and re-solves. After the second round the
+//! reactions the plan is judged against are the model's reactions *to that plan*, which is what
+//! the leader-follower formulation asks for; more rounds are possible but were not needed for
+//! the tests and cost one batched model query plus `refine_top` QPs each.
 
 use rayon::prelude::*;
 
@@ -28,7 +45,7 @@ use crate::model::{ModelError, SocialModel};
 use crate::scene::Scene;
 
 use super::problem::{linearise, LinRow, MpcProblem, Side, Targets};
-use super::qp::{QpSolution, QpWorkspace};
+use super::qp::{QpSolution, QpStatus, QpWorkspace};
 use super::settings::MpcSettings;
 
 /// A candidate manoeuvre of the fast solver.
@@ -45,6 +62,9 @@ pub struct Manoeuvre {
     pub gap: usize,
     /// Per slot: keep ahead of (true) or behind (false) that neighbour when longitudinal.
     pub ahead_of: [bool; N_VEH],
+    /// Per slot: entry step offset for target-lane neighbours (the ego may be longitudinal-only
+    /// to neighbour j from step start_step + enter_shift[j] + 1 on); set by the timing search.
+    pub enter_shift: [i8; N_VEH],
 }
 
 impl std::fmt::Display for Manoeuvre {
@@ -62,6 +82,82 @@ impl std::fmt::Display for Manoeuvre {
     }
 }
 
+/// Bounds on the ego's s_k (k = 0..=n) under eq. 13 with a in [a_lo, a_hi] and v in
+/// [0, v_max]: throttle up to v_max, braking down to standstill.
+fn reachable_s(settings: &MpcSettings, x: &crate::dynamics::State, v_max: f64, n: usize, a_lo: f64, a_hi: f64) -> (Vec<f64>, Vec<f64>) {
+    let dt = settings.dt;
+    let v0 = x[crate::dynamics::V];
+    let (mut s_lo, mut v_lo, mut s_hi, mut v_hi) = (x[S], v0, x[S], v0);
+    let (mut lo, mut hi) = (vec![s_lo], vec![s_hi]);
+    for _ in 0..n {
+        s_lo += dt * v_lo;
+        s_hi += dt * v_hi;
+        v_lo = (v_lo + dt * a_lo).max(0.0_f64.min(v0));
+        v_hi = (v_hi + dt * a_hi).min(v_max.max(v0));
+        lo.push(s_lo);
+        hi.push(s_hi);
+    }
+    (lo, hi)
+}
+
+/// Steps k >= 1 at which the gap opens: some reachable ego position is at least s_ref behind
+/// every target-lane vehicle ranked >= `gap` and s_ref ahead of those ranked < `gap` (neighbour
+/// positions as predicted for `u_ref`) at k but not at k - 1. A gap can open, close (a faster
+/// follower catches up) and open again (it brakes for its own leader), hence several.
+fn gap_opens(prob: &MpcProblem, u_ref: &[f64], in_target: &[(f64, usize)], gap: usize, s_min: &[f64], s_max: &[f64]) -> Vec<usize> {
+    let n = prob.n;
+    let refs: Vec<(usize, f64)> = in_target
+        .iter()
+        .map(|(_, j)| (*j, prob.pairs.iter().find(|p| p.slot == *j).map_or(0.0, |p| p.s_ref)))
+        .collect();
+    let open = |k: usize| {
+        let mut lo = s_min[k];
+        let mut hi = s_max[k];
+        for (rank, (j, s_ref)) in refs.iter().enumerate() {
+            let s_j = prob.pred.entry(k, 4 * j + S, u_ref);
+            if rank < gap {
+                lo = lo.max(s_j + s_ref);
+            } else {
+                hi = hi.min(s_j - s_ref);
+            }
+        }
+        lo <= hi
+    };
+    let mut out = Vec::new();
+    let mut was_open = false;
+    for k in 1..=n {
+        let o = open(k);
+        if o && !was_open {
+            out.push(k);
+        }
+        was_open = o;
+    }
+    out
+}
+
+/// Steps until the ego could reach lateral position `y_clear` moving in direction `d`, with the
+/// fastest lateral motion the ranges allow (steering at its lateral-acceleration bound until the
+/// heading reaches psi_max, linear model of eq. 13 at the current speed); `n` if not within `n`.
+fn earliest_clearance(settings: &MpcSettings, x: &crate::dynamics::State, d: i32, y_clear: f64, n: usize) -> usize {
+    let dt = settings.dt;
+    let wb = settings.geom.wheelbase();
+    let v = x[crate::dynamics::V].abs().max(1.0);
+    let d_b = settings.delta_max.min(settings.a_lat_max * wb / (v * v));
+    let dir = f64::from(d);
+    let (mut y, mut psi) = (x[Y], x[crate::dynamics::PSI]);
+    for k in 1..=n {
+        y += dt * v * psi;
+        psi = (psi + dt * v / wb * d_b * dir).clamp(-settings.psi_max, settings.psi_max);
+        if (y - y_clear) * dir >= 0.0 {
+            return k;
+        }
+    }
+    n
+}
+
+/// Acceleration bound (m/s^2) of the "comfortable" reachable set used to time lane-change entries.
+const COMFORT_ACCEL: f64 = 1.5;
+
 fn lane_of(y: f64, w: f64) -> i32 {
     (y / w).floor() as i32
 }
@@ -78,15 +174,25 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
             ahead_of[j] = ego.state[S] > v.state[S];
         }
     }
-    let keep = Manoeuvre { lane_change: 0, start_step: n, end_step: n, gap: 0, ahead_of };
+    let keep = Manoeuvre { lane_change: 0, start_step: n, end_step: n, gap: 0, ahead_of, enter_shift: [0; N_VEH] };
     let mut out = vec![keep];
-    let window = ((settings.change_window_s / settings.dt).round() as usize).max(1);
     let half = 0.5 * ego.width_m;
+    let lane_route = lane_of(scene.road.route_lane_y_m, w);
+    let steps = |t: &f64| (t / settings.dt).round() as i64;
+    let v_max = scene.road.speed_limit_mps * settings.speed_limit_factor;
+    let (s_min, s_max) = reachable_s(settings, &ego.state, v_max, n, settings.a_min, settings.a_max);
+    // Positions reachable with comfortable accelerations: a gap that opens only by hard braking
+    // early may open comfortably later, which is often the cheaper entry.
+    let (c_min, c_max) = reachable_s(settings, &ego.state, v_max, n, -COMFORT_ACCEL, COMFORT_ACCEL);
     for d in [-1i32, 1] {
+        // A change away from the route lane adds w_y ((2w)^2 - w^2) / 2, about 2000 per step, to
+        // the cost; it is only an escape: no delayed entries.
+        let away = lane_route != lane0 && (lane_route - lane0).signum() != d;
         let centre = (f64::from(lane0 + d) + 0.5) * w;
         if centre < scene.road.y_right_edge_m + half - 1e-9 || centre > scene.road.y_left_edge_m - half + 1e-9 {
             continue;
         }
+        // Target-lane neighbours sorted by s: (s, slot).
         let mut in_target: Vec<(f64, usize)> = (1..N_VEH)
             .filter(|&j| prob.pred.mask[j])
             .filter_map(|j| scene.vehicles[j].map(|v| (v.state, j)))
@@ -94,16 +200,43 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
             .map(|(x, j)| (x[S], j))
             .collect();
         in_target.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut starts: Vec<usize> = settings.change_start_s.iter().map(|t| ((t / settings.dt).round() as usize).min(n - 1)).collect();
-        starts.sort_unstable();
-        starts.dedup();
-        for &k_s in &starts {
-            for gap in 0..=in_target.len() {
-                let mut a = ahead_of;
-                for (rank, (_, j)) in in_target.iter().enumerate() {
-                    a[*j] = rank < gap;
+        // Current-lane neighbours the ego must clear laterally: the y it must pass.
+        let clear_y: Option<f64> = (1..N_VEH)
+            .filter(|&j| prob.pred.mask[j])
+            .filter_map(|j| scene.vehicles[j])
+            .filter(|v| lane_of(v.state[Y], w) == lane0)
+            .map(|v| v.state[Y] + f64::from(d) * (0.5 * (ego.width_m + v.width_m) + settings.y_margin_m))
+            .reduce(|a, b| if d > 0 { a.max(b) } else { a.min(b) });
+        let k_clear = clear_y.map(|yc| earliest_clearance(settings, &ego.state, d, yc, n));
+        for gap in 0..=in_target.len() {
+            let mut a = ahead_of;
+            for (rank, (_, j)) in in_target.iter().enumerate() {
+                a[*j] = rank < gap;
+            }
+            // Earliest step at which the gap is open within the ego's reachable s range.
+            let mut entries = gap_opens(prob, u_ref, &in_target, gap, &s_min, &s_max);
+            entries.truncate(if away { 1 } else { 2 });
+            if !away {
+                entries.extend(gap_opens(prob, u_ref, &in_target, gap, &c_min, &c_max).into_iter().take(1));
+            }
+            let mut starts: Vec<usize> = entries
+                .iter()
+                .flat_map(|&k_enter| {
+                    settings.change_start_s.iter().take(if away { 1 } else { usize::MAX }).map(move |t| (k_enter as i64 - 1 + steps(t)).clamp(0, n as i64 - 1) as usize)
+                })
+                .collect();
+            starts.sort_unstable();
+            starts.dedup();
+            for &k_s in &starts {
+                let mut ends: Vec<usize> = match k_clear {
+                    Some(k_c) => settings.change_window_s.iter().map(|t| (k_s as i64 + k_c as i64 - 1 + steps(t)).clamp(k_s as i64, n as i64) as usize).collect(),
+                    None => Vec::new(),
+                };
+                ends.push(n);
+                ends.dedup();
+                for &end in &ends {
+                    out.push(Manoeuvre { lane_change: d, start_step: k_s, end_step: end, gap, ahead_of: a, enter_shift: [0; N_VEH] });
                 }
-                out.push(Manoeuvre { lane_change: d, start_step: k_s, end_step: (k_s + window).min(n), gap, ahead_of: a });
             }
         }
     }
@@ -114,6 +247,11 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
 /// The half-planes manoeuvre `m` fixes, as rows for `prob`, judged on the neighbours' lanes
 /// predicted for controls `u_ref`.
 pub fn manoeuvre_rows(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &[f64]) -> Vec<LinRow> {
+    manoeuvre_sides(scene, prob, m, u_ref).into_iter().map(|(i, side)| prob.side_row(i, side)).collect()
+}
+
+/// The (pair index, half-plane) choices manoeuvre `m` fixes (pairs that always hold omitted).
+pub fn manoeuvre_sides(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &[f64]) -> Vec<(usize, Side)> {
     let w = scene.road.lane_width_m;
     let lane0 = lane_of(scene.ego().state[Y], w);
     let mut rows = Vec::new();
@@ -122,21 +260,38 @@ pub fn manoeuvre_rows(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &[
             continue;
         }
         let lane_j = lane_of(prob.pred.entry(pair.k, 4 * pair.slot + Y, u_ref), w);
-        let occ: &[i32] = if m.lane_change == 0 || pair.k <= m.start_step {
-            &[lane0]
-        } else if pair.k <= m.end_step {
-            &[lane0, lane0 + m.lane_change]
-        } else {
-            &[lane0 + m.lane_change]
-        };
-        let side = if occ.contains(&lane_j) {
+        let (k, d) = (pair.k as i64, m.lane_change);
+        let target = lane0 + d;
+        let in_origin = d == 0 || k <= m.end_step as i64;
+        let in_target = d != 0 && k > m.start_step as i64 + i64::from(m.enter_shift[pair.slot]);
+        let longitudinal = if lane_j == lane0 { in_origin } else { d != 0 && lane_j == target && in_target };
+        let side = if longitudinal {
             if m.ahead_of[pair.slot] { Side::EgoAhead } else { Side::EgoBehind }
-        } else if lane_j > *occ.iter().max().expect("non-empty") {
-            Side::EgoRight
         } else {
-            Side::EgoLeft
+            // The ego's lateral position relative to this neighbour's lane.
+            let ego_lane = if lane_j == lane0 && d != 0 {
+                target // left the current lane: on the target side of it
+            } else if lane_j == target && d != 0 {
+                lane0 // not yet entered for this neighbour: on the current-lane side
+            } else if in_target && !in_origin {
+                target
+            } else {
+                lane0
+            };
+            let lateral = if lane_j > ego_lane { Side::EgoRight } else { Side::EgoLeft };
+            // A neighbour in another lane that is still longitudinally clear (at the reference)
+            // where the lateral half-plane is tight, e.g. a faster car approaching from behind
+            // in the next lane while the ego is over the line: keep the longitudinal side where
+            // the lateral one is violated at the reference within the first three steps (where
+            // the steering has almost no lateral authority yet).
+            let longi = if m.ahead_of[pair.slot] { Side::EgoAhead } else { Side::EgoBehind };
+            if pair.k <= 3 && prob.side_row(i, lateral).violation(u_ref) > 0.0 && prob.side_row(i, longi).violation(u_ref) < -0.05 {
+                longi
+            } else {
+                lateral
+            }
         };
-        rows.push(prob.side_row(i, side));
+        rows.push((i, side));
     }
     rows
 }
@@ -150,21 +305,116 @@ pub struct CandidateResult {
     pub solution: QpSolution,
 }
 
-/// A pool of QP workspaces, one per candidate index, kept across planning steps.
+/// A pool of QP workspaces, one per candidate index, kept across planning steps, plus pools for
+/// the halves of separable problems.
 #[derive(Debug, Default)]
 pub struct FastSolver {
     workspaces: Vec<QpWorkspace>,
+    halves: [Vec<QpWorkspace>; 2],
+    /// Solved halves of the current problem (cleared whenever a new problem is started).
+    memo: [std::collections::HashMap<Vec<(usize, Side)>, QpSolution>; 2],
+    /// Box-only optimum of each half of the current problem.
+    free: [Option<Vec<f64>>; 2],
 }
 
 impl FastSolver {
     /// Total (builds, in-place updates) of the pool's QP solvers.
     pub fn qp_counts(&self) -> (usize, usize) {
-        self.workspaces.iter().fold((0, 0), |(b, u), w| (b + w.builds, u + w.updates))
+        self.workspaces.iter().chain(self.halves.iter().flatten()).fold((0, 0), |(b, u), w| (b + w.builds, u + w.updates))
+    }
+
+    /// Separable case: candidates of one problem share halves, so each distinct longitudinal
+    /// and lateral half-plane set is solved once (a QP in N variables), then combined.
+    fn solve_separable(&mut self, scene: &Scene, prob: &MpcProblem, jobs: &[(usize, Manoeuvre, Vec<f64>)], parallel: bool) -> Vec<(usize, CandidateResult)> {
+        let halves = prob.split();
+        let mut keys: [Vec<Vec<(usize, Side)>>; 2] = [Vec::new(), Vec::new()];
+        let mut index: [std::collections::HashMap<Vec<(usize, Side)>, usize>; 2] = Default::default();
+        let mut per_job: Vec<[usize; 2]> = Vec::with_capacity(jobs.len());
+        for (_, m, u) in jobs {
+            let sides = manoeuvre_sides(scene, prob, m, u);
+            let mut ids = [0usize; 2];
+            for class in 0..2 {
+                let key: Vec<(usize, Side)> = sides.iter().copied().filter(|(_, s)| s.class() == class).collect();
+                let next = keys[class].len();
+                ids[class] = *index[class].entry(key.clone()).or_insert_with(|| {
+                    keys[class].push(key);
+                    next
+                });
+            }
+            per_job.push(ids);
+        }
+        let mut tasks: Vec<(usize, usize, QpWorkspace)> = Vec::new();
+        for class in 0..2 {
+            if self.halves[class].len() < keys[class].len() {
+                self.halves[class].resize_with(keys[class].len(), QpWorkspace::default);
+            }
+            for i in 0..keys[class].len() {
+                if !self.memo[class].contains_key(&keys[class][i]) {
+                    tasks.push((class, i, std::mem::take(&mut self.halves[class][i])));
+                }
+            }
+        }
+        // Each half's optimum with the box rows only: shared by every candidate, and the rows it
+        // violates seed each candidate's working set (saving a lazy-row round per QP).
+        for class in 0..2 {
+            if self.free[class].is_none() {
+                let half = &halves[class];
+                let sol = QpWorkspace::default().solve_parts(&half.p, &half.q, &half.rows, &[], &[], None);
+                self.free[class] = Some(sol.u);
+            }
+        }
+        let free = &self.free;
+        let run = |(class, i, ws): &mut (usize, usize, QpWorkspace)| {
+            let half = &halves[*class];
+            let extra: Vec<_> = keys[*class][*i].iter().map(|(pi, side)| half.restrict(&prob.side_row(*pi, *side))).collect();
+            ws.solve_parts(&half.p, &half.q, &half.rows, &half.state_rows, &extra, free[*class].as_deref())
+        };
+        let sols: Vec<QpSolution> = if parallel { tasks.par_iter_mut().map(run).collect() } else { tasks.iter_mut().map(run).collect() };
+        for ((class, i, ws), sol) in tasks.into_iter().zip(sols) {
+            self.halves[class][i] = ws;
+            self.memo[class].insert(keys[class][i].clone(), sol);
+        }
+        let memo = &self.memo;
+        jobs.iter()
+            .zip(per_job)
+            .map(|((slot, m, _), ids)| {
+                let (lon, lat) = (&memo[0][&keys[0][ids[0]]], &memo[1][&keys[1][ids[1]]]);
+                let nu = 2 * prob.n;
+                let solution = if lon.is_solved() && lat.is_solved() {
+                    let mut u = vec![0.0; nu];
+                    for (c, x) in halves[0].cols.iter().zip(&lon.u) {
+                        u[*c] = *x;
+                    }
+                    for (c, x) in halves[1].cols.iter().zip(&lat.u) {
+                        u[*c] = *x;
+                    }
+                    let cost = prob.cost(&u);
+                    QpSolution { status: QpStatus::Solved, u, cost }
+                } else {
+                    let status = if lon.status == QpStatus::Infeasible || lat.status == QpStatus::Infeasible {
+                        QpStatus::Infeasible
+                    } else if !lon.is_solved() {
+                        lon.status.clone()
+                    } else {
+                        lat.status.clone()
+                    };
+                    QpSolution { status, u: vec![0.0; nu], cost: f64::INFINITY }
+                };
+                (*slot, CandidateResult { manoeuvre: *m, solution })
+            })
+            .collect()
     }
 
     /// Solves candidates `jobs` = (candidate index, problem, manoeuvre, u_ref for lane
     /// judgement), in parallel if `parallel`.
     fn solve_jobs(&mut self, scene: &Scene, jobs: Vec<(usize, &MpcProblem, Manoeuvre, Vec<f64>)>, parallel: bool) -> Vec<(usize, CandidateResult)> {
+        if let Some((_, first, _, _)) = jobs.first() {
+            let first: &MpcProblem = first;
+            if first.separable && jobs.iter().all(|j| std::ptr::eq(j.1, first)) {
+                let simple: Vec<(usize, Manoeuvre, Vec<f64>)> = jobs.iter().map(|(i, _, m, u)| (*i, *m, u.clone())).collect();
+                return self.solve_separable(scene, first, &simple, parallel);
+            }
+        }
         let need = jobs.iter().map(|j| j.0 + 1).max().unwrap_or(0);
         if self.workspaces.len() < need {
             self.workspaces.resize_with(need, QpWorkspace::default);
@@ -186,11 +436,94 @@ impl FastSolver {
     /// Solves every candidate against one fixed problem (no model re-query): the form compared
     /// with the exact solver. Returns all candidates' results in enumeration order.
     pub fn solve_fixed(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<CandidateResult> {
-        let cands = enumerate(scene, settings, prob, u_ref);
+        self.memo.iter_mut().for_each(|m| m.clear());
+        self.free = [None, None];
+        let mut cands = enumerate(scene, settings, prob, u_ref);
+        // Candidates that fix the same half-planes are the same QP: keep the first.
+        let mut seen = std::collections::HashSet::new();
+        cands.retain(|m| seen.insert(manoeuvre_sides(scene, prob, m, u_ref)));
         let jobs = cands.iter().enumerate().map(|(i, m)| (i, prob, *m, u_ref.to_vec())).collect();
         let mut r = self.solve_jobs(scene, jobs, settings.parallel);
         r.sort_by_key(|(i, _)| *i);
-        r.into_iter().map(|(_, c)| c).collect()
+        let mut results: Vec<CandidateResult> = r.into_iter().map(|(_, c)| c).collect();
+        // Timing search: from the cheapest lane-change candidate, move its entry and clearance
+        // steps by one while that lowers the cost (each probe one QP, probes in parallel).
+        let mut slot = cands.len();
+        let start = results
+            .iter()
+            .filter(|c| c.solution.is_solved() && c.manoeuvre.lane_change != 0)
+            .min_by(|a, b| a.solution.cost.total_cmp(&b.solution.cost))
+            .cloned();
+        if let Some(mut current) = start {
+            // Moves: (start, end, neighbour slot for a per-neighbour entry shift or 0, step).
+            let n = prob.n as i64;
+            let apply = |m: &Manoeuvre, mv: (i64, i64, usize, i8)| -> Option<Manoeuvre> {
+                let (ds, de, j, dj) = mv;
+                let (st, en) = (m.start_step as i64 + ds, m.end_step as i64 + de);
+                if st < 0 || st >= n || en < st || en > n {
+                    return None;
+                }
+                let mut probe = Manoeuvre { start_step: st as usize, end_step: en as usize, ..*m };
+                if j > 0 {
+                    probe.enter_shift[j] = probe.enter_shift[j].saturating_add(dj);
+                    let e = st + i64::from(probe.enter_shift[j]);
+                    if e < 0 || e >= n {
+                        return None;
+                    }
+                }
+                Some(probe)
+            };
+            let mut all_moves: Vec<(i64, i64, usize, i8)> = vec![(-1, 0, 0, 0), (1, 0, 0, 0), (0, -1, 0, 0), (0, 1, 0, 0), (-1, -1, 0, 0), (1, 1, 0, 0)];
+            for j in 1..N_VEH {
+                all_moves.push((0, 0, j, -1));
+                all_moves.push((0, 0, j, 1));
+            }
+            // Pattern search: probe every move, then repeat the best one while it keeps
+            // improving; start over from there, for `timing_search_moves` full rounds.
+            for _ in 0..settings.timing_search_moves {
+                let mut probes = Vec::new();
+                let mut probe_moves = Vec::new();
+                for &mv in &all_moves {
+                    if let Some(p) = apply(&current.manoeuvre, mv) {
+                        if seen.insert(manoeuvre_sides(scene, prob, &p, u_ref)) {
+                            probes.push(p);
+                            probe_moves.push(mv);
+                        }
+                    }
+                }
+                if probes.is_empty() {
+                    break;
+                }
+                let jobs = probes.iter().enumerate().map(|(i, p)| (slot + i, prob, *p, u_ref.to_vec())).collect();
+                slot += probes.len();
+                let solved = self.solve_jobs(scene, jobs, settings.parallel);
+                let best = solved
+                    .iter()
+                    .zip(&probe_moves)
+                    .filter(|((_, c), _)| c.solution.is_solved())
+                    .min_by(|a, b| a.0 .1.solution.cost.total_cmp(&b.0 .1.solution.cost))
+                    .map(|((_, c), mv)| (c.clone(), *mv));
+                results.extend(solved.into_iter().map(|(_, c)| c));
+                let Some((b, mv)) = best.filter(|(b, _)| b.solution.cost < current.solution.cost - 1e-9) else { break };
+                current = b;
+                // Line search along the improving move.
+                while let Some(p) = apply(&current.manoeuvre, mv) {
+                    if !seen.insert(manoeuvre_sides(scene, prob, &p, u_ref)) {
+                        break;
+                    }
+                    let solved = self.solve_jobs(scene, vec![(slot, prob, p, u_ref.to_vec())], settings.parallel);
+                    slot += 1;
+                    let c = solved.into_iter().next().expect("one job").1;
+                    results.push(c.clone());
+                    if c.solution.is_solved() && c.solution.cost < current.solution.cost - 1e-9 {
+                        current = c;
+                    } else {
+                        break;
+                    }
+                }
+            }
+        }
+        results
     }
 }
 
