@@ -47,6 +47,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     if let Some(m) = args.model {
         opts.model_file = m;
     }
+    opts.desired_speed_mps = Some(scenario.spec.episode.ego_desired_speed_mps);
     let mut planner = registry::build(&args.planner, &opts)?;
     let dir = tempfile::tempdir()?;
     let mut runner = EpisodeRunner::new(&scenario, dir.path());

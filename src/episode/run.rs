@@ -187,6 +187,10 @@ impl<'s> EpisodeRunner<'s> {
             "warn".into(),
             "--collision.check-junctions".into(),
             "true".into(),
+            // SUMO's default registers a "collision" whenever a gap falls below the follower's
+            // minGap; a collision here is physical contact (gap < 0), as in the paper.
+            "--collision.mingap-factor".into(),
+            "0".into(),
         ];
         if ep.lateral_resolution_m > 0.0 {
             args.push("--lateral-resolution".into());
@@ -332,7 +336,14 @@ impl<'s> EpisodeRunner<'s> {
                 .map(|o| (o.id.clone(), "footprint"));
             let sumo_says_collision = match out.generic(sim_resp, "").and_then(|g| g.value(var::COLLIDING_VEHICLES_IDS)) {
                 Some(Value::StringList(ids)) if ids.iter().any(|i| i == EGO_ID) => {
-                    Some((ids.iter().find(|i| *i != EGO_ID).cloned().unwrap_or_default(), "sumo"))
+                    // SUMO's own report says who ran into whom.
+                    let detail = client.collisions()?.into_iter().find(|c| c.collider == EGO_ID || c.victim == EGO_ID);
+                    let (other, role) = match &detail {
+                        Some(c) if c.collider == EGO_ID => (c.victim.clone(), "sumo: the ego ran into it"),
+                        Some(c) => (c.collider.clone(), "sumo: it ran into the ego"),
+                        None => (ids.iter().find(|i| *i != EGO_ID).cloned().unwrap_or_default(), "sumo"),
+                    };
+                    Some((other, role))
                 }
                 _ => None,
             };

@@ -43,6 +43,8 @@ pub struct EpisodeSpec {
     pub missed_exit_margin_m: f64,
     /// Longest wait for SUMO to find room for the ego at its start (s).
     pub insert_timeout_s: f64,
+    /// The ego's desired speed for every planner (m/s; capped by the speed limit).
+    pub ego_desired_speed_mps: f64,
     /// Use SUMO's sublane model (`--lateral-resolution`, m); 0 = off.
     #[serde(default)]
     pub lateral_resolution_m: f64,
@@ -102,6 +104,7 @@ impl OffRampScenario {
             ("episode.context_range_m", ep.context_range_m),
             ("episode.neighbour_range_m", ep.neighbour_range_m),
             ("episode.insert_timeout_s", ep.insert_timeout_s),
+            ("episode.ego_desired_speed_mps", ep.ego_desired_speed_mps),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {

@@ -91,7 +91,9 @@ pub struct MpcSettings {
     pub change_window_s: Vec<f64>,
     /// Full probe rounds of the fast solver's timing search (see [`crate::mpc::fast`]). Default 3.
     pub timing_search_moves: usize,
-    /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 4.
+    /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 6 (= -a_min: when no
+    /// plan is feasible the ego is already too close, and braking as hard as the plans may is
+    /// the safe choice).
     pub fallback_decel: f64,
     /// Node limit of the exact branch and bound. Default 20000.
     pub bnb_node_limit: usize,
@@ -122,7 +124,7 @@ impl Default for MpcSettings {
             change_start_s: vec![0.0, 0.6],
             change_window_s: vec![-0.4, 0.0, 0.6],
             timing_search_moves: 3,
-            fallback_decel: 4.0,
+            fallback_decel: 6.0,
             bnb_node_limit: 20_000,
             parallel: true,
         }

@@ -44,13 +44,21 @@ pub struct PasPlanner {
     pub idm: IdmParams,
     pub mobil: MobilParams,
     pub lateral: LateralController,
+    /// Desired speed v0 of IDM (m/s); `None` uses the road's speed limit.
+    pub desired_speed_mps: Option<f64>,
     /// (target, origin) lane centres (Frenet y) while a change is under way.
     target_y: Option<(f64, f64)>,
 }
 
 impl Default for PasPlanner {
     fn default() -> Self {
-        Self { idm: IdmParams::default(), mobil: MobilParams::default(), lateral: LateralController::default(), target_y: None }
+        Self {
+            idm: IdmParams::default(),
+            mobil: MobilParams::default(),
+            lateral: LateralController::default(),
+            desired_speed_mps: None,
+            target_y: None,
+        }
     }
 }
 
@@ -69,7 +77,7 @@ impl PasPlanner {
     fn still_safe(&self, scene: &Scene, right: bool) -> bool {
         let (front, rear) = if right { (5, 6) } else { (3, 4) };
         let ego = scene.ego();
-        let v0 = scene.road.speed_limit_mps;
+        let v0 = self.desired_speed_mps.unwrap_or(scene.road.speed_limit_mps).min(scene.road.speed_limit_mps);
         for n in [scene.vehicles[front].as_ref(), scene.vehicles[rear].as_ref()].into_iter().flatten() {
             if (n.state[0] - ego.state[0]).abs() < (n.length_m + ego.length_m) / 2.0 + 1.0 {
                 return false;
@@ -121,7 +129,7 @@ impl Planner for PasPlanner {
         let ego = *scene.ego();
         let (y, v, psi) = (ego.state[2], ego.state[1], ego.state[3]);
         let w = scene.road.lane_width_m;
-        let v0 = scene.road.speed_limit_mps;
+        let v0 = self.desired_speed_mps.unwrap_or(scene.road.speed_limit_mps).min(scene.road.speed_limit_mps);
         // The ego's current lane centre from its local map (current lane, waypoint 0).
         let lane_centre = y + scene.maps[0][0][0][1];
         let want = scene.road.route_lane_y_m - lane_centre;

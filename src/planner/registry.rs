@@ -17,11 +17,14 @@ pub struct PlannerOptions {
     pub mpc: MpcSettings,
     /// The learned model of `mpcformer`. Default `models/mpcformer.onnx`.
     pub model_file: PathBuf,
+    /// The ego's desired speed for every planner (m/s, capped by the speed limit); `None` =
+    /// the speed limit. The off-ramp scenario sets it.
+    pub desired_speed_mps: Option<f64>,
 }
 
 impl Default for PlannerOptions {
     fn default() -> Self {
-        Self { mpc: MpcSettings::default(), model_file: default_model_file() }
+        Self { mpc: MpcSettings::default(), model_file: default_model_file(), desired_speed_mps: None }
     }
 }
 
@@ -49,10 +52,17 @@ pub fn check_names(names: &[String]) -> Result<(), PlannerError> {
 
 /// Builds the planner called `name`.
 pub fn build(name: &str, opts: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerError> {
-    let mpc = MpcSettings { parallel: false, ..opts.mpc.clone() };
+    let mut mpc = MpcSettings { parallel: false, ..opts.mpc.clone() };
+    if let Some(v) = opts.desired_speed_mps {
+        mpc.v_des_mps = Some(v);
+    }
     let build_err = |message: String| PlannerError::Build { name: name.to_string(), message };
     match name {
-        PAS => Ok(Box::new(PasPlanner::default())),
+        PAS => {
+            let mut p = PasPlanner::default();
+            p.desired_speed_mps = opts.desired_speed_mps;
+            Ok(Box::new(p))
+        }
         MPCFORMER_PHYSICS => Ok(Box::new(MpcFormerPlanner::physics(mpc).map_err(|e| build_err(e.to_string()))?)),
         MPCFORMER => Err(build_err(format!(
             "the learned social model is not available in this build (expected {}); use `mpcformer-physics`",

@@ -74,6 +74,9 @@ pub fn jobs_of(scenario: &OffRampScenario, req: &SweepRequest) -> Result<Vec<Job
 /// Runs the sweep into `out_dir/episodes.jsonl` (resuming what is there).
 pub fn run_offramp_sweep(scenario: &OffRampScenario, req: &SweepRequest, out_dir: &Path) -> Result<SweepSummary, SweepError> {
     let jobs = jobs_of(scenario, req)?;
+    let mut req = req.clone();
+    req.planner_options.desired_speed_mps = Some(scenario.spec.episode.ego_desired_speed_mps);
+    let req = &req;
     // Build each planner once up front so a bad model file fails before any episode.
     for p in &req.planners {
         build(p, &req.planner_options)?;
