@@ -10,6 +10,7 @@ pub mod calibrate;
 pub mod eval_prediction;
 pub mod explain;
 pub mod record;
+mod replay;
 mod sweep;
 
 /// MPCFormer socially-aware planning as a SUMO co-simulation controller.
@@ -30,6 +31,8 @@ enum Command {
     Merge(sweep::MergeArgs),
     /// Tables and plots from a sweep directory.
     Report(sweep::ReportArgs),
+    /// Re-run one episode of a sweep from its seed (optionally in sumo-gui, with a trace).
+    Replay(replay::ReplayArgs),
     /// Benchmarks that print a ratio against a peer measured in the same run.
     Bench(bench::BenchArgs),
     /// Record a dataset (SUMO FCD of the world's cases, or an NGSIM file).
@@ -48,6 +51,7 @@ pub fn main() -> ExitCode {
         Command::Sweep(args) => sweep::run_sweep(args),
         Command::Merge(args) => sweep::run_merge(args),
         Command::Report(args) => sweep::run_report(args),
+        Command::Replay(args) => replay::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Record(args) => record::run(args),
         Command::EvalPrediction(args) => eval_prediction::run(args),

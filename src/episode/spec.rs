@@ -43,6 +43,8 @@ pub struct EpisodeSpec {
     pub missed_exit_margin_m: f64,
     /// Longest wait for SUMO to find room for the ego at its start (s).
     pub insert_timeout_s: f64,
+    /// The ego's desired speed for every planner (m/s; capped by the speed limit).
+    pub ego_desired_speed_mps: f64,
     /// Use SUMO's sublane model (`--lateral-resolution`, m); 0 = off.
     #[serde(default)]
     pub lateral_resolution_m: f64,
@@ -102,6 +104,7 @@ impl OffRampScenario {
             ("episode.context_range_m", ep.context_range_m),
             ("episode.neighbour_range_m", ep.neighbour_range_m),
             ("episode.insert_timeout_s", ep.insert_timeout_s),
+            ("episode.ego_desired_speed_mps", ep.ego_desired_speed_mps),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -126,6 +129,14 @@ impl OffRampScenario {
         let ratio = ep.planning_interval_s / step;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio.round() < 1.0 {
             return Err(field("episode.planning_interval_s", format!("must be a multiple of the world's step {step} s")));
+        }
+        if ep.lateral_resolution_m > 0.0 {
+            if let Some((name, _)) = world.spec.styles.iter().find(|(_, st)| st.lane_change_model == "LC2013") {
+                return Err(field(
+                    "episode.lateral_resolution_m",
+                    format!("the sublane model needs lane-change model SL2015, but style `{name}` of {} uses LC2013", world_file.display()),
+                ));
+            }
         }
         let known: Vec<String> = world.spec.cases.iter().map(|c| c.name.clone()).collect();
         let cases = if spec.cases.is_empty() { known.clone() } else { spec.cases.clone() };
@@ -178,5 +189,8 @@ mod tests {
         std::fs::write(&f, text.replace("cases = [", "cases = [\"case9\", ")).unwrap();
         let e = OffRampScenario::load(&f).unwrap_err().to_string();
         assert!(e.contains("unknown case `case9`"), "{e}");
+        std::fs::write(&f, text.replace("lateral_resolution_m = 0.0", "lateral_resolution_m = 0.8")).unwrap();
+        let e = OffRampScenario::load(&f).unwrap_err().to_string();
+        assert!(e.contains("SL2015") && e.contains("LC2013"), "{e}");
     }
 }

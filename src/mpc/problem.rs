@@ -156,8 +156,10 @@ pub struct MpcProblem {
     pub q: DVector<f64>,
     /// Constant cost c0, so that J(U) = 1/2 U'PU + q'U + c0 is eq. 37's value.
     pub c0: f64,
-    /// Convex constraints (control, speed, heading and road-edge ranges).
+    /// Control-box rows (one non-zero each; always in the QP).
     pub rows: Vec<LinRow>,
+    /// Speed, heading and road-edge range rows (dense in U; added lazily by the QP solver).
+    pub state_rows: Vec<LinRow>,
     /// Collision-avoidance disjunctions of the present neighbours.
     pub pairs: Vec<Pair>,
     /// Control box lower bounds (2N).
@@ -166,6 +168,55 @@ pub struct MpcProblem {
     pub u_hi: Vec<f64>,
     /// The prediction matrices the problem was built from.
     pub pred: HorizonPrediction,
+    /// True when the problem separates into a longitudinal QP in the accelerations and a
+    /// lateral QP in the steering angles (no cost or row couples them; the case for the
+    /// physics-only model, whose neighbours do not respond to U within the QP).
+    pub separable: bool,
+}
+
+/// One half of a separable problem: the QP in a subset of the controls.
+#[derive(Debug, Clone)]
+pub struct SubProblem {
+    /// Columns of U this half owns (even: a_k, odd: delta_k).
+    pub cols: Vec<usize>,
+    /// Hessian block.
+    pub p: DMatrix<f64>,
+    /// Linear cost block.
+    pub q: DVector<f64>,
+    /// Box rows restricted to the columns.
+    pub rows: Vec<LinRow>,
+    /// State-range rows restricted to the columns.
+    pub state_rows: Vec<LinRow>,
+}
+
+impl SubProblem {
+    /// `r` restricted to this half's columns.
+    pub fn restrict(&self, r: &LinRow) -> LinRow {
+        LinRow { g: self.cols.iter().map(|&c| r.g[c]).collect(), h: r.h }
+    }
+}
+
+/// Which columns a row touches: 0 only a's, 1 only delta's, 2 both, 3 none.
+fn row_class(g: &[f64]) -> u8 {
+    let a = g.iter().step_by(2).any(|x| *x != 0.0);
+    let d = g.iter().skip(1).step_by(2).any(|x| *x != 0.0);
+    match (a, d) {
+        (true, false) => 0,
+        (false, true) => 1,
+        (true, true) => 2,
+        (false, false) => 3,
+    }
+}
+
+impl Side {
+    /// The control class the half-plane constrains when the problem is separable: 0 for the
+    /// longitudinal sides (accelerations), 1 for the lateral ones (steering).
+    pub fn class(self) -> usize {
+        match self {
+            Side::EgoBehind | Side::EgoAhead => 0,
+            Side::EgoRight | Side::EgoLeft => 1,
+        }
+    }
 }
 
 impl MpcProblem {
@@ -247,6 +298,7 @@ impl MpcProblem {
             rows.push(LinRow { g: unit(2 * k + 1, 1.0), h: d_b });
             rows.push(LinRow { g: unit(2 * k + 1, -1.0), h: d_b });
         }
+        let mut state_rows = Vec::new();
         // State ranges with a start envelope: a state already outside a range at t is allowed
         // to return at the rate the controls allow, instead of making the QP infeasible.
         let v_max = scene.road.speed_limit_mps * settings.speed_limit_factor;
@@ -268,17 +320,27 @@ impl MpcProblem {
             let y_lo_k = y_lo - env(y_lo - y1, y_rec) - 1e-6;
             for (row, lo, hi) in [(V, v_lo_k, v_hi_k), (PSI, -psi_k, psi_k), (Y, y_lo_k, y_hi_k)] {
                 let a = affine_row(&pred, k, 4 * EGO + row);
-                rows.push(LinRow { g: a.g.clone(), h: hi - a.c });
-                rows.push(LinRow { g: a.g.iter().map(|x| -x).collect(), h: a.c - lo });
+                state_rows.push(LinRow { g: a.g.clone(), h: hi - a.c });
+                state_rows.push(LinRow { g: a.g.iter().map(|x| -x).collect(), h: a.c - lo });
             }
         }
         // Collision-avoidance pairs.
         let mut pairs = Vec::new();
         for slot in 1..N_VEH {
             let Some(sv) = scene.vehicles[slot].filter(|_| pred.mask[slot]) else { continue };
-            let s_ref = 0.5 * (ego.length_m + sv.length_m) + settings.s_margin_m;
-            let y_ref = 0.5 * (ego.width_m + sv.width_m) + settings.y_margin_m;
+            let s_ref0 = 0.5 * (ego.length_m + sv.length_m) + settings.s_margin_m;
+            let y_ref0 = 0.5 * (ego.width_m + sv.width_m) + settings.y_margin_m;
+            // Start envelope: X_1 does not depend on U (eq. 13 is explicit), so if the
+            // prediction of step 1 is already inside the reference box (the plant drifted a few
+            // cm past a plan that rode the boundary), shrink both references by that intrusion
+            // plus 5 cm and let them recover at 5 cm per step (well within the lateral authority
+            // the steering range gives) instead of declaring every plan infeasible.
+            let ds1 = pred.f[1][4 * slot + S] - pred.f[1][4 * EGO + S];
+            let dy1 = pred.f[1][4 * slot + Y] - pred.f[1][4 * EGO + Y];
+            let intrusion = (s_ref0 - ds1.abs()).min(y_ref0 - dy1.abs());
             for k in 1..=n {
+                let shrink = if intrusion > 0.0 && intrusion <= MAX_INTRUSION_M { (intrusion + 0.05 - 0.05 * (k as f64 - 1.0)).max(0.0) } else { 0.0 };
+                let (s_ref, y_ref) = ((s_ref0 - shrink).max(0.0), (y_ref0 - shrink).max(0.0));
                 let ds = diff(&affine_row(&pred, k, 4 * slot + S), &affine_row(&pred, k, 4 * EGO + S));
                 let dy = diff(&affine_row(&pred, k, 4 * slot + Y), &affine_row(&pred, k, 4 * EGO + Y));
                 let (s_lo, s_hi) = ds.range(&u_lo, &u_hi);
@@ -287,7 +349,49 @@ impl MpcProblem {
                 pairs.push(Pair { slot, k, ds, dy, s_ref, y_ref, always_satisfied: always });
             }
         }
-        Self { n, p, q, c0, rows, pairs, u_lo, u_hi, pred }
+        let mut prob = Self { n, p, q, c0, rows, state_rows, pairs, u_lo, u_hi, pred, separable: false };
+        prob.separable = prob.check_separable();
+        prob
+    }
+
+    fn check_separable(&self) -> bool {
+        let nu = 2 * self.n;
+        for a in (0..nu).step_by(2) {
+            for d in (1..nu).step_by(2) {
+                if self.p[(a, d)] != 0.0 {
+                    return false;
+                }
+            }
+        }
+        let rows_ok = self.rows.iter().chain(&self.state_rows).all(|r| row_class(&r.g) != 2);
+        let pairs_ok = self.pairs.iter().all(|p| matches!(row_class(&p.ds.g), 0 | 3) && matches!(row_class(&p.dy.g), 1 | 3));
+        rows_ok && pairs_ok
+    }
+
+    /// The two halves (accelerations, steering) of a separable problem.
+    pub fn split(&self) -> [SubProblem; 2] {
+        let nu = 2 * self.n;
+        std::array::from_fn(|class| {
+            let cols: Vec<usize> = (class..nu).step_by(2).collect();
+            let m = cols.len();
+            let p = DMatrix::from_fn(m, m, |i, j| self.p[(cols[i], cols[j])]);
+            let q = DVector::from_fn(m, |i, _| self.q[cols[i]]);
+            let pick = |rows: &[LinRow]| -> Vec<LinRow> {
+                rows.iter()
+                    .filter(|r| row_class(&r.g) as usize == class)
+                    .map(|r| LinRow { g: cols.iter().map(|&c| r.g[c]).collect(), h: r.h })
+                    .collect()
+            };
+            // Rows touching no column (constant checks) go to the first half.
+            let mut rows = pick(&self.rows);
+            let mut state_rows = pick(&self.state_rows);
+            if class == 0 {
+                let consts = |rs: &[LinRow]| -> Vec<LinRow> { rs.iter().filter(|r| row_class(&r.g) == 3).map(|r| LinRow { g: vec![0.0; m], h: r.h }).collect() };
+                rows.extend(consts(&self.rows));
+                state_rows.extend(consts(&self.state_rows));
+            }
+            SubProblem { cols, p, q, rows, state_rows }
+        })
     }
 
     /// Eq. 37's value J(U).
@@ -322,7 +426,7 @@ impl MpcProblem {
 
     /// Worst violation of the convex rows.
     pub fn max_row_violation(&self, u: &[f64]) -> f64 {
-        self.rows.iter().map(|r| r.violation(u)).fold(f64::NEG_INFINITY, f64::max)
+        self.rows.iter().chain(&self.state_rows).map(|r| r.violation(u)).fold(f64::NEG_INFINITY, f64::max)
     }
 
     /// True if `side` of pair `i` cannot hold for any U in the control box.
@@ -337,6 +441,10 @@ impl MpcProblem {
         (self.pairs[i].ds.eval(u), self.pairs[i].dy.eval(u))
     }
 }
+
+/// Largest step-1 intrusion into a reference box that the start envelope absorbs (m); deeper
+/// intrusions are genuine conflicts and leave the MIQP infeasible.
+pub const MAX_INTRUSION_M: f64 = 0.5;
 
 fn affine_row(pred: &HorizonPrediction, k: usize, row: usize) -> Affine {
     let g = &pred.g[k];
