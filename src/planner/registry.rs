@@ -64,10 +64,13 @@ pub fn build(name: &str, opts: &PlannerOptions) -> Result<Box<dyn Planner>, Plan
             Ok(Box::new(p))
         }
         MPCFORMER_PHYSICS => Ok(Box::new(MpcFormerPlanner::physics(mpc).map_err(|e| build_err(e.to_string()))?)),
-        MPCFORMER => Err(build_err(format!(
-            "the learned social model is not available in this build (expected {}); use `mpcformer-physics`",
-            opts.model_file.display()
-        ))),
+        MPCFORMER => {
+            let model = crate::model::onnx::OnnxSocialModel::load(&opts.model_file, Default::default())
+                .map_err(|e| build_err(format!("{e} (train one with scripts/model, see models/MODEL_CARD.md, or use `mpcformer-physics`)")))?;
+            // The MPC must integrate with the axle distances the model was trained with.
+            let mpc = MpcSettings { geom: model.info().geometry, ..mpc };
+            Ok(Box::new(MpcFormerPlanner::new(model, mpc).map_err(|e| build_err(e.to_string()))?))
+        }
         other => Err(PlannerError::Unknown(other.to_string())),
     }
 }
