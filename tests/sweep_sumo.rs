@@ -11,11 +11,16 @@ const BIN: &str = env!("CARGO_BIN_EXE_mpcformer");
 
 /// A short version of the shipped scenario (shorter warm-up and time limit) in `dir`.
 fn short_scenario(dir: &Path) -> PathBuf {
+    scenario_with_warmup(dir, 60.0)
+}
+
+/// The shipped scenario with a 25 s time limit and the given warm-up (s).
+fn scenario_with_warmup(dir: &Path, warmup_s: f64) -> PathBuf {
     let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/us101_world.toml");
     let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/offramp.toml"))
         .unwrap()
         .replace("world = \"us101_world.toml\"", &format!("world = \"{}\"", world.display()))
-        .replace("warmup_s = 180.0", "warmup_s = 60.0")
+        .replace("warmup_s = 180.0", &format!("warmup_s = {warmup_s:.1}"))
         .replace("time_limit_s = 90.0", "time_limit_s = 25.0");
     let f = dir.join("short.toml");
     std::fs::write(&f, text).unwrap();
@@ -147,7 +152,8 @@ fn sumo_children(parent: u32) -> Vec<u32> {
 #[test]
 fn a_sumo_killed_mid_episode_is_retried_once_then_recorded_as_an_error_and_the_sweep_finishes() {
     let d = tempfile::tempdir().unwrap();
-    let sc = short_scenario(d.path());
+    // A long warm-up, so each kill lands inside an episode (its warm-up), not between two.
+    let sc = scenario_with_warmup(d.path(), 400.0);
     let out = d.path().join("out");
     let mut child = sweep(&sc, &out, &["--workers", "1"]).spawn().unwrap();
     // Kill the first two SUMOs (the first episode and its retry) once each has run a moment.
@@ -156,7 +162,7 @@ fn a_sumo_killed_mid_episode_is_retried_once_then_recorded_as_an_error_and_the_s
     while killed.len() < 2 && t0.elapsed() < Duration::from_secs(120) {
         for pid in sumo_children(child.id()) {
             if !killed.contains(&pid) {
-                std::thread::sleep(Duration::from_millis(300));
+                std::thread::sleep(Duration::from_millis(100));
                 let _ = Command::new("kill").arg("-9").arg(pid.to_string()).status();
                 killed.push(pid);
             }
