@@ -71,6 +71,33 @@ fn cases_and_planners(groups: &[Group]) -> (Vec<String>, Vec<String>) {
     (cases, planners)
 }
 
+/// A chart with one slot per case along x (centred on integers) and 0..y_max along y.
+fn case_axes<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    y_label: &str,
+    cases: &[String],
+    y_max: f64,
+) -> Result<ChartContext<'a, BitMapBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>, String> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-0.5f64..cases.len() as f64 - 0.5, 0f64..y_max)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .max_light_lines(1)
+        .x_labels(cases.len().max(1))
+        .x_label_formatter(&|x| case_label(cases, *x))
+        .y_desc(y_label)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
+
 /// Grouped bars of `value(group)` by case (groups of bars) and planner (colours).
 pub fn bars(file: &Path, title: &str, y_label: &str, groups: &[Group], value: impl Fn(&Group) -> f64) -> Result<(), PlotError> {
     ensure_font()?;
@@ -81,22 +108,7 @@ pub fn bars(file: &Path, title: &str, y_label: &str, groups: &[Group], value: im
     let root = BitMapBackend::new(file, (900, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let n_p = planners.len().max(1) as f64;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(-0.5f64..cases.len() as f64 - 0.5, 0f64..y_max)
-        .map_err(|e| err(e.to_string()))?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .max_light_lines(1)
-        .x_labels(cases.len().max(1))
-        .x_label_formatter(&|x| case_label(&cases, *x))
-        .y_desc(y_label)
-        .draw()
-        .map_err(|e| err(e.to_string()))?;
+    let mut chart = case_axes(&root, title, y_label, &cases, y_max).map_err(&err)?;
     for (pi, p) in planners.iter().enumerate() {
         let colour = planner_colour(pi);
         let rects: Vec<Rectangle<(f64, f64)>> = groups
@@ -132,22 +144,7 @@ pub fn boxes(file: &Path, title: &str, y_label: &str, groups: &[Group], samples:
     let root = BitMapBackend::new(file, (900, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let n_p = planners.len().max(1) as f64;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(-0.5f64..cases.len() as f64 - 0.5, 0f64..y_max)
-        .map_err(|e| err(e.to_string()))?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .max_light_lines(1)
-        .x_labels(cases.len().max(1))
-        .x_label_formatter(&|x| case_label(&cases, *x))
-        .y_desc(y_label)
-        .draw()
-        .map_err(|e| err(e.to_string()))?;
+    let mut chart = case_axes(&root, title, y_label, &cases, y_max).map_err(&err)?;
     for (pi, p) in planners.iter().enumerate() {
         let colour = planner_colour(pi);
         let mut elements = Vec::new();
