@@ -27,6 +27,9 @@ enum Which {
         /// Sampler seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Plan with this learned model (ONNX) instead of the physics-only model.
+        #[arg(long)]
+        model: Option<std::path::PathBuf>,
     },
     /// Fast MPC solver's cost relative to the exact branch and bound.
     MpcGap {
@@ -91,11 +94,24 @@ enum Which {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     match args.which {
-        Which::Plan { scenes, steps, seed } => {
+        Which::Plan { scenes, steps, seed, model } => {
             let mut out = std::io::stdout().lock();
             let cfg = plan::PlanBenchConfig { scenes, steps_per_scene: steps, seed, ..Default::default() };
-            let rows = plan::plan_latency(|s| PhysicsModel { geom: s.geom, dt: s.dt, ..PhysicsModel::default() }, &cfg);
-            plan::write_report(&rows, "mpcformer-physics", &mut out)?;
+            match model {
+                None => {
+                    let rows = plan::plan_latency(|s| PhysicsModel { geom: s.geom, dt: s.dt, ..PhysicsModel::default() }, &cfg);
+                    plan::write_report(&rows, "mpcformer-physics", &mut out)?;
+                }
+                Some(file) => {
+                    // Fail before the benchmark on a missing or mismatched model.
+                    crate::model::onnx::OnnxSocialModel::load(&file, Default::default())?;
+                    let load = |_: &crate::mpc::MpcSettings| {
+                        crate::model::onnx::OnnxSocialModel::load(&file, Default::default()).expect("loaded once already")
+                    };
+                    let rows = plan::plan_latency(load, &cfg);
+                    plan::write_report(&rows, "mpcformer (ONNX)", &mut out)?;
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Which::MpcGap { scenes, seed, horizon_steps, node_limit } => {
