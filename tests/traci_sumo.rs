@@ -375,3 +375,24 @@ fn dropping_the_client_kills_sumo() {
         && !std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default().contains(") Z ");
     assert!(!alive, "SUMO {pid} still running after drop");
 }
+
+#[test]
+fn pose_and_speed_queued_with_the_step_take_effect_and_their_errors_surface_there() {
+    let (_d, built) = build(&empty_road(3, 1000.0));
+    let mut c = start(&built, 1, &[]);
+    place(&mut c, "v", 0, 10.0, 0.0);
+    c.step().unwrap();
+    c.set_vehicle_speed_mode("v", 32).unwrap();
+    let y_lane2 = -(3.0 - 2.0 - 0.5) * 3.2;
+    c.queue_pose_and_speed("v", 300.0, y_lane2, 90.0, 2, 100.0, 12.5);
+    c.step().unwrap();
+    let (x, y) = c.vehicle_position("v").unwrap();
+    assert!((x - 300.0).abs() < 1e-6 && (y - y_lane2).abs() < 1e-6, "({x}, {y})");
+    assert_eq!(c.vehicle_lane_index("v").unwrap(), 2);
+    assert!((c.vehicle_speed("v").unwrap() - 12.5).abs() < 1e-9);
+    c.queue_pose_and_speed("ghost", 300.0, y_lane2, 90.0, 2, 100.0, 1.0);
+    match c.step() {
+        Err(TraciError::Sumo { object, .. }) => assert_eq!(object.as_deref(), Some("ghost")),
+        other => panic!("expected the queued command's error, got {other:?}"),
+    }
+}

@@ -402,8 +402,8 @@ impl<'s> EpisodeRunner<'s> {
             }
             x = bicycle::step(&self.geom, &x, &u, step);
             let (fx, fy, angle) = sumo_pose(corridor, &x, ego_length);
-            client.move_to_xy(EGO_ID, "", -1, fx, fy, angle, 2, 100.0)?;
-            client.set_vehicle_speed(EGO_ID, x[1].max(0.0))?;
+            // Pose and speed travel with the step: one round trip per 0.1 s.
+            client.queue_pose_and_speed(EGO_ID, fx, fy, angle, 2, 100.0, x[1].max(0.0));
             client.step_into(0.0, &mut out)?;
         }
         let metrics = recorder.finish(outcome);

@@ -44,8 +44,8 @@ impl Client {
     /// Advances the simulation by one step (`target_time_s` = 0) or up to a time (s), and
     /// decodes the subscription results into `out` (its buffers are reused).
     ///
-    /// Subscriptions queued with [`Client::queue_vehicle_subscription`] travel in the same
-    /// message, ahead of the step, so they cost no extra round trip.
+    /// Commands queued with [`Client::queue_vehicle_subscription`] and [`Client::queue_set`]
+    /// travel in the same message, ahead of the step, so they cost no extra round trip.
     pub fn step_into(&mut self, target_time_s: f64, out: &mut StepResults) -> Result<()> {
         let mut msg = std::mem::take(&mut self.pending);
         let queued = std::mem::take(&mut self.pending_objects);
@@ -77,6 +77,17 @@ impl Client {
         let command = domain::subscribe(domain::VEHICLE);
         put_command(&mut self.pending, command, w.as_bytes());
         self.pending_objects.push((command, vehicle.to_string(), !vars.is_empty()));
+    }
+
+    /// Queues a SET command (`set_command`, `var`, `object`, encoded typed `value`) to be sent
+    /// with the next step, ahead of it, saving its round trip. A SUMO error for it is returned by
+    /// that step (SUMO still performs the step).
+    pub fn queue_set(&mut self, set_command: u8, var: u8, object: &str, value: &[u8]) {
+        let mut w = Writer::new();
+        w.u8(var).string(object);
+        w.buf.extend_from_slice(value);
+        put_command(&mut self.pending, set_command, w.as_bytes());
+        self.pending_objects.push((set_command, object.to_string(), false));
     }
 
     /// One simulation step; subscription results are returned.

@@ -212,6 +212,27 @@ impl Client {
                 .typed_double(match_threshold_m);
         })
     }
+    /// [`Client::move_to_xy`] and [`Client::set_vehicle_speed`] queued to travel with the next
+    /// step (one round trip per step for an externally driven vehicle).
+    #[allow(clippy::too_many_arguments)]
+    pub fn queue_pose_and_speed(&mut self, id: &str, x: f64, y: f64, angle_deg: f64, keep_route: i8, match_threshold_m: f64, speed: f64) {
+        let pose = self.encode(|w| {
+            w.compound_header(7)
+                .typed_string("")
+                .typed_int(-1)
+                .typed_double(x)
+                .typed_double(y)
+                .typed_double(angle_deg)
+                .typed_byte(keep_route)
+                .typed_double(match_threshold_m);
+        });
+        self.queue_set(SET, var::MOVE_TO_XY, id, &pose);
+        let v = self.encode(|w| {
+            w.typed_double(speed);
+        });
+        self.queue_set(SET, var::SPEED, id, &v);
+    }
+
     /// Changes the vehicle's type.
     pub fn set_vehicle_type(&mut self, id: &str, type_id: &str) -> Result<()> {
         self.vset(var::TYPE, id, |w| {
