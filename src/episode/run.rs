@@ -256,10 +256,11 @@ impl<'s> EpisodeRunner<'s> {
                     let speed = client.vehicle_speed(EGO_ID)?;
                     client.set_vehicle_speed_mode(EGO_ID, 32)?;
                     client.set_vehicle_lane_change_mode(EGO_ID, 0)?;
+                    let (px, py) = client.vehicle_position(EGO_ID)?;
                     let rec = VehicleRecord {
                         id: EGO_ID.into(),
-                        x: client.vehicle_position(EGO_ID)?.0,
-                        y: client.vehicle_position(EGO_ID)?.1,
+                        x: px,
+                        y: py,
                         speed,
                         angle: client.vehicle_angle(EGO_ID)?,
                         length: client.vehicle_length(EGO_ID)?,
