@@ -45,7 +45,8 @@ use crate::model::{ModelError, SocialModel};
 use crate::scene::Scene;
 
 use super::problem::{linearise, LinRow, MpcProblem, Side, Targets};
-use super::qp::{QpSolution, QpStatus, QpWorkspace};
+use super::banded::{join, solve_both, BandedWorkspace};
+use super::qp::{QpSolution, QpWorkspace};
 use super::settings::MpcSettings;
 
 /// A candidate manoeuvre of the fast solver.
@@ -309,24 +310,23 @@ pub struct CandidateResult {
 /// the halves of separable problems.
 #[derive(Debug, Default)]
 pub struct FastSolver {
-    workspaces: Vec<QpWorkspace>,
-    halves: [Vec<QpWorkspace>; 2],
+    workspaces: Vec<(QpWorkspace, [BandedWorkspace; 2])>,
+    halves: [Vec<BandedWorkspace>; 2],
     /// Solved halves of the current problem (cleared whenever a new problem is started).
     memo: [std::collections::HashMap<Vec<(usize, Side)>, QpSolution>; 2],
-    /// Box-only optimum of each half of the current problem.
-    free: [Option<Vec<f64>>; 2],
 }
 
 impl FastSolver {
     /// Total (builds, in-place updates) of the pool's QP solvers.
     pub fn qp_counts(&self) -> (usize, usize) {
-        self.workspaces.iter().chain(self.halves.iter().flatten()).fold((0, 0), |(b, u), w| (b + w.builds, u + w.updates))
+        let full = self.workspaces.iter().fold((0, 0), |(b, u), (w, _)| (b + w.builds, u + w.updates));
+        let banded = self.workspaces.iter().flat_map(|(_, h)| h.iter()).chain(self.halves.iter().flatten());
+        banded.fold(full, |(b, u), w| (b + w.builds, u + w.updates))
     }
 
     /// Separable case: candidates of one problem share halves, so each distinct longitudinal
     /// and lateral half-plane set is solved once (a QP in N variables), then combined.
     fn solve_separable(&mut self, scene: &Scene, prob: &MpcProblem, jobs: &[(usize, Manoeuvre, Vec<f64>)], parallel: bool) -> Vec<(usize, CandidateResult)> {
-        let halves = prob.split();
         let mut keys: [Vec<Vec<(usize, Side)>>; 2] = [Vec::new(), Vec::new()];
         let mut index: [std::collections::HashMap<Vec<(usize, Side)>, usize>; 2] = Default::default();
         let mut per_job: Vec<[usize; 2]> = Vec::with_capacity(jobs.len());
@@ -343,10 +343,10 @@ impl FastSolver {
             }
             per_job.push(ids);
         }
-        let mut tasks: Vec<(usize, usize, QpWorkspace)> = Vec::new();
+        let mut tasks: Vec<(usize, usize, BandedWorkspace)> = Vec::new();
         for class in 0..2 {
             if self.halves[class].len() < keys[class].len() {
-                self.halves[class].resize_with(keys[class].len(), QpWorkspace::default);
+                self.halves[class].resize_with(keys[class].len(), BandedWorkspace::default);
             }
             for i in 0..keys[class].len() {
                 if !self.memo[class].contains_key(&keys[class][i]) {
@@ -354,21 +354,7 @@ impl FastSolver {
                 }
             }
         }
-        // Each half's optimum with the box rows only: shared by every candidate, and the rows it
-        // violates seed each candidate's working set (saving a lazy-row round per QP).
-        for class in 0..2 {
-            if self.free[class].is_none() {
-                let half = &halves[class];
-                let sol = QpWorkspace::default().solve_parts(&half.p, &half.q, &half.rows, &[], &[], None);
-                self.free[class] = Some(sol.u);
-            }
-        }
-        let free = &self.free;
-        let run = |(class, i, ws): &mut (usize, usize, QpWorkspace)| {
-            let half = &halves[*class];
-            let extra: Vec<_> = keys[*class][*i].iter().map(|(pi, side)| half.restrict(&prob.side_row(*pi, *side))).collect();
-            ws.solve_parts(&half.p, &half.q, &half.rows, &half.state_rows, &extra, free[*class].as_deref())
-        };
+        let run = |(class, i, ws): &mut (usize, usize, BandedWorkspace)| ws.solve(prob, *class, &keys[*class][*i]);
         let sols: Vec<QpSolution> = if parallel { tasks.par_iter_mut().map(run).collect() } else { tasks.iter_mut().map(run).collect() };
         for ((class, i, ws), sol) in tasks.into_iter().zip(sols) {
             self.halves[class][i] = ws;
@@ -378,28 +364,7 @@ impl FastSolver {
         jobs.iter()
             .zip(per_job)
             .map(|((slot, m, _), ids)| {
-                let (lon, lat) = (&memo[0][&keys[0][ids[0]]], &memo[1][&keys[1][ids[1]]]);
-                let nu = 2 * prob.n;
-                let solution = if lon.is_solved() && lat.is_solved() {
-                    let mut u = vec![0.0; nu];
-                    for (c, x) in halves[0].cols.iter().zip(&lon.u) {
-                        u[*c] = *x;
-                    }
-                    for (c, x) in halves[1].cols.iter().zip(&lat.u) {
-                        u[*c] = *x;
-                    }
-                    let cost = prob.cost(&u);
-                    QpSolution { status: QpStatus::Solved, u, cost }
-                } else {
-                    let status = if lon.status == QpStatus::Infeasible || lat.status == QpStatus::Infeasible {
-                        QpStatus::Infeasible
-                    } else if !lon.is_solved() {
-                        lon.status.clone()
-                    } else {
-                        lat.status.clone()
-                    };
-                    QpSolution { status, u: vec![0.0; nu], cost: f64::INFINITY }
-                };
+                let solution = join(prob, &memo[0][&keys[0][ids[0]]], &memo[1][&keys[1][ids[1]]]);
                 (*slot, CandidateResult { manoeuvre: *m, solution })
             })
             .collect()
@@ -410,20 +375,25 @@ impl FastSolver {
     fn solve_jobs(&mut self, scene: &Scene, jobs: Vec<(usize, &MpcProblem, Manoeuvre, Vec<f64>)>, parallel: bool) -> Vec<(usize, CandidateResult)> {
         if let Some((_, first, _, _)) = jobs.first() {
             let first: &MpcProblem = first;
-            if first.separable && jobs.iter().all(|j| std::ptr::eq(j.1, first)) {
+            if first.banded_ok() && jobs.iter().all(|j| std::ptr::eq(j.1, first)) {
                 let simple: Vec<(usize, Manoeuvre, Vec<f64>)> = jobs.iter().map(|(i, _, m, u)| (*i, *m, u.clone())).collect();
                 return self.solve_separable(scene, first, &simple, parallel);
             }
         }
         let need = jobs.iter().map(|j| j.0 + 1).max().unwrap_or(0);
         if self.workspaces.len() < need {
-            self.workspaces.resize_with(need, QpWorkspace::default);
+            self.workspaces.resize_with(need, Default::default);
         }
-        let mut taken: Vec<(usize, &MpcProblem, Manoeuvre, Vec<f64>, QpWorkspace)> =
+        type Slot = (QpWorkspace, [BandedWorkspace; 2]);
+        let mut taken: Vec<(usize, &MpcProblem, Manoeuvre, Vec<f64>, Slot)> =
             jobs.into_iter().map(|(i, p, m, u)| (i, p, m, u, std::mem::take(&mut self.workspaces[i]))).collect();
-        let run = |(i, p, m, u, ws): &mut (usize, &MpcProblem, Manoeuvre, Vec<f64>, QpWorkspace)| {
-            let rows = manoeuvre_rows(scene, p, m, u);
-            (*i, CandidateResult { manoeuvre: *m, solution: ws.solve(p, &rows) })
+        let run = |(i, p, m, u, (ws, banded)): &mut (usize, &MpcProblem, Manoeuvre, Vec<f64>, Slot)| {
+            let solution = if p.banded_ok() {
+                solve_both(banded, p, &manoeuvre_sides(scene, p, m, u))
+            } else {
+                ws.solve(p, &manoeuvre_rows(scene, p, m, u))
+            };
+            (*i, CandidateResult { manoeuvre: *m, solution })
         };
         let results: Vec<(usize, CandidateResult)> =
             if parallel { taken.par_iter_mut().map(run).collect() } else { taken.iter_mut().map(run).collect() };
@@ -437,7 +407,6 @@ impl FastSolver {
     /// with the exact solver. Returns all candidates' results in enumeration order.
     pub fn solve_fixed(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<CandidateResult> {
         self.memo.iter_mut().for_each(|m| m.clear());
-        self.free = [None, None];
         let mut cands = enumerate(scene, settings, prob, u_ref);
         // Candidates that fix the same half-planes are the same QP: keep the first.
         let mut seen = std::collections::HashSet::new();

@@ -12,6 +12,7 @@
 //!
 //! No IO. Infeasible or failed solves are outcomes ([`qp::QpStatus`]), never errors.
 
+pub mod banded;
 pub mod exact;
 pub mod fallback;
 pub mod fast;

@@ -172,6 +172,33 @@ pub struct MpcProblem {
     /// lateral QP in the steering angles (no cost or row couples them; the case for the
     /// physics-only model, whose neighbours do not respond to U within the QP).
     pub separable: bool,
+    /// The ego's own dynamics, cost and ranges in state-space form (for [`super::banded`]).
+    pub ego: EgoStateSpace,
+}
+
+/// The ego's part of the problem before condensing: what the state-space halves of
+/// [`super::banded`] are built from. Valid for the banded form only when
+/// [`MpcProblem::banded_ok`] (physics-only prediction, separable problem).
+#[derive(Debug, Clone)]
+pub struct EgoStateSpace {
+    /// Ego state X_t = (s, v, y, psi) (m, m/s, m, rad).
+    pub x0: crate::dynamics::State,
+    /// Linearisation speeds v_lin,k (m/s), k = 0..N-1.
+    pub v_lin: Vec<f64>,
+    /// Step (s).
+    pub dt: f64,
+    /// Wheelbase l_f + l_r (m).
+    pub wheelbase: f64,
+    /// Cost weights of eq. 37.
+    pub weights: super::settings::CostWeights,
+    /// Cost targets.
+    pub targets: Targets,
+    /// Speed range (lo, hi) of v_k, k = 1..N (m/s), start envelope included.
+    pub v_range: Vec<(f64, f64)>,
+    /// Heading range of psi_k, k = 1..N (rad).
+    pub psi_range: Vec<(f64, f64)>,
+    /// Lateral range of y_k, k = 1..N (m).
+    pub y_range: Vec<(f64, f64)>,
 }
 
 /// One half of a separable problem: the QP in a subset of the controls.
@@ -299,6 +326,7 @@ impl MpcProblem {
             rows.push(LinRow { g: unit(2 * k + 1, -1.0), h: d_b });
         }
         let mut state_rows = Vec::new();
+        let (mut v_range, mut psi_range, mut y_range) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
         // State ranges with a start envelope: a state already outside a range at t is allowed
         // to return at the rate the controls allow, instead of making the QP infeasible.
         let v_max = scene.road.speed_limit_mps * settings.speed_limit_factor;
@@ -318,6 +346,9 @@ impl MpcProblem {
             let y1 = pred.f[1][Y]; // y_1 does not depend on U
             let y_hi_k = y_hi + env(y1 - y_hi, y_rec) + 1e-6;
             let y_lo_k = y_lo - env(y_lo - y1, y_rec) - 1e-6;
+            v_range.push((v_lo_k, v_hi_k));
+            psi_range.push((-psi_k, psi_k));
+            y_range.push((y_lo_k, y_hi_k));
             for (row, lo, hi) in [(V, v_lo_k, v_hi_k), (PSI, -psi_k, psi_k), (Y, y_lo_k, y_hi_k)] {
                 let a = affine_row(&pred, k, 4 * EGO + row);
                 state_rows.push(LinRow { g: a.g.clone(), h: hi - a.c });
@@ -349,9 +380,27 @@ impl MpcProblem {
                 pairs.push(Pair { slot, k, ds, dy, s_ref, y_ref, always_satisfied: always });
             }
         }
-        let mut prob = Self { n, p, q, c0, rows, state_rows, pairs, u_lo, u_hi, pred, separable: false };
+        let ego_ss = EgoStateSpace {
+            x0: ego.state,
+            v_lin: if pred.ego_v_lin.len() >= n { pred.ego_v_lin.clone() } else { vec![ego.state[V]; n] },
+            dt: settings.dt,
+            wheelbase: wb,
+            weights: *w,
+            targets: targets.clone(),
+            v_range,
+            psi_range,
+            y_range,
+        };
+        let mut prob = Self { n, p, q, c0, rows, state_rows, pairs, u_lo, u_hi, pred, separable: false, ego: ego_ss };
         prob.separable = prob.check_separable();
         prob
+    }
+
+    /// True when the halves can be solved in the state-space form of [`super::banded`]: the
+    /// problem is separable and came from a physics-only prediction (the ego evolves by its own
+    /// block of eq. 13, neighbours do not depend on U).
+    pub fn banded_ok(&self) -> bool {
+        self.separable && self.pred.physics_only && self.ego.v_lin.len() == self.n
     }
 
     fn check_separable(&self) -> bool {
