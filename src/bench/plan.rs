@@ -54,6 +54,12 @@ pub struct PlanLatencyRow {
     pub mpc_ms: f64,
     /// Median total planning time per step (ms).
     pub total_ms: f64,
+    /// 90th percentile of the total planning time per step (ms).
+    #[serde(skip)]
+    pub p90_total_ms: f64,
+    /// Largest total planning time of one step (ms).
+    #[serde(skip)]
+    pub max_total_ms: f64,
     /// Steps measured.
     #[serde(skip)]
     pub steps: usize,
@@ -72,6 +78,15 @@ pub struct PlanLatencyRow {
 /// CPU time consumed by the calling thread (ns), from /proc/thread-self/schedstat (Linux).
 fn thread_cpu_ns() -> Option<u64> {
     std::fs::read_to_string("/proc/thread-self/schedstat").ok()?.split_whitespace().next()?.parse().ok()
+}
+
+/// The `q` quantile (0..=1, nearest rank) of `v`; NaN when empty.
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -151,6 +166,8 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
         }
         rows.push(PlanLatencyRow {
             horizon_s: h,
+            p90_total_ms: quantile(&mut total, 0.9),
+            max_total_ms: quantile(&mut total, 1.0),
             steps: total.len(),
             model_ms: median(&mut model),
             mpc_ms: median(&mut mpc),
@@ -174,19 +191,19 @@ pub fn write_report(rows: &[PlanLatencyRow], model_name: &str, out: &mut impl Wr
     writeln!(out, "# model: {model_name}; medians over sampled scenes (seeded synthetic dense traffic, not recorded SUMO scenes)")?;
     writeln!(out, "# paper Table 11: RTX 3050 laptop GPU + i5-12500H; Gurobi MIQP")?;
     writeln!(out, "# wall-clock medians with rayon over the machine's cores; cpu1 = mean single-thread CPU time per step (independent of other load)")?;
-    writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | cpu1 ms | steps | fallbacks | QP builds/updates")?;
+    writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | total p90 / max ms | cpu1 ms | steps | fallbacks | QP builds/updates")?;
     for r in rows {
         let paper = PAPER_TABLE_11.iter().find(|p| (p.0 - r.horizon_s).abs() < 1e-9);
         match paper {
             Some(p) => writeln!(
                 out,
-                "# {:>4} | {:.2} / {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.3} | {:.3} | {:.2} | {} | {} | {} / {}",
-                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, p.1, p.2, p.3, r.mpc_ms / p.2, r.total_ms / p.3, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_builds_updates.0, r.qp_builds_updates.1
+                "# {:>4} | {:.2} / {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.3} | {:.3} | {:.1} / {:.1} | {:.2} | {} | {} | {} / {}",
+                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, p.1, p.2, p.3, r.mpc_ms / p.2, r.total_ms / p.3, r.p90_total_ms, r.max_total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_builds_updates.0, r.qp_builds_updates.1
             )?,
             None => writeln!(
                 out,
-                "# {:>4} | {:.2} / {:.2} / {:.2} | (no paper figure) | | | {:.2} | {} | {} | {} / {}",
-                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_builds_updates.0, r.qp_builds_updates.1
+                "# {:>4} | {:.2} / {:.2} / {:.2} | (no paper figure) | | | {:.1} / {:.1} | {:.2} | {} | {} | {} / {}",
+                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, r.p90_total_ms, r.max_total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_builds_updates.0, r.qp_builds_updates.1
             )?,
         }
     }

@@ -8,11 +8,19 @@
 //! and nodes are explored best-bound first. A solution with every disjunction satisfied is
 //! feasible for the MIQP, so the search returns the global optimum of the condensed MIQP (to
 //! the relative tolerance 1e-7) unless the node limit stops it, which it reports.
+//!
+//! Node QPs: for problems the state-space halves can solve ([`MpcProblem::banded_ok`], the
+//! physics-only model) a node's QP is its longitudinal and lateral halves, each memoised by
+//! the half-planes of its class; a child adds one half-plane, so it costs one half-QP (the
+//! other half is a memo hit). Other problems solve the condensed QP with lazy rows.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use super::problem::{MpcProblem, Side};
+use std::collections::HashMap;
+
+use super::banded::{join, BandedWorkspace};
+use super::problem::{LinRow, MpcProblem, Side};
 use super::qp::{QpSolution, QpWorkspace};
 
 /// Violation (m) above which a disjunction counts as violated at a node's solution.
@@ -69,7 +77,53 @@ impl Ord for Node {
 /// Branch and bound on `prob` (see the module docs). `incumbent` may seed the search with a
 /// known feasible solution (e.g. the fast solver's); it only speeds up pruning.
 pub fn solve_exact(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>) -> ExactSolution {
-    let mut ws = QpWorkspace::default();
+    BranchAndBound::default().solve(prob, node_limit, incumbent)
+}
+
+/// A branch-and-bound workspace whose QP solvers are kept between searches (built once, their
+/// numbers updated per node).
+///
+/// Memo: half-QP answers are remembered by their half-planes until [`BranchAndBound::forget`],
+/// so several searches on one problem (a short one first, a longer one later) share them. Call
+/// `forget` before a search on a different problem.
+#[derive(Default)]
+pub struct BranchAndBound {
+    full: QpWorkspace,
+    halves: Box<[BandedWorkspace; 2]>,
+    memo: [HashMap<Vec<(usize, Side)>, QpSolution>; 2],
+}
+
+impl std::fmt::Debug for BranchAndBound {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BranchAndBound").field("full", &self.full).field("halves", &self.halves).finish()
+    }
+}
+
+impl BranchAndBound {
+    /// Total (builds, in-place updates) of the workspace's QP solvers.
+    pub fn qp_counts(&self) -> (usize, usize) {
+        let mut c = (self.full.builds, self.full.updates);
+        for h in self.halves.iter() {
+            c = (c.0 + h.builds, c.1 + h.updates);
+        }
+        c
+    }
+
+    /// Branch and bound on `prob`, as [`solve_exact`]; remembered half-QPs are reused (see
+    /// the type's docs).
+    pub fn solve(&mut self, prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>) -> ExactSolution {
+        let mut ws = NodeSolver::new(prob, &mut self.full, &mut self.halves, &mut self.memo);
+        search(prob, node_limit, incumbent, &mut ws)
+    }
+
+    /// Forgets the remembered half-QPs (call before a search on another problem).
+    pub fn forget(&mut self) {
+        self.memo.iter_mut().for_each(HashMap::clear);
+    }
+}
+
+/// The shared search loop.
+fn search(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>, ws: &mut NodeSolver<'_>) -> ExactSolution {
     let mut best = incumbent.filter(|s| s.is_solved() && prob.max_pair_violation(&s.u) <= PAIR_TOL);
     let mut heap = BinaryHeap::new();
     heap.push(Node { bound: f64::NEG_INFINITY, fixed: Vec::new() });
@@ -85,8 +139,7 @@ pub fn solve_exact(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSol
             return ExactSolution { status: ExactStatus::NodeLimit, best, nodes, lower_bound };
         }
         nodes += 1;
-        let extra: Vec<_> = node.fixed.iter().map(|(i, s)| prob.side_row(*i, *s)).collect();
-        let sol = ws.solve(prob, &extra);
+        let sol = ws.solve(prob, &node.fixed);
         if !sol.is_solved() || prune(sol.cost, &best) {
             continue;
         }
@@ -118,4 +171,51 @@ pub fn solve_exact(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSol
     let status = if best.is_some() { ExactStatus::Optimal } else { ExactStatus::Infeasible };
     let lower_bound = best.as_ref().map_or(f64::INFINITY, |b| b.cost);
     ExactSolution { status, best, nodes, lower_bound }
+}
+
+/// Solves node QPs: by halves with memos (banded problems) or as one condensed QP.
+enum NodeSolver<'a> {
+    Full(&'a mut QpWorkspace),
+    Split { ws: &'a mut [BandedWorkspace; 2], memo: &'a mut [HashMap<Vec<(usize, Side)>, QpSolution>; 2] },
+}
+
+impl<'a> NodeSolver<'a> {
+    fn new(prob: &MpcProblem, full: &'a mut QpWorkspace, halves: &'a mut [BandedWorkspace; 2], memo: &'a mut [HashMap<Vec<(usize, Side)>, QpSolution>; 2]) -> Self {
+        if prob.banded_ok() {
+            Self::Split { ws: halves, memo }
+        } else {
+            Self::Full(full)
+        }
+    }
+
+    /// The QP of the node that fixes `fixed` (every other disjunction dropped).
+    fn solve(&mut self, prob: &MpcProblem, fixed: &[(usize, Side)]) -> QpSolution {
+        match self {
+            Self::Full(ws) => {
+                let extra: Vec<LinRow> = fixed.iter().map(|(i, s)| prob.side_row(*i, *s)).collect();
+                ws.solve(prob, &extra)
+            }
+            Self::Split { ws, memo } => {
+                let mut halves: [Option<QpSolution>; 2] = [None, None];
+                for class in 0..2 {
+                    let mut key: Vec<(usize, Side)> = fixed.iter().copied().filter(|(_, s)| s.class() == class).collect();
+                    key.sort_unstable_by_key(|(i, s)| (*i, *s as u8));
+                    let sol = match memo[class].get(&key) {
+                        Some(sol) => sol.clone(),
+                        None => {
+                            let sol = ws[class].solve(prob, class, &key);
+                            memo[class].insert(key, sol.clone());
+                            sol
+                        }
+                    };
+                    if !sol.is_solved() {
+                        return join(prob, &sol, &sol);
+                    }
+                    halves[class] = Some(sol);
+                }
+                let [Some(lon), Some(lat)] = halves else { unreachable!("both halves solved") };
+                join(prob, &lon, &lat)
+            }
+        }
+    }
 }

@@ -46,6 +46,7 @@ use crate::scene::Scene;
 
 use super::problem::{linearise, LinRow, MpcProblem, Side, Targets};
 use super::banded::{join, solve_both, BandedWorkspace};
+use super::exact::{BranchAndBound, ExactStatus};
 use super::qp::{QpSolution, QpWorkspace};
 use super::settings::MpcSettings;
 
@@ -300,10 +301,57 @@ pub fn manoeuvre_sides(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &
 /// One candidate's result.
 #[derive(Debug, Clone)]
 pub struct CandidateResult {
-    /// The manoeuvre.
+    /// The manoeuvre (for a branch-and-bound plan: the manoeuvre it improved on).
     pub manoeuvre: Manoeuvre,
+    /// Where the plan came from.
+    pub origin: Origin,
+    /// For plans not described by a manoeuvre: the half-plane of every pair, chosen where the
+    /// plan has the most margin (what the refinement rounds keep fixed).
+    pub sides: Option<Vec<(usize, Side)>>,
     /// Its QP's answer.
     pub solution: QpSolution,
+}
+
+/// How the fast solver found a candidate plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Origin {
+    /// One of the enumerated manoeuvres (or the timing search's moves).
+    Enumerated,
+    /// The optimum without any collision constraint, which happened to be collision-free: the
+    /// MIQP's optimum (branch and bound's root node).
+    Unconstrained,
+    /// The budgeted branch and bound seeded with the best manoeuvre.
+    BranchAndBound,
+}
+
+impl CandidateResult {
+    fn enumerated(manoeuvre: Manoeuvre, solution: QpSolution) -> Self {
+        Self { manoeuvre, origin: Origin::Enumerated, sides: None, solution }
+    }
+
+    /// A human-readable description for plan status and explanation traces.
+    pub fn describe(&self) -> String {
+        match self.origin {
+            Origin::Enumerated => self.manoeuvre.to_string(),
+            Origin::Unconstrained => "unconstrained optimum (no conflict)".to_string(),
+            Origin::BranchAndBound => format!("branch and bound, improving on {}", self.manoeuvre),
+        }
+    }
+}
+
+/// For each pair of `prob` that can be violated, the half-plane with the largest margin at `u`.
+pub fn sides_at(prob: &MpcProblem, u: &[f64]) -> Vec<(usize, Side)> {
+    let mut out = Vec::new();
+    for (i, p) in prob.pairs.iter().enumerate() {
+        if p.always_satisfied {
+            continue;
+        }
+        let (ds, dy) = prob.pair_offsets(i, u);
+        let margins = [(Side::EgoBehind, ds - p.s_ref), (Side::EgoAhead, -ds - p.s_ref), (Side::EgoRight, dy - p.y_ref), (Side::EgoLeft, -dy - p.y_ref)];
+        let best = margins.iter().max_by(|a, b| a.1.total_cmp(&b.1)).expect("four sides").0;
+        out.push((i, best));
+    }
+    out
 }
 
 /// A pool of QP workspaces, one per candidate index, kept across planning steps, plus pools for
@@ -312,6 +360,8 @@ pub struct CandidateResult {
 pub struct FastSolver {
     workspaces: Vec<(QpWorkspace, [BandedWorkspace; 2])>,
     halves: [Vec<BandedWorkspace>; 2],
+    /// Branch and bound for the root check and the polish.
+    bnb: BranchAndBound,
     /// Solved halves of the current problem (cleared whenever a new problem is started).
     memo: [std::collections::HashMap<Vec<(usize, Side)>, QpSolution>; 2],
 }
@@ -321,7 +371,9 @@ impl FastSolver {
     pub fn qp_counts(&self) -> (usize, usize) {
         let full = self.workspaces.iter().fold((0, 0), |(b, u), (w, _)| (b + w.builds, u + w.updates));
         let banded = self.workspaces.iter().flat_map(|(_, h)| h.iter()).chain(self.halves.iter().flatten());
-        banded.fold(full, |(b, u), w| (b + w.builds, u + w.updates))
+        let (b, u) = banded.fold(full, |(b, u), w| (b + w.builds, u + w.updates));
+        let (bb, bu) = self.bnb.qp_counts();
+        (b + bb, u + bu)
     }
 
     /// Separable case: candidates of one problem share halves, so each distinct longitudinal
@@ -365,7 +417,7 @@ impl FastSolver {
             .zip(per_job)
             .map(|((slot, m, _), ids)| {
                 let solution = join(prob, &memo[0][&keys[0][ids[0]]], &memo[1][&keys[1][ids[1]]]);
-                (*slot, CandidateResult { manoeuvre: *m, solution })
+                (*slot, CandidateResult::enumerated(*m, solution))
             })
             .collect()
     }
@@ -373,10 +425,17 @@ impl FastSolver {
     /// Solves candidates `jobs` = (candidate index, problem, manoeuvre, u_ref for lane
     /// judgement), in parallel if `parallel`.
     fn solve_jobs(&mut self, scene: &Scene, jobs: Vec<(usize, &MpcProblem, Manoeuvre, Vec<f64>)>, parallel: bool) -> Vec<(usize, CandidateResult)> {
+        let jobs = jobs.into_iter().map(|(i, p, m, u)| (i, p, CandidateResult::enumerated(m, QpSolution::unsolved()), u)).collect();
+        self.solve_candidates(scene, jobs, parallel)
+    }
+
+    /// Solves jobs (candidate index, problem, candidate whose topology to keep, u_ref for lane
+    /// judgement): enumerated candidates by their manoeuvre, others by their fixed sides.
+    fn solve_candidates(&mut self, scene: &Scene, jobs: Vec<(usize, &MpcProblem, CandidateResult, Vec<f64>)>, parallel: bool) -> Vec<(usize, CandidateResult)> {
         if let Some((_, first, _, _)) = jobs.first() {
             let first: &MpcProblem = first;
-            if first.banded_ok() && jobs.iter().all(|j| std::ptr::eq(j.1, first)) {
-                let simple: Vec<(usize, Manoeuvre, Vec<f64>)> = jobs.iter().map(|(i, _, m, u)| (*i, *m, u.clone())).collect();
+            if first.banded_ok() && jobs.iter().all(|j| std::ptr::eq(j.1, first) && j.2.sides.is_none()) {
+                let simple: Vec<(usize, Manoeuvre, Vec<f64>)> = jobs.iter().map(|(i, _, c, u)| (*i, c.manoeuvre, u.clone())).collect();
                 return self.solve_separable(scene, first, &simple, parallel);
             }
         }
@@ -385,15 +444,20 @@ impl FastSolver {
             self.workspaces.resize_with(need, Default::default);
         }
         type Slot = (QpWorkspace, [BandedWorkspace; 2]);
-        let mut taken: Vec<(usize, &MpcProblem, Manoeuvre, Vec<f64>, Slot)> =
-            jobs.into_iter().map(|(i, p, m, u)| (i, p, m, u, std::mem::take(&mut self.workspaces[i]))).collect();
-        let run = |(i, p, m, u, (ws, banded)): &mut (usize, &MpcProblem, Manoeuvre, Vec<f64>, Slot)| {
-            let solution = if p.banded_ok() {
-                solve_both(banded, p, &manoeuvre_sides(scene, p, m, u))
-            } else {
-                ws.solve(p, &manoeuvre_rows(scene, p, m, u))
+        let mut taken: Vec<(usize, &MpcProblem, CandidateResult, Vec<f64>, Slot)> =
+            jobs.into_iter().map(|(i, p, c, u)| (i, p, c, u, std::mem::take(&mut self.workspaces[i]))).collect();
+        let run = |(i, p, c, u, (ws, banded)): &mut (usize, &MpcProblem, CandidateResult, Vec<f64>, Slot)| {
+            let sides = match &c.sides {
+                Some(sides) => sides.clone(),
+                None => manoeuvre_sides(scene, p, &c.manoeuvre, u),
             };
-            (*i, CandidateResult { manoeuvre: *m, solution })
+            let solution = if p.banded_ok() {
+                solve_both(banded, p, &sides)
+            } else {
+                let rows: Vec<LinRow> = sides.iter().map(|(pi, side)| p.side_row(*pi, *side)).collect();
+                ws.solve(p, &rows)
+            };
+            (*i, CandidateResult { solution, ..c.clone() })
         };
         let results: Vec<(usize, CandidateResult)> =
             if parallel { taken.par_iter_mut().map(run).collect() } else { taken.iter_mut().map(run).collect() };
@@ -407,6 +471,39 @@ impl FastSolver {
     /// with the exact solver. Returns all candidates' results in enumeration order.
     pub fn solve_fixed(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<CandidateResult> {
         self.memo.iter_mut().for_each(|m| m.clear());
+        let keep = Manoeuvre { lane_change: 0, start_step: prob.n, end_step: prob.n, gap: 0, ahead_of: [false; N_VEH], enter_shift: [0; N_VEH] };
+        self.bnb.forget();
+        if settings.polish_nodes > 0 {
+            // Short exact search first: when the optimum without collision constraints is
+            // collision-free, or a few branchings prove the optimum, nothing else is needed.
+            let first = self.bnb.solve(prob, settings.exact_first_nodes.max(1), None);
+            if first.status == ExactStatus::Optimal {
+                if let Some(sol) = first.best {
+                    let sides = Some(sides_at(prob, &sol.u));
+                    let origin = if first.nodes == 1 { Origin::Unconstrained } else { Origin::BranchAndBound };
+                    return vec![CandidateResult { manoeuvre: keep, origin, sides, solution: sol }];
+                }
+            }
+        }
+        let mut results = self.solve_enumerated(scene, settings, prob, u_ref);
+        if settings.polish_nodes > 0 {
+            // Polish: branch and bound seeded with the best candidate, within the node budget.
+            let best = cheapest(&results).cloned();
+            let incumbent = best.as_ref().map(|b| b.solution.clone());
+            let found = self.bnb.solve(prob, settings.polish_nodes, incumbent);
+            if let Some(sol) = found.best {
+                if best.as_ref().is_none_or(|b| sol.cost < b.solution.cost - 1e-9 * b.solution.cost.abs().max(1.0)) {
+                    let sides = Some(sides_at(prob, &sol.u));
+                    let manoeuvre = best.map_or(keep, |b| b.manoeuvre);
+                    results.push(CandidateResult { manoeuvre, origin: Origin::BranchAndBound, sides, solution: sol });
+                }
+            }
+        }
+        results
+    }
+
+    /// The enumerated candidates and the timing search (see the module docs).
+    fn solve_enumerated(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<CandidateResult> {
         let mut cands = enumerate(scene, settings, prob, u_ref);
         // Candidates that fix the same half-planes are the same QP: keep the first.
         let mut seen = std::collections::HashSet::new();
@@ -581,9 +678,9 @@ pub fn plan_fast<M: SocialModel + ?Sized>(
         let jobs = survivors
             .iter()
             .zip(&probs)
-            .map(|(s, p)| (s.0, p, s.1.manoeuvre, s.1.solution.u.clone()))
+            .map(|(s, p)| (s.0, p, s.1.clone(), s.1.solution.u.clone()))
             .collect();
-        let solved = solver.solve_jobs(scene, jobs, settings.parallel);
+        let solved = solver.solve_candidates(scene, jobs, settings.parallel);
         stats.qp_solves += solved.len();
         stats.rounds += 1;
         let mut next = Vec::new();

@@ -20,7 +20,7 @@ pub mod problem;
 pub mod qp;
 pub mod settings;
 
-pub use exact::{solve_exact, ExactSolution, ExactStatus};
+pub use exact::{solve_exact, BranchAndBound, ExactSolution, ExactStatus};
 pub use fast::{plan_fast, FastOutcome, FastSolver, FastStats, Manoeuvre};
 pub use problem::{linearise, MpcProblem, Side, Targets};
 pub use qp::{QpSolution, QpStatus, QpWorkspace};

@@ -50,6 +50,11 @@ pub struct QpSolution {
 }
 
 impl QpSolution {
+    /// A placeholder for a QP not solved yet (status `Failed(Unsolved)`, infinite cost).
+    pub fn unsolved() -> Self {
+        Self { status: QpStatus::Failed(SolverStatus::Unsolved), u: Vec::new(), cost: f64::INFINITY }
+    }
+
     /// True when solved.
     pub fn is_solved(&self) -> bool {
         self.status == QpStatus::Solved

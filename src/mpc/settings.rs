@@ -91,6 +91,12 @@ pub struct MpcSettings {
     pub change_window_s: Vec<f64>,
     /// Full probe rounds of the fast solver's timing search (see [`crate::mpc::fast`]). Default 3.
     pub timing_search_moves: usize,
+    /// Node budget of the branch and bound that polishes the fast solver's best candidate
+    /// (see [`crate::mpc::fast`]); 0 turns off both the polish and the root check. Default 400.
+    pub polish_nodes: usize,
+    /// Node budget of the short exact search the fast solver tries before enumerating
+    /// candidates (1: only the root check). Default 200.
+    pub exact_first_nodes: usize,
     /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 6 (= -a_min: when no
     /// plan is feasible the ego is already too close, and braking as hard as the plans may is
     /// the safe choice).
@@ -124,6 +130,8 @@ impl Default for MpcSettings {
             change_start_s: vec![0.0, 0.6],
             change_window_s: vec![-0.4, 0.0, 0.6],
             timing_search_moves: 3,
+            polish_nodes: 400,
+            exact_first_nodes: 200,
             fallback_decel: 6.0,
             bnb_node_limit: 20_000,
             parallel: true,

@@ -109,7 +109,7 @@ impl<M: SocialModel> Planner for MpcFormerPlanner<M> {
         self.last_delta = Some(controls[0][1]);
         PlanOutcome {
             control: controls[0],
-            status: PlanStatus::Solved { manoeuvre: chosen.manoeuvre.to_string() },
+            status: PlanStatus::Solved { manoeuvre: chosen.describe() },
             cost: Some(chosen.solution.cost),
             planned_controls: controls,
             planned_ego,
