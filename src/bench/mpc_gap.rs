@@ -18,7 +18,7 @@ use rayon::prelude::*;
 
 use crate::dynamics::Control;
 use crate::model::SocialModel;
-use crate::mpc::fast::cheapest;
+use crate::mpc::fast::{cheapest, Origin};
 use crate::mpc::{linearise, solve_exact, ExactStatus, FastSolver, MpcSettings, Targets};
 
 use super::scenes::SceneSampler;
@@ -55,6 +55,9 @@ pub struct GapRow {
     pub exact_status: &'static str,
     /// Exact search nodes (QPs).
     pub nodes: usize,
+    /// Where the fast solver's answer came from: "unconstrained", "branch_and_bound" (the short
+    /// search or the polish), "enumerated", or "none".
+    pub fast_origin: &'static str,
     /// Fast solver time (ms).
     pub fast_ms: f64,
     /// Exact solver time (ms).
@@ -112,7 +115,14 @@ pub fn mpc_gap<M: SocialModel>(model: &M, cfg: &GapBenchConfig) -> (Vec<GapRow>,
             let prob = linearise(scene, &settings, &pred[0], &u_ref, &targets);
             let t = std::time::Instant::now();
             let results = fast.solve_fixed(scene, &settings, &prob, &u_flat);
-            let best = cheapest(&results).map(|c| c.solution.clone());
+            let chosen = cheapest(&results);
+            let fast_origin = match chosen.map(|c| c.origin) {
+                None => "none",
+                Some(Origin::Unconstrained) => "unconstrained",
+                Some(Origin::BranchAndBound) => "branch_and_bound",
+                Some(Origin::Enumerated) => "enumerated",
+            };
+            let best = chosen.map(|c| c.solution.clone());
             let fast_ms = t.elapsed().as_secs_f64() * 1e3;
             let t = std::time::Instant::now();
             let exact = solve_exact(&prob, cfg.node_limit, best.clone());
@@ -128,6 +138,7 @@ pub fn mpc_gap<M: SocialModel>(model: &M, cfg: &GapBenchConfig) -> (Vec<GapRow>,
                 exact_cost: exact.best.map(|b| b.cost),
                 exact_status,
                 nodes: exact.nodes,
+                fast_origin,
                 fast_ms,
                 exact_ms,
             }
@@ -163,6 +174,21 @@ pub fn write_report(rows: &[GapRow], s: &GapSummary, model_name: &str, horizon_s
     writeln!(out, "# gap: mean {:.4} %, max {:.4} %, scenes with gap > 0.01 %: {}", s.mean_gap_pct, s.max_gap_pct, s.scenes_with_gap)?;
     for r in worst.iter().take(5) {
         writeln!(out, "#   scene {}: fast {:.3} exact {:.3} gap {:.3} % ({} nodes)", r.scene, r.fast_cost.unwrap_or(f64::NAN), r.exact_cost.unwrap_or(f64::NAN), r.gap_pct().unwrap_or(f64::NAN), r.nodes)?;
+    }
+    let count = |o: &str| rows.iter().filter(|r| r.fast_origin == o).count();
+    writeln!(
+        out,
+        "# fast answers: unconstrained optimum {}, branch and bound {}, enumerated candidate {}, none {}",
+        count("unconstrained"),
+        count("branch_and_bound"),
+        count("enumerated"),
+        count("none")
+    )?;
+    let mut fast_ms: Vec<f64> = rows.iter().map(|r| r.fast_ms).collect();
+    fast_ms.sort_by(f64::total_cmp);
+    if !fast_ms.is_empty() {
+        let q = |p: f64| fast_ms[((fast_ms.len() - 1) as f64 * p).round() as usize];
+        writeln!(out, "# fast time per scene (one core): median {:.2} ms, p90 {:.2} ms, max {:.2} ms", q(0.5), q(0.9), q(1.0))?;
     }
     let missed: Vec<String> = rows.iter().filter(|r| r.fast_cost.is_none() && r.exact_cost.is_some()).map(|r| r.scene.to_string()).collect();
     if !missed.is_empty() {

@@ -1,6 +1,27 @@
-//! Fast solver for the closed loop: enumerate a small set of candidate manoeuvres, each of
-//! which fixes every collision disjunction, solve one small convex QP per candidate (in
-//! parallel with rayon), keep the cheapest feasible one.
+//! Fast solver for the closed loop. One planning step's MIQP is solved in three stages, each
+//! with a fixed budget (deterministic: the same problem gives the same answer):
+//!
+//! 1. A short exact search: branch and bound ([`super::exact`]) with at most
+//!    `exact_first_nodes` nodes (default 200). Its root is the QP without any collision
+//!    constraint; when that optimum is collision-free it is the MIQP's optimum at the cost of
+//!    one QP (about half of all steps in dense traffic). A search that finishes within the
+//!    budget is proven optimal and ends the step (about 90 % of steps, `bench mpc-gap`).
+//! 2. Otherwise, enumerated candidate manoeuvres, each of which fixes every collision
+//!    disjunction, one small convex QP per candidate (in parallel with rayon), and a timing
+//!    search around the best one: they always give a feasible plan quickly when one exists
+//!    among them.
+//! 3. A polish: branch and bound again, seeded with the best candidate as incumbent (which
+//!    prunes most of the tree) and the half-QPs already solved in stage 1, within
+//!    `polish_nodes` nodes (default 400).
+//!
+//! Every answer is feasible for the full MIQP, so the fast optimum is an upper bound of the
+//! exact one; `bench mpc-gap` measures the gap against an unbudgeted branch and bound.
+//!
+//! Why this order: measured on 1000 sampled dense scenes (N = 25), the enumeration alone took
+//! about 22 ms per scene on one core and missed the optimum by up to 152 % (pass-and-return,
+//! escapes after a change, gaps its timing search does not reach), while the exact search with
+//! banded half-QPs took 7 ms on average (median one node). The budgets bound the worst case;
+//! the enumeration guarantees an incumbent when the search alone would not finish.
 //!
 //! A candidate ([`Manoeuvre`]) is a lateral plan, "keep the lane" or "change one lane left or
 //! right", with an insertion gap among the target lane's vehicles, an entry time (a step at
@@ -25,15 +46,20 @@
 //! `timing_search_moves` rounds.
 //!
 //! Separable problems (the physics-only model: neighbours do not respond to U inside the QP, so
-//! no cost term or row couples accelerations and steering): each candidate splits into a
-//! longitudinal QP in the N accelerations and a lateral QP in the N steering angles; equal
-//! halves across candidates are solved once per planning step.
+//! no cost term or row couples accelerations and steering): each candidate, and each branch and
+//! bound node, splits into a longitudinal QP in the N accelerations and a lateral QP in the N
+//! steering angles, solved in the fixed-pattern state-space form of [`super::banded`]; equal
+//! halves are solved once per planning step. Coupled problems (the learned model) solve the
+//! condensed QP of [`super::qp`] with lazy rows.
 //!
 //! Iterations ([`plan_fast`]): round 0 linearises once around a reference plan (the previous
-//! plan shifted by one step) and solves every candidate against that shared model answer; each
+//! plan shifted by one step) and solves stages 1-3 against that shared model answer; each
 //! further round (up to `model_iterations`, default 2) re-queries the model with the
 //! `refine_top` cheapest candidates' own plans in one batch, re-linearises each around its own
-//! plan (speeds in A, B and the reactions U_surr), and re-solves. After the second round the
+//! plan (speeds in A, B and the reactions U_surr), and re-solves with the same topology (an
+//! enumerated candidate's manoeuvre, judged again on the new prediction; a branch-and-bound
+//! plan's half-planes, each pair on the side where the plan had the most margin). After the
+//! second round the
 //! reactions the plan is judged against are the model's reactions *to that plan*, which is what
 //! the leader-follower formulation asks for; more rounds are possible but were not needed for
 //! the tests and cost one batched model query plus `refine_top` QPs each.

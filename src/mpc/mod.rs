@@ -3,11 +3,13 @@
 //! - [`problem`]: the condensed mixed-integer QP of one planning step: eq. 37's cost, the
 //!   explicit social interaction dynamics eliminated through the prediction matrices of
 //!   [`crate::dynamics::horizon`], the convex ranges and Algorithm 1's collision disjunctions.
-//! - [`qp`]: one convex QP (a fixed choice of half-planes) with Clarabel, structure cached.
+//! - [`qp`]: one convex condensed QP (a fixed choice of half-planes) with Clarabel, lazy rows.
+//! - [`banded`]: the two halves of a separable (physics-only) problem as state-space QPs with a
+//!   fixed sparsity pattern: built once, numbers updated per solve.
 //! - [`exact`]: branch and bound over QP relaxations: the reference solution (the paper used
 //!   Gurobi's MIQP, which is not available here).
-//! - [`fast`]: candidate manoeuvres fixing the disjunctions, one small QP each, in parallel,
-//!   with model-query iterations: the closed-loop solver.
+//! - [`fast`]: the closed-loop solver: a budgeted branch and bound, candidate manoeuvres when it
+//!   does not finish, a budgeted polish, and the model-query iterations.
 //! - [`fallback`]: brake in lane when nothing is feasible.
 //!
 //! No IO. Infeasible or failed solves are outcomes ([`qp::QpStatus`]), never errors.

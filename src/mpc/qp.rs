@@ -14,11 +14,12 @@
 //! infeasible so is the full QP. The working set is seeded with the slot's previous final
 //! working set and with the rows a hint point (e.g. the box-only optimum) violates.
 //!
-//! The trade-off, measured on this machine at the 5 s horizon: a QP with all ~250 rows present
-//! has a fixed pattern (always updatable) but costs about 1.8 ms per solve; with lazy rows a
-//! solve costs about 0.3-0.6 ms even when rebuilt, but patterns then vary with the data, so in
-//! the closed loop only about 5 % of the solves reuse a cached structure (the `bench plan`
-//! planner reports `qp_counts`). We chose the cheaper solves over the reuse.
+//! The trade-off, measured on this machine at the 5 s horizon: a condensed QP with all ~250
+//! dense rows present has a fixed pattern (always updatable) but costs about 1.8 ms per solve;
+//! with lazy rows a solve costs about 0.3-0.6 ms even when rebuilt, but patterns then vary with
+//! the data and few solves reuse a cached structure. This form is used for coupled problems
+//! (the learned model); separable physics-only problems use the fixed-pattern state-space
+//! halves of [`super::banded`] instead, which are always updated in place.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
