@@ -200,36 +200,68 @@ fn single_step_double_integrator_matches_hand_solution() {
 
 #[test]
 fn exact_and_fast_agree_on_small_scenes() {
-    let settings = MpcSettings { horizon_steps: 8, parallel: false, ..MpcSettings::default() };
-    let model = PhysicsModel::default();
-    let mut sampler = SceneSampler::new(11);
-    let mut fast = FastSolver::default();
-    let (mut compared, mut equal) = (0, 0);
-    for _ in 0..25 {
-        let scene = sampler.sample();
-        let u_ref = vec![Control::zeros(); 8];
-        let pred = model.predict(&scene, &[u_ref.clone()]).unwrap();
-        let targets = Targets::for_scene(&scene, &settings);
-        let prob = linearise(&scene, &settings, &pred[0], &u_ref, &targets);
-        let res = fast.solve_fixed(&scene, &settings, &prob, &[0.0; 16]);
-        let f = cheapest(&res).map(|c| c.solution.clone());
-        let e = solve_exact(&prob, 5000, None);
-        assert_ne!(e.status, ExactStatus::NodeLimit);
-        match (&f, &e.best) {
-            (Some(f), Some(e)) => {
-                compared += 1;
-                assert!(f.cost >= e.cost - 1e-6 * e.cost.abs(), "exact {} worse than fast {}", e.cost, f.cost);
-                assert!(f.cost <= e.cost * 1.01 + 1e-6, "fast {} more than 1 % above exact {}", f.cost, e.cost);
-                equal += usize::from(f.cost <= e.cost * (1.0 + 1e-5) + 1e-6);
-                // Both solutions satisfy every disjunction.
-                assert!(prob.max_pair_violation(&f.u) <= 1e-3 && prob.max_pair_violation(&e.u) <= 1e-3);
+    // polish_nodes 0: the enumerated candidates alone (feasible upper bounds, no optimality
+    // claim); the default: budgeted branch and bound + candidates + polish (within 1 %).
+    for polish in [0, MpcSettings::default().polish_nodes] {
+        let settings = MpcSettings { horizon_steps: 8, parallel: false, polish_nodes: polish, ..MpcSettings::default() };
+        let model = PhysicsModel::default();
+        let mut sampler = SceneSampler::new(11);
+        let mut fast = FastSolver::default();
+        let (mut compared, mut equal) = (0, 0);
+        for _ in 0..25 {
+            let scene = sampler.sample();
+            let u_ref = vec![Control::zeros(); 8];
+            let pred = model.predict(&scene, &[u_ref.clone()]).unwrap();
+            let targets = Targets::for_scene(&scene, &settings);
+            let prob = linearise(&scene, &settings, &pred[0], &u_ref, &targets);
+            let res = fast.solve_fixed(&scene, &settings, &prob, &[0.0; 16]);
+            let f = cheapest(&res).map(|c| c.solution.clone());
+            let e = solve_exact(&prob, 5000, None);
+            assert_ne!(e.status, ExactStatus::NodeLimit);
+            match (&f, &e.best) {
+                (Some(f), Some(e)) => {
+                    compared += 1;
+                    assert!(f.cost >= e.cost - 1e-6 * e.cost.abs(), "exact {} worse than fast {}", e.cost, f.cost);
+                    if polish > 0 {
+                        assert!(f.cost <= e.cost * 1.01 + 1e-6, "fast {} more than 1 % above exact {}", f.cost, e.cost);
+                    }
+                    equal += usize::from(f.cost <= e.cost * (1.0 + 1e-5) + 1e-6);
+                    // Both solutions satisfy every disjunction and every convex row.
+                    assert!(prob.max_pair_violation(&f.u) <= 1e-3 && prob.max_pair_violation(&e.u) <= 1e-3);
+                    assert!(prob.max_row_violation(&f.u) <= 1e-3, "fast plan violates a range");
+                }
+                (None, Some(_)) => panic!("fast (polish {polish}) infeasible where exact is feasible"),
+                (_, None) => assert_eq!(e.status, ExactStatus::Infeasible),
             }
-            (None, Some(_)) => panic!("fast infeasible where exact is feasible"),
-            (_, None) => assert_eq!(e.status, ExactStatus::Infeasible),
         }
+        assert!(compared >= 20, "only {compared} feasible scenes");
+        let need = if polish > 0 { compared } else { compared * 8 / 10 };
+        assert!(equal >= need, "polish {polish}: fast optimal in only {equal} of {compared}");
     }
-    assert!(compared >= 20, "only {compared} feasible scenes");
-    assert!(equal * 10 >= compared * 8, "fast optimal in only {equal} of {compared}");
+}
+
+/// "Build the QP once per episode, update its numbers per step": a planner driven twice through
+/// the same closed loop builds no Clarabel solver in the second pass (physics-only model, whose
+/// halves have a fixed sparsity pattern), and almost every solve in the first pass is an update.
+#[test]
+fn qp_structures_are_built_once_and_updated() {
+    let mut planner = MpcFormerPlanner::new(PhysicsModel::default(), MpcSettings::default()).unwrap();
+    let vehicles = |_: ()| {
+        let mut v: [Option<SceneVehicle>; N_VEH] = [None; N_VEH];
+        v[0] = Some(car(100.0, 20.0, lane_centre(2)));
+        v[1] = Some(car(125.0, 17.0, lane_centre(2)));
+        v[5] = Some(car(108.0, 19.0, lane_centre(1)));
+        v[6] = Some(car(88.0, 21.0, lane_centre(1)));
+        v
+    };
+    closed_loop(&mut planner, vehicles(()), lane_centre(1), false, 30);
+    let (builds1, updates1) = planner.qp_counts();
+    assert!(updates1 > 10 * builds1, "first pass: {builds1} builds, {updates1} updates");
+    planner.reset();
+    closed_loop(&mut planner, vehicles(()), lane_centre(1), false, 30);
+    let (builds2, updates2) = planner.qp_counts();
+    assert_eq!(builds2, builds1, "the second pass built new solvers");
+    assert!(updates2 > updates1);
 }
 
 /// A model that writes huge social blocks and reactions into the rows and columns of absent

@@ -219,3 +219,38 @@ impl<'a> NodeSolver<'a> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::scenes::SceneSampler;
+    use crate::dynamics::Control;
+    use crate::model::{PhysicsModel, SocialModel};
+    use crate::mpc::{linearise, MpcSettings, Targets};
+
+    /// Branch and bound by memoised banded halves finds the same optimum as branch and bound
+    /// over the condensed QP (the reference form) on sampled dense scenes.
+    #[test]
+    fn split_nodes_find_the_same_optimum_as_condensed_nodes() {
+        let settings = MpcSettings { horizon_steps: 10, ..MpcSettings::default() };
+        let mut sampler = SceneSampler::new(21);
+        let mut compared = 0;
+        for _ in 0..20 {
+            let scene = sampler.sample();
+            let u_ref = vec![Control::zeros(); settings.horizon_steps];
+            let targets = Targets::for_scene(&scene, &settings);
+            let pred = PhysicsModel::default().predict(&scene, &[u_ref.clone()]).unwrap();
+            let prob = linearise(&scene, &settings, &pred[0], &u_ref, &targets);
+            assert!(prob.banded_ok());
+            let split = solve_exact(&prob, 5000, None);
+            let mut full_ws = QpWorkspace::default();
+            let full = search(&prob, 5000, None, &mut NodeSolver::Full(&mut full_ws));
+            assert_eq!(split.status, full.status);
+            if let (Some(a), Some(b)) = (&split.best, &full.best) {
+                assert!((a.cost - b.cost).abs() <= 1e-5 * b.cost.abs().max(1.0), "split {} vs condensed {}", a.cost, b.cost);
+                compared += 1;
+            }
+        }
+        assert!(compared >= 15, "compared {compared}");
+    }
+}
