@@ -203,7 +203,8 @@ fn exact_and_fast_agree_on_small_scenes() {
     // polish_nodes 0: the enumerated candidates alone (feasible upper bounds, no optimality
     // claim); the default: budgeted branch and bound + candidates + polish (within 1 %).
     for polish in [0, MpcSettings::default().polish_nodes] {
-        let settings = MpcSettings { horizon_steps: 8, parallel: false, polish_nodes: polish, ..MpcSettings::default() };
+        let first = if polish == 0 { 0 } else { MpcSettings::default().exact_first_nodes };
+        let settings = MpcSettings { horizon_steps: 8, parallel: false, polish_nodes: polish, exact_first_nodes: first, ..MpcSettings::default() };
         let model = PhysicsModel::default();
         let mut sampler = SceneSampler::new(11);
         let mut fast = FastSolver::default();

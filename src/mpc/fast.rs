@@ -14,6 +14,10 @@
 //!    prunes most of the tree) and the half-QPs already solved in stage 1, within
 //!    `polish_nodes` nodes (default 400).
 //!
+//! These budgets are for separable problems (one half-QP per node). Coupled problems (the
+//! learned model) have condensed nodes that cost several times more, and their budgets
+//! (`coupled_nodes`) are the root check and a short polish only.
+//!
 //! Every answer is feasible for the full MIQP, so the fast optimum is an upper bound of the
 //! exact one; `bench mpc-gap` measures the gap against an unbudgeted branch and bound.
 //!
@@ -499,10 +503,11 @@ impl FastSolver {
         self.memo.iter_mut().for_each(|m| m.clear());
         let keep = Manoeuvre { lane_change: 0, start_step: prob.n, end_step: prob.n, gap: 0, ahead_of: [false; N_VEH], enter_shift: [0; N_VEH] };
         self.bnb.forget();
-        if settings.polish_nodes > 0 {
+        let (first_nodes, polish_nodes) = settings.node_budgets(prob.banded_ok());
+        if first_nodes > 0 {
             // Short exact search first: when the optimum without collision constraints is
             // collision-free, or a few branchings prove the optimum, nothing else is needed.
-            let first = self.bnb.solve(prob, settings.exact_first_nodes.max(1), None);
+            let first = self.bnb.solve(prob, first_nodes, None);
             if first.status == ExactStatus::Optimal {
                 if let Some(sol) = first.best {
                     let sides = Some(sides_at(prob, &sol.u));
@@ -512,11 +517,11 @@ impl FastSolver {
             }
         }
         let mut results = self.solve_enumerated(scene, settings, prob, u_ref);
-        if settings.polish_nodes > 0 {
+        if polish_nodes > 0 {
             // Polish: branch and bound seeded with the best candidate, within the node budget.
             let best = cheapest(&results).cloned();
             let incumbent = best.as_ref().map(|b| b.solution.clone());
-            let found = self.bnb.solve(prob, settings.polish_nodes, incumbent);
+            let found = self.bnb.solve(prob, polish_nodes, incumbent);
             if let Some(sol) = found.best {
                 if best.as_ref().is_none_or(|b| sol.cost < b.solution.cost - 1e-9 * b.solution.cost.abs().max(1.0)) {
                     let sides = Some(sides_at(prob, &sol.u));

@@ -92,11 +92,18 @@ pub struct MpcSettings {
     /// Full probe rounds of the fast solver's timing search (see [`crate::mpc::fast`]). Default 3.
     pub timing_search_moves: usize,
     /// Node budget of the branch and bound that polishes the fast solver's best candidate
-    /// (see [`crate::mpc::fast`]); 0 turns off both the polish and the root check. Default 400.
+    /// (see [`crate::mpc::fast`]) on separable problems (physics-only model, one half-QP per
+    /// node). Default 400.
     pub polish_nodes: usize,
     /// Node budget of the short exact search the fast solver tries before enumerating
-    /// candidates (1: only the root check). Default 200.
+    /// candidates on separable problems (0: none; 1: only the root check). Default 200.
     pub exact_first_nodes: usize,
+    /// The same two budgets (short search, polish) for coupled problems (the learned model),
+    /// whose nodes are full condensed QPs rebuilt per node (about 1-2 ms each). Default (200, 20):
+    /// a polish of 400 coupled nodes made `mpcformer` episodes in SUMO several times slower (up
+    /// to 0.7 s per planning step) for little gain; without the short search (1, 20) the
+    /// median planning step on `bench plan --model` took 91 instead of 34 ms.
+    pub coupled_nodes: (usize, usize),
     /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 6 (= -a_min: when no
     /// plan is feasible the ego is already too close, and braking as hard as the plans may is
     /// the safe choice).
@@ -132,6 +139,7 @@ impl Default for MpcSettings {
             timing_search_moves: 3,
             polish_nodes: 400,
             exact_first_nodes: 200,
+            coupled_nodes: (200, 20),
             fallback_decel: 6.0,
             bnb_node_limit: 20_000,
             parallel: true,
@@ -150,6 +158,12 @@ pub struct SettingsError {
 }
 
 impl MpcSettings {
+    /// The fast solver's (short search, polish) node budgets for a problem whose halves are
+    /// `banded` ([`crate::mpc::MpcProblem::banded_ok`]) or not.
+    pub fn node_budgets(&self, banded: bool) -> (usize, usize) {
+        if banded { (self.exact_first_nodes, self.polish_nodes) } else { self.coupled_nodes }
+    }
+
     /// Settings for a horizon of `seconds` (rounded to whole steps of `dt`).
     pub fn with_horizon_s(seconds: f64) -> Self {
         let d = Self::default();
