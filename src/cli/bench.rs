@@ -45,6 +45,10 @@ enum Which {
         /// Exact solver node limit per scene.
         #[arg(long, default_value_t = 20_000)]
         node_limit: usize,
+        /// Compare on the coupled problems of this learned model (ONNX) instead of the
+        /// physics-only model.
+        #[arg(long)]
+        model: Option<std::path::PathBuf>,
     },
     /// Episodes per minute of the off-ramp sweep with 1 and with W workers.
     Sweep {
@@ -114,11 +118,20 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Which::MpcGap { scenes, seed, horizon_steps, node_limit } => {
+        Which::MpcGap { scenes, seed, horizon_steps, node_limit, model } => {
             let mut out = std::io::stdout().lock();
             let cfg = mpc_gap::GapBenchConfig { scenes, seed, horizon_steps, node_limit };
-            let (rows, summary) = mpc_gap::mpc_gap(&PhysicsModel::default(), &cfg);
-            mpc_gap::write_report(&rows, &summary, "mpcformer-physics", horizon_steps, &mut out)?;
+            match model {
+                None => {
+                    let (rows, summary) = mpc_gap::mpc_gap(&PhysicsModel::default(), &cfg);
+                    mpc_gap::write_report(&rows, &summary, "mpcformer-physics", horizon_steps, &mut out)?;
+                }
+                Some(file) => {
+                    let m = crate::model::onnx::OnnxSocialModel::load(&file, Default::default())?;
+                    let (rows, summary) = mpc_gap::mpc_gap(&m, &cfg);
+                    mpc_gap::write_report(&rows, &summary, "mpcformer (ONNX)", horizon_steps, &mut out)?;
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Which::Sweep { scenario, planners, cases, episodes, workers } => {

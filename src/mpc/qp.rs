@@ -1,10 +1,12 @@
 //! One convex QP of the condensed MPC (a fixed choice of collision half-planes), solved with
 //! Clarabel: min 1/2 U'PU + q'U s.t. G U <= h.
 //!
-//! Structure reuse (STYLE item 7): a [`QpWorkspace`] keeps the Clarabel solver of its last
-//! problem and, when the next problem has the same sparsity pattern, overwrites the numbers with
-//! Clarabel's data updating instead of rebuilding (presolve is off so updates are allowed); it
-//! counts builds and updates. Rows are scaled to unit infinity norm before they reach Clarabel.
+//! Structure reuse (STYLE item 7): a [`QpWorkspace`] could keep the Clarabel solver of its last
+//! problem and overwrite the numbers when the next problem has the same sparsity pattern; this
+//! is switched off (`REUSE_CONDENSED`) because updated solves of these dense condensed rows were
+//! unreliable, so every solve here is a build. Separable problems use the fixed-pattern
+//! state-space halves of [`super::banded`], which are updated in place and checked. Rows are
+//! scaled to unit infinity norm before they reach Clarabel.
 //!
 //! Lazy rows (constraint generation): the control box is always in the QP, but the dense rows
 //! (speed, heading and road-edge ranges, and the chosen collision half-planes) enter only when
@@ -138,6 +140,12 @@ fn row_violation(r: &SparseRow, u: &[f64]) -> f64 {
     r.0.iter().map(|(c, v)| v * u[*c]).sum::<f64>() - r.1
 }
 
+/// Whether a cached condensed solver with the same pattern is updated in place. Off: Clarabel
+/// keeps the equilibration computed on the first data, and with these dense rows some updated
+/// solves then failed or stopped at worse points (`bench mpc-gap --model`, 200 scenes: maximum
+/// gap 147 % with updates, 27 % with rebuilds, at the same speed).
+const REUSE_CONDENSED: bool = false;
+
 /// Lazy rows that are within this (scaled) distance of their bound join the working set.
 const NEAR_ACTIVE: f64 = 1e-3;
 /// After this many rounds every lazy row is added.
@@ -254,7 +262,8 @@ impl QpWorkspace {
         let q: Vec<f64> = qv.iter().copied().collect();
         let a_pattern = (colptr.clone(), rowval.clone());
         let p_pattern = (p.colptr.clone(), p.rowval.clone());
-        let reuse = self.cached.as_ref().is_some_and(|c| c.a_pattern == a_pattern && c.p_pattern == p_pattern);
+        // In-place updates are off (see the module docs): always rebuilt.
+        let reuse = REUSE_CONDENSED && self.cached.as_ref().is_some_and(|c| c.a_pattern == a_pattern && c.p_pattern == p_pattern);
         if reuse {
             let c = self.cached.as_mut().expect("checked");
             let ok = c.solver.update_P(&p.nzval).is_ok()
