@@ -15,8 +15,15 @@
 //!    `polish_nodes` nodes (default 400).
 //!
 //! These budgets are for separable problems (one half-QP per node). Coupled problems (the
-//! learned model) have condensed nodes that cost several times more, and their budgets
-//! (`coupled_nodes`) are the root check and a short polish only.
+//! learned model) have condensed nodes that cost several times more (rebuilt per solve), and
+//! their budgets (`coupled_nodes`) keep the 200-node first search but only a 20-node polish.
+//!
+//! Tried and not kept: choosing the topology of coupled problems on a decoupled surrogate (all
+//! social blocks zero, neighbours on the model's reactions to the reference plan; banded
+//! halves) and solving only the best topologies on the coupled problem. It halved the learned
+//! planner's time in SUMO, but on `bench mpc-gap --model` (200 scenes) its worst gap was 212-281 %
+//! against 27 % for the stages above, because the coupling moves the optimum to other
+//! topologies.
 //!
 //! Every answer is feasible for the full MIQP, so the fast optimum is an upper bound of the
 //! exact one; `bench mpc-gap` measures the gap against an unbudgeted branch and bound.
