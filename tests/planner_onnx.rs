@@ -84,3 +84,22 @@ fn nan_model_output_triggers_the_fallback() {
     assert!(out.control[0] < 0.0, "the fallback brakes: {:?}", out.control);
     assert_eq!(p.fallbacks, 1);
 }
+
+/// `bench plan --recorded`: scenes recorded from real SUMO traffic are valid scenes with
+/// neighbours, the auxiliary lane as route, and the physics-only planner solves them.
+#[test]
+fn recorded_bench_scenes_are_valid_and_plannable() {
+    let scenes = mpcformer::bench::recorded::recorded_scenes("case2", 4, 10.0, 8).unwrap();
+    assert!(!scenes.is_empty() && scenes.len() <= 8, "{} scenes", scenes.len());
+    let mut planner = MpcFormerPlanner::new(mpcformer::model::PhysicsModel::default(), MpcSettings::default()).unwrap();
+    let mut solved = 0;
+    for s in &scenes {
+        s.validate().unwrap();
+        assert!(s.mask().iter().skip(1).any(|m| *m), "recorded traffic has neighbours");
+        assert!((s.road.route_lane_y_m + 1.83).abs() < 1e-9);
+        planner.reset();
+        solved += usize::from(!planner.plan(s).is_fallback());
+    }
+    assert!(solved * 2 >= scenes.len(), "solved {solved} of {}", scenes.len());
+    assert!(matches!(mpcformer::bench::recorded::recorded_scenes("case99", 4, 10.0, 8), Err(mpcformer::bench::recorded::RecordedError::Case(_))));
+}

@@ -1,14 +1,16 @@
 //! `bench plan`: per-step planning latency of MPCFormer for horizons of 5, 3 and 1 s, beside the
 //! paper's Table 11.
 //!
-//! Scenes come from the seeded [`SceneSampler`](super::scenes::SceneSampler) (recorded SUMO
-//! scenes do not exist yet). Each sampled scene is planned for `steps_per_scene` consecutive
+//! Scenes come from the seeded [`SceneSampler`](super::scenes::SceneSampler), or, with
+//! `--recorded CASE`, from a SUMO recording of the US-101 world ([`super::recorded`]). Each
+//! scene is planned for `steps_per_scene` consecutive
 //! steps in a short open-world loop (the ego follows its plan with the nonlinear bicycle of
 //! eq. 5, neighbours keep their speed), so the previous-plan warm start and the QP structure
 //! cache work as in an episode; one planner per horizon is kept across scenes (reset between
 //! scenes). Reported figures are medians over all planned steps: `model_ms` is the time in the
 //! social model's queries, `mpc_ms` linearising, condensing and solving, `total_ms` the wall
-//! time of `Planner::plan`.
+//! time of `Planner::plan`. Only the first step of a recorded scene is the recorded traffic;
+//! later steps advance it as above (histories and maps rebuilt for the straight corridor).
 
 use std::io::Write;
 
@@ -35,11 +37,14 @@ pub struct PlanBenchConfig {
     pub seed: u64,
     /// Horizons (s). Default 5, 3, 1.
     pub horizons_s: Vec<f64>,
+    /// Plan on these scenes (e.g. recorded from SUMO) instead of sampled ones; `scenes` is then
+    /// ignored. Default none.
+    pub given: Option<Vec<Scene>>,
 }
 
 impl Default for PlanBenchConfig {
     fn default() -> Self {
-        Self { scenes: 200, steps_per_scene: 5, seed: 1, horizons_s: vec![5.0, 3.0, 1.0] }
+        Self { scenes: 200, steps_per_scene: 5, seed: 1, horizons_s: vec![5.0, 3.0, 1.0], given: None }
     }
 }
 
@@ -121,6 +126,17 @@ pub fn advance(scene: &Scene, u: &crate::dynamics::Control, dt: f64) -> Scene {
     next
 }
 
+/// The scenes of one pass: the given ones, or `cfg.scenes` sampled with `cfg.seed`.
+fn scenes_of(cfg: &PlanBenchConfig) -> Vec<Scene> {
+    match &cfg.given {
+        Some(s) => s.clone(),
+        None => {
+            let mut sampler = SceneSampler::new(cfg.seed);
+            (0..cfg.scenes).map(|_| sampler.sample()).collect()
+        }
+    }
+}
+
 /// Runs the benchmark with models from `make_model` (one per horizon) and returns the rows.
 pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg: &PlanBenchConfig) -> Vec<PlanLatencyRow> {
     let mut rows = Vec::new();
@@ -131,8 +147,7 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
         {
             let st = MpcSettings { parallel: false, ..settings.clone() };
             let mut planner = MpcFormerPlanner::new(make_model(&st), st.clone()).expect("default settings are valid");
-            let mut sampler = SceneSampler::new(cfg.seed);
-            let scenes: Vec<Scene> = (0..cfg.scenes).map(|_| sampler.sample()).collect();
+            let scenes = scenes_of(cfg);
             // The kernel's per-thread counter is only updated at scheduling events, so it is read
             // around the whole pass (scene sampling excluded, scene advancing included).
             let t0 = thread_cpu_ns();
@@ -148,11 +163,9 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
             }
         }
         let mut planner = MpcFormerPlanner::new(make_model(&settings), settings.clone()).expect("default settings are valid");
-        let mut sampler = SceneSampler::new(cfg.seed);
         let (mut model, mut mpc, mut total) = (Vec::new(), Vec::new(), Vec::new());
         let mut fallbacks = 0;
-        for _ in 0..cfg.scenes {
-            let mut scene = sampler.sample();
+        for mut scene in scenes_of(cfg) {
             planner.reset();
             for _ in 0..cfg.steps_per_scene {
                 let t = std::time::Instant::now();
@@ -182,13 +195,13 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
 
 /// Writes the rows as CSV (`horizon_s,model_ms,mpc_ms,total_ms`) followed by the comparison with
 /// the paper's Table 11 (ratios ours / paper).
-pub fn write_report(rows: &[PlanLatencyRow], model_name: &str, out: &mut impl Write) -> std::io::Result<()> {
+pub fn write_report(rows: &[PlanLatencyRow], model_name: &str, scenes: &str, out: &mut impl Write) -> std::io::Result<()> {
     writeln!(out, "horizon_s,model_ms,mpc_ms,total_ms")?;
     for r in rows {
         writeln!(out, "{},{:.3},{:.3},{:.3}", r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms)?;
     }
     writeln!(out)?;
-    writeln!(out, "# model: {model_name}; medians over sampled scenes (seeded synthetic dense traffic, not recorded SUMO scenes)")?;
+    writeln!(out, "# model: {model_name}; medians over {scenes}")?;
     writeln!(out, "# paper Table 11: RTX 3050 laptop GPU + i5-12500H; Gurobi MIQP")?;
     writeln!(out, "# wall-clock medians with rayon over the machine's cores; cpu1 = mean single-thread CPU time per step (independent of other load)")?;
     writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | total p90 / max ms | cpu1 ms | steps | fallbacks | QP builds/updates")?;
@@ -217,12 +230,12 @@ mod tests {
 
     #[test]
     fn tiny_run_writes_exact_columns_and_paper_rows() {
-        let cfg = PlanBenchConfig { scenes: 2, steps_per_scene: 2, seed: 5, horizons_s: vec![1.0, 2.0] };
+        let cfg = PlanBenchConfig { scenes: 2, steps_per_scene: 2, seed: 5, horizons_s: vec![1.0, 2.0], given: None };
         let rows = plan_latency(|s| PhysicsModel { dt: s.dt, ..PhysicsModel::default() }, &cfg);
         assert_eq!(rows.len(), 2);
         assert!(rows.iter().all(|r| r.steps == 4 && r.total_ms > 0.0 && r.total_ms >= r.mpc_ms));
         let mut buf = Vec::new();
-        write_report(&rows, "mpcformer-physics", &mut buf).unwrap();
+        write_report(&rows, "mpcformer-physics", "sampled scenes", &mut buf).unwrap();
         let text = String::from_utf8(buf).unwrap();
         let mut lines = text.lines();
         assert_eq!(lines.next(), Some("horizon_s,model_ms,mpc_ms,total_ms"));

@@ -30,6 +30,13 @@ enum Which {
         /// Plan with this learned model (ONNX) instead of the physics-only model.
         #[arg(long)]
         model: Option<std::path::PathBuf>,
+        /// Plan on scenes recorded from SUMO traffic of this case of the US-101 world (e.g.
+        /// case2) instead of sampled ones; up to --scenes of them.
+        #[arg(long)]
+        recorded: Option<String>,
+        /// Seconds of SUMO traffic recorded for --recorded (after the world's warm-up).
+        #[arg(long, default_value_t = 60.0)]
+        record_s: f64,
     },
     /// Fast MPC solver's cost relative to the exact branch and bound.
     MpcGap {
@@ -98,13 +105,25 @@ enum Which {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     match args.which {
-        Which::Plan { scenes, steps, seed, model } => {
+        Which::Plan { scenes, steps, seed, model, recorded, record_s } => {
             let mut out = std::io::stdout().lock();
-            let cfg = plan::PlanBenchConfig { scenes, steps_per_scene: steps, seed, ..Default::default() };
+            let mut cfg = plan::PlanBenchConfig { scenes, steps_per_scene: steps, seed, ..Default::default() };
+            let source = match &recorded {
+                None => "sampled scenes (seeded synthetic dense traffic)".to_string(),
+                Some(case) => {
+                    anyhow::ensure!(record_s > 0.0 && record_s.is_finite(), "--record-s must be a positive number of seconds");
+                    eprintln!("bench plan: recording {record_s} s of {case} in SUMO ...");
+                    let given = crate::bench::recorded::recorded_scenes(case, seed, record_s, scenes)?;
+                    anyhow::ensure!(!given.is_empty(), "the recording of {case} gave no scenes");
+                    let text = format!("{} scenes recorded from SUMO ({case}, seed {seed}, {record_s} s)", given.len());
+                    cfg.given = Some(given);
+                    text
+                }
+            };
             match model {
                 None => {
                     let rows = plan::plan_latency(|s| PhysicsModel { geom: s.geom, dt: s.dt, ..PhysicsModel::default() }, &cfg);
-                    plan::write_report(&rows, "mpcformer-physics", &mut out)?;
+                    plan::write_report(&rows, "mpcformer-physics", &source, &mut out)?;
                 }
                 Some(file) => {
                     // Fail before the benchmark on a missing or mismatched model.
@@ -113,7 +132,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
                         crate::model::onnx::OnnxSocialModel::load(&file, Default::default()).expect("loaded once already")
                     };
                     let rows = plan::plan_latency(load, &cfg);
-                    plan::write_report(&rows, "mpcformer (ONNX)", &mut out)?;
+                    plan::write_report(&rows, "mpcformer (ONNX)", &source, &mut out)?;
                 }
             }
             Ok(ExitCode::SUCCESS)
