@@ -67,7 +67,7 @@ fn background_traffic_reacts_to_an_ego_that_cuts_in() {
     let road = StraightRoad { lanes: 2, length_m: 1000.0, speed_limit: 30.0, flow_veh_h: 0.0, flow_end_s: 0.0 };
     let (_d, built) = common::build(&road);
     let mut c = common::start(&built, 1, &[]);
-    let mut add = |c: &mut mpcformer::traci::Client, id: &str, lane: &str, pos: &str, speed: &str| {
+    let add = |c: &mut mpcformer::traci::Client, id: &str, lane: &str, pos: &str, speed: &str| {
         let mut v = NewVehicle::on_route("r0");
         v.type_id = "car".into();
         v.depart_lane = lane.into();
