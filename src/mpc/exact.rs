@@ -15,9 +15,7 @@
 //! other half is a memo hit). Other problems solve the condensed QP with lazy rows.
 
 use std::cmp::Ordering;
-use std::collections::BinaryHeap;
-
-use std::collections::HashMap;
+use std::collections::{BinaryHeap, HashMap};
 
 use super::banded::{join, BandedWorkspace};
 use super::problem::{LinRow, MpcProblem, Side};

@@ -4,8 +4,8 @@
 //! 1. A short exact search: branch and bound ([`super::exact`]) with at most
 //!    `exact_first_nodes` nodes (default 200). Its root is the QP without any collision
 //!    constraint; when that optimum is collision-free it is the MIQP's optimum at the cost of
-//!    one QP (about half of all steps in dense traffic). A search that finishes within the
-//!    budget is proven optimal and ends the step (about 90 % of steps, `bench mpc-gap`).
+//!    one QP (in about 70 % of the sampled dense scenes of `bench mpc-gap`). A search that
+//!    finishes within the budget is proven optimal and ends the step.
 //! 2. Otherwise, enumerated candidate manoeuvres, each of which fixes every collision
 //!    disjunction, one small convex QP per candidate (in parallel with rayon), and a timing
 //!    search around the best one: they always give a feasible plan quickly when one exists
@@ -357,7 +357,8 @@ pub enum Origin {
     /// The optimum without any collision constraint, which happened to be collision-free: the
     /// MIQP's optimum (branch and bound's root node).
     Unconstrained,
-    /// The budgeted branch and bound seeded with the best manoeuvre.
+    /// The budgeted branch and bound: the first search (proven optimal) or the polish seeded
+    /// with the best manoeuvre.
     BranchAndBound,
 }
 
