@@ -16,10 +16,13 @@
 
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashMap};
+use std::rc::Rc;
+
+use super::active_set::DualState;
 
 use super::banded::{join, BandedWorkspace};
 use super::problem::{LinRow, MpcProblem, Side};
-use super::qp::{QpSolution, QpWorkspace};
+use super::qp::{QpMethod, QpSolution, QpWorkspace};
 
 /// Violation (m) above which a disjunction counts as violated at a node's solution.
 pub const PAIR_TOL: f64 = 1e-4;
@@ -52,6 +55,8 @@ pub struct ExactSolution {
 struct Node {
     bound: f64,
     fixed: Vec<(usize, Side)>,
+    /// The parent's active-set state (condensed nodes): the child resumes from it.
+    warm: Option<Rc<DualState>>,
 }
 
 impl PartialEq for Node {
@@ -89,7 +94,12 @@ pub struct BranchAndBound {
     full: QpWorkspace,
     halves: Box<[BandedWorkspace; 2]>,
     memo: [HashMap<Vec<(usize, Side)>, QpSolution>; 2],
+    full_memo: FullMemo,
 }
+
+/// Condensed node answers by their half-planes in branching order (the order of the rows the
+/// active-set state refers to) with the state for the node's children.
+type FullMemo = HashMap<Vec<(usize, Side)>, (QpSolution, Option<Rc<DualState>>)>;
 
 impl std::fmt::Debug for BranchAndBound {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -98,6 +108,12 @@ impl std::fmt::Debug for BranchAndBound {
 }
 
 impl BranchAndBound {
+    /// A workspace whose condensed nodes are solved by `method` (the default is the
+    /// active-set method; [`QpMethod::Clarabel`] is the reference).
+    pub fn with_method(method: QpMethod) -> Self {
+        Self { full: QpWorkspace::with_method(method), ..Self::default() }
+    }
+
     /// Total (builds, in-place updates) of the workspace's QP solvers.
     pub fn qp_counts(&self) -> (usize, usize) {
         let mut c = (self.full.builds, self.full.updates);
@@ -110,13 +126,14 @@ impl BranchAndBound {
     /// Branch and bound on `prob`, as [`solve_exact`]; remembered half-QPs are reused (see
     /// the type's docs).
     pub fn solve(&mut self, prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>) -> ExactSolution {
-        let mut ws = NodeSolver::new(prob, &mut self.full, &mut self.halves, &mut self.memo);
+        let mut ws = NodeSolver::new(prob, &mut self.full, &mut self.full_memo, &mut self.halves, &mut self.memo);
         search(prob, node_limit, incumbent, &mut ws)
     }
 
     /// Forgets the remembered half-QPs (call before a search on another problem).
     pub fn forget(&mut self) {
         self.memo.iter_mut().for_each(HashMap::clear);
+        self.full_memo.clear();
     }
 }
 
@@ -124,7 +141,7 @@ impl BranchAndBound {
 fn search(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>, ws: &mut NodeSolver<'_>) -> ExactSolution {
     let mut best = incumbent.filter(|s| s.is_solved() && prob.max_pair_violation(&s.u) <= PAIR_TOL);
     let mut heap = BinaryHeap::new();
-    heap.push(Node { bound: f64::NEG_INFINITY, fixed: Vec::new() });
+    heap.push(Node { bound: f64::NEG_INFINITY, fixed: Vec::new(), warm: None });
     let mut nodes = 0;
     let prune = |bound: f64, best: &Option<QpSolution>| best.as_ref().is_some_and(|b| bound >= b.cost - REL_TOL * b.cost.abs().max(1.0));
     while let Some(node) = heap.pop() {
@@ -137,7 +154,7 @@ fn search(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>, w
             return ExactSolution { status: ExactStatus::NodeLimit, best, nodes, lower_bound };
         }
         nodes += 1;
-        let sol = ws.solve(prob, &node.fixed);
+        let (sol, state) = ws.solve(prob, &node.fixed, node.warm.as_deref());
         if !sol.is_solved() || prune(sol.cost, &best) {
             continue;
         }
@@ -161,7 +178,7 @@ fn search(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>, w
                     }
                     let mut fixed = node.fixed.clone();
                     fixed.push((i, side));
-                    heap.push(Node { bound: sol.cost, fixed });
+                    heap.push(Node { bound: sol.cost, fixed, warm: state.clone() });
                 }
             }
         }
@@ -173,25 +190,41 @@ fn search(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>, w
 
 /// Solves node QPs: by halves with memos (banded problems) or as one condensed QP.
 enum NodeSolver<'a> {
-    Full(&'a mut QpWorkspace),
+    Full(&'a mut QpWorkspace, Option<&'a mut FullMemo>),
     Split { ws: &'a mut [BandedWorkspace; 2], memo: &'a mut [HashMap<Vec<(usize, Side)>, QpSolution>; 2] },
 }
 
 impl<'a> NodeSolver<'a> {
-    fn new(prob: &MpcProblem, full: &'a mut QpWorkspace, halves: &'a mut [BandedWorkspace; 2], memo: &'a mut [HashMap<Vec<(usize, Side)>, QpSolution>; 2]) -> Self {
+    fn new(
+        prob: &MpcProblem,
+        full: &'a mut QpWorkspace,
+        full_memo: &'a mut FullMemo,
+        halves: &'a mut [BandedWorkspace; 2],
+        memo: &'a mut [HashMap<Vec<(usize, Side)>, QpSolution>; 2],
+    ) -> Self {
         if prob.banded_ok() {
             Self::Split { ws: halves, memo }
         } else {
-            Self::Full(full)
+            Self::Full(full, Some(full_memo))
         }
     }
 
-    /// The QP of the node that fixes `fixed` (every other disjunction dropped).
-    fn solve(&mut self, prob: &MpcProblem, fixed: &[(usize, Side)]) -> QpSolution {
+    /// The QP of the node that fixes `fixed` (every other disjunction dropped); `warm`: the
+    /// parent's active-set state (its `fixed` is this one's without the last entry). Returns
+    /// this node's state for its children (condensed nodes solved by the active-set method).
+    fn solve(&mut self, prob: &MpcProblem, fixed: &[(usize, Side)], warm: Option<&DualState>) -> (QpSolution, Option<Rc<DualState>>) {
         match self {
-            Self::Full(ws) => {
+            Self::Full(ws, memo) => {
+                if let Some(hit) = memo.as_ref().and_then(|m| m.get(fixed)) {
+                    return hit.clone();
+                }
                 let extra: Vec<LinRow> = fixed.iter().map(|(i, s)| prob.side_row(*i, *s)).collect();
-                ws.solve(prob, &extra)
+                let (sol, state) = ws.solve_warm(prob, &extra, warm);
+                let answer = (sol, state.map(|b| Rc::new(*b)));
+                if let Some(m) = memo {
+                    m.insert(fixed.to_vec(), answer.clone());
+                }
+                answer
             }
             Self::Split { ws, memo } => {
                 let mut halves: [Option<QpSolution>; 2] = [None, None];
@@ -207,12 +240,12 @@ impl<'a> NodeSolver<'a> {
                         }
                     };
                     if !sol.is_solved() {
-                        return join(prob, &sol, &sol);
+                        return (join(prob, &sol, &sol), None);
                     }
                     halves[class] = Some(sol);
                 }
                 let [Some(lon), Some(lat)] = halves else { unreachable!("both halves solved") };
-                join(prob, &lon, &lat)
+                (join(prob, &lon, &lat), None)
             }
         }
     }
@@ -242,7 +275,7 @@ mod tests {
             assert!(prob.banded_ok());
             let split = solve_exact(&prob, 5000, None);
             let mut full_ws = QpWorkspace::default();
-            let full = search(&prob, 5000, None, &mut NodeSolver::Full(&mut full_ws));
+            let full = search(&prob, 5000, None, &mut NodeSolver::Full(&mut full_ws, None));
             assert_eq!(split.status, full.status);
             if let (Some(a), Some(b)) = (&split.best, &full.best) {
                 assert!((a.cost - b.cost).abs() <= 1e-5 * b.cost.abs().max(1.0), "split {} vs condensed {}", a.cost, b.cost);

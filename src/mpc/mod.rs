@@ -3,7 +3,8 @@
 //! - [`problem`]: the condensed mixed-integer QP of one planning step: eq. 37's cost, the
 //!   explicit social interaction dynamics eliminated through the prediction matrices of
 //!   [`crate::dynamics::horizon`], the convex ranges and Algorithm 1's collision disjunctions.
-//! - [`qp`]: one convex condensed QP (a fixed choice of half-planes) with Clarabel, lazy rows.
+//! - [`qp`]: one convex condensed QP (a fixed choice of half-planes): the dense active-set
+//!   method of [`active_set`] first, Clarabel with lazy rows where it fails.
 //! - [`banded`]: the two halves of a separable (physics-only) problem as state-space QPs with a
 //!   fixed sparsity pattern: built once, numbers updated per solve.
 //! - [`exact`]: branch and bound over QP relaxations: the reference solution (the paper used
@@ -14,6 +15,7 @@
 //!
 //! No IO. Infeasible or failed solves are outcomes ([`qp::QpStatus`]), never errors.
 
+pub mod active_set;
 pub mod banded;
 pub mod exact;
 pub mod fallback;

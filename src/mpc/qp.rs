@@ -28,6 +28,7 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, S
 
 use nalgebra::{DMatrix, DVector};
 
+use super::active_set::{ActiveSetSolver, ActiveSetStatus, DualState};
 use super::problem::{LinRow, MpcProblem};
 
 /// Outcome of one QP.
@@ -74,6 +75,13 @@ struct Cached {
 #[derive(Default)]
 pub struct QpWorkspace {
     cached: Option<Cached>,
+    /// Which method solves the QPs (default: active set, Clarabel where it fails).
+    pub method: QpMethod,
+    active_set: ActiveSetSolver,
+    /// QPs answered by the active-set method.
+    pub active_set_solves: usize,
+    /// QPs the active-set method could not answer (then solved by Clarabel).
+    pub active_set_failures: usize,
     /// Solvers built from scratch.
     pub builds: usize,
     /// Solves that reused the cached structure.
@@ -84,9 +92,26 @@ pub struct QpWorkspace {
     seed: Vec<usize>,
 }
 
+/// The method of a [`QpWorkspace`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum QpMethod {
+    /// The dense dual active-set method ([`super::active_set`]); Clarabel where it fails.
+    #[default]
+    ActiveSet,
+    /// Clarabel with lazy rows only (the reference the active-set method is tested against).
+    Clarabel,
+}
+
+impl QpWorkspace {
+    /// A workspace that solves with `method`.
+    pub fn with_method(method: QpMethod) -> Self {
+        Self { method, ..Self::default() }
+    }
+}
+
 impl std::fmt::Debug for QpWorkspace {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("QpWorkspace").field("builds", &self.builds).field("updates", &self.updates).field("solves", &self.solves).finish()
+        f.debug_struct("QpWorkspace").field("method", &self.method).field("active_set_solves", &self.active_set_solves).field("builds", &self.builds).field("updates", &self.updates).field("solves", &self.solves).finish()
     }
 }
 
@@ -123,8 +148,7 @@ fn p_csc(pm: &DMatrix<f64>) -> CscMatrix<f64> {
     CscMatrix::new(n, n, colptr, rowval, nzval)
 }
 
-/// A scaled sparse row: (column, value) pairs and right-hand side.
-type SparseRow = (Vec<(usize, f64)>, f64);
+use super::active_set::SparseRow;
 
 /// Scales `r` to unit infinity norm; `Err(())` if it is 0 <= h < 0, `Ok(None)` if trivially true.
 fn scaled(r: &LinRow) -> Result<Option<SparseRow>, ()> {
@@ -155,11 +179,19 @@ impl QpWorkspace {
     /// Solves `prob` (box rows always, its state rows lazily) plus the extra rows `extra` (the
     /// chosen collision half-planes, also lazily); see the module docs.
     pub fn solve(&mut self, prob: &MpcProblem, extra: &[LinRow]) -> QpSolution {
-        let mut sol = self.solve_parts(&prob.p, &prob.q, &prob.rows, &prob.state_rows, extra, None);
+        self.solve_warm(prob, extra, None).0
+    }
+
+    /// As [`QpWorkspace::solve`], resuming the active-set method from `warm`: the state of a
+    /// solve of the same `prob` whose `extra` rows were the first rows of these `extra` (a
+    /// branch-and-bound parent). Returns the final active-set state when the active-set method
+    /// solved it (a warm start for this node's children).
+    pub fn solve_warm(&mut self, prob: &MpcProblem, extra: &[LinRow], warm: Option<&DualState>) -> (QpSolution, Option<Box<DualState>>) {
+        let (mut sol, state) = self.solve_rows_of(&prob.p, &prob.q, &prob.rows, &prob.state_rows, extra, None, warm);
         if sol.is_solved() {
             sol.cost = prob.cost(&sol.u);
         }
-        sol
+        (sol, state)
     }
 
     /// Solves min 1/2 x'Px + q'x subject to `fixed` rows (always in the working set) and
@@ -175,12 +207,26 @@ impl QpWorkspace {
         lazy_b: &[LinRow],
         hint: Option<&[f64]>,
     ) -> QpSolution {
+        self.solve_rows_of(pm, qv, fixed_rows, lazy_a, lazy_b, hint, None).0
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn solve_rows_of(
+        &mut self,
+        pm: &DMatrix<f64>,
+        qv: &DVector<f64>,
+        fixed_rows: &[LinRow],
+        lazy_a: &[LinRow],
+        lazy_b: &[LinRow],
+        hint: Option<&[f64]>,
+        warm: Option<&DualState>,
+    ) -> (QpSolution, Option<Box<DualState>>) {
         let nu = qv.len();
         let infeasible = QpSolution { status: QpStatus::Infeasible, u: vec![0.0; nu], cost: f64::INFINITY };
         let mut fixed: Vec<SparseRow> = Vec::with_capacity(fixed_rows.len());
         for r in fixed_rows {
             match scaled(r) {
-                Err(()) => return infeasible,
+                Err(()) => return (infeasible, None),
                 Ok(Some(x)) => fixed.push(x),
                 Ok(None) => {}
             }
@@ -188,9 +234,29 @@ impl QpWorkspace {
         let mut lazy: Vec<SparseRow> = Vec::with_capacity(lazy_a.len() + lazy_b.len());
         for r in lazy_a.iter().chain(lazy_b) {
             match scaled(r) {
-                Err(()) => return infeasible,
+                Err(()) => return (infeasible, None),
                 Ok(Some(x)) => lazy.push(x),
                 Ok(None) => {}
+            }
+        }
+        if self.method == QpMethod::ActiveSet {
+            let all: Vec<&SparseRow> = fixed.iter().chain(&lazy).collect();
+            let sol = match warm {
+                Some(w) => self.active_set.solve_from(nu, w, &all),
+                None => self.active_set.solve(pm, qv, &all),
+            };
+            match sol.status {
+                ActiveSetStatus::Solved => {
+                    self.active_set_solves += 1;
+                    let x = DVector::from_column_slice(&sol.x);
+                    let cost = 0.5 * (x.transpose() * pm * &x)[0] + qv.dot(&x);
+                    return (QpSolution { status: QpStatus::Solved, u: sol.x, cost }, sol.state);
+                }
+                ActiveSetStatus::Infeasible => {
+                    self.active_set_solves += 1;
+                    return (infeasible, None);
+                }
+                ActiveSetStatus::Failed => self.active_set_failures += 1,
             }
         }
         let mut in_set = vec![false; lazy.len()];
@@ -215,7 +281,7 @@ impl QpWorkspace {
             self.solves += 1;
             if !sol.is_solved() {
                 self.seed = (0..lazy.len()).filter(|&i| in_set[i]).collect();
-                return sol;
+                return (sol, None);
             }
             let mut added = false;
             for (i, r) in lazy.iter().enumerate() {
@@ -226,7 +292,7 @@ impl QpWorkspace {
             }
             if !added {
                 self.seed = (0..lazy.len()).filter(|&i| in_set[i]).collect();
-                return sol;
+                return (sol, None);
             }
         }
         unreachable!("the loop returns once every row is in the working set")
