@@ -103,3 +103,41 @@ fn recorded_bench_scenes_are_valid_and_plannable() {
     assert!(solved * 2 >= scenes.len(), "solved {solved} of {}", scenes.len());
     assert!(matches!(mpcformer::bench::recorded::recorded_scenes("case99", 4, 10.0, 8), Err(mpcformer::bench::recorded::RecordedError::Case(_))));
 }
+
+/// On coupled problems (the learned model's social blocks make every collision row depend on
+/// all controls), branch and bound whose condensed nodes are solved by the warm-started
+/// active-set method finds the optimum that branch and bound over Clarabel-only nodes finds.
+#[test]
+fn coupled_branch_and_bound_agrees_between_active_set_and_clarabel() {
+    use mpcformer::bench::scenes::SceneSampler;
+    use mpcformer::dynamics::Control;
+    use mpcformer::model::SocialModel;
+    use mpcformer::mpc::qp::QpMethod;
+    use mpcformer::mpc::{linearise, BranchAndBound, ExactStatus, Targets};
+    let m = model("models/mpcformer.onnx");
+    let settings = MpcSettings { horizon_steps: 15, ..settings(&m) };
+    let mut sampler = SceneSampler::new(5);
+    let (mut compared, mut equal, mut branched) = (0, 0, 0);
+    for _ in 0..40 {
+        let scene = sampler.sample();
+        let u_ref = vec![Control::zeros(); settings.horizon_steps];
+        let targets = Targets::for_scene(&scene, &settings);
+        let pred = m.predict(&scene, &[u_ref.clone()]).unwrap();
+        let prob = linearise(&scene, &settings, &pred[0], &u_ref, &targets);
+        assert!(!prob.banded_ok(), "the learned blocks couple the problem");
+        let mut active = BranchAndBound::with_method(QpMethod::ActiveSet);
+        let a = active.solve(&prob, 150, None);
+        let c = BranchAndBound::with_method(QpMethod::Clarabel).solve(&prob, 150, None);
+        if a.status != ExactStatus::Optimal || c.status != ExactStatus::Optimal {
+            continue;
+        }
+        let (ca, cc) = (a.best.unwrap().cost, c.best.unwrap().cost);
+        // Clarabel nodes that fail are pruned, so its search may end above the optimum; never below.
+        assert!(ca <= cc + 1e-5 * cc.abs().max(1.0), "active set {ca} above Clarabel {cc}");
+        compared += 1;
+        equal += usize::from((ca - cc).abs() <= 1e-5 * cc.abs().max(1.0));
+        branched += usize::from(a.nodes > 1);
+    }
+    assert!(compared >= 25 && branched >= 5, "compared {compared}, branched {branched}");
+    assert!(equal * 10 >= compared * 9, "equal optima in {equal} of {compared}");
+}

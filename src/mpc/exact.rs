@@ -260,7 +260,8 @@ mod tests {
     use crate::mpc::{linearise, MpcSettings, Targets};
 
     /// Branch and bound by memoised banded halves finds the same optimum as branch and bound
-    /// over the condensed QP (the reference form) on sampled dense scenes.
+    /// over the condensed QP (the reference form), whose nodes are solved both by the
+    /// warm-started active-set method and by Clarabel alone, on sampled dense scenes.
     #[test]
     fn split_nodes_find_the_same_optimum_as_condensed_nodes() {
         let settings = MpcSettings { horizon_steps: 10, ..MpcSettings::default() };
@@ -274,11 +275,16 @@ mod tests {
             let prob = linearise(&scene, &settings, &pred[0], &u_ref, &targets);
             assert!(prob.banded_ok());
             let split = solve_exact(&prob, 5000, None);
-            let mut full_ws = QpWorkspace::default();
-            let full = search(&prob, 5000, None, &mut NodeSolver::Full(&mut full_ws, None));
-            assert_eq!(split.status, full.status);
-            if let (Some(a), Some(b)) = (&split.best, &full.best) {
-                assert!((a.cost - b.cost).abs() <= 1e-5 * b.cost.abs().max(1.0), "split {} vs condensed {}", a.cost, b.cost);
+            let mut active_ws = QpWorkspace::default();
+            let active = search(&prob, 5000, None, &mut NodeSolver::Full(&mut active_ws, None));
+            let mut clarabel_ws = QpWorkspace::with_method(QpMethod::Clarabel);
+            let clarabel = search(&prob, 5000, None, &mut NodeSolver::Full(&mut clarabel_ws, None));
+            assert!(active_ws.active_set_solves > 0 && active_ws.builds == 0, "active-set nodes, no Clarabel fallback: {active_ws:?}");
+            assert_eq!(split.status, active.status);
+            assert_eq!(split.status, clarabel.status);
+            if let (Some(a), Some(b), Some(c)) = (&split.best, &active.best, &clarabel.best) {
+                assert!((a.cost - b.cost).abs() <= 1e-5 * b.cost.abs().max(1.0), "split {} vs condensed active set {}", a.cost, b.cost);
+                assert!((c.cost - b.cost).abs() <= 1e-5 * b.cost.abs().max(1.0), "condensed Clarabel {} vs active set {}", c.cost, b.cost);
                 compared += 1;
             }
         }

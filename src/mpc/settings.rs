@@ -139,7 +139,7 @@ impl Default for MpcSettings {
             timing_search_moves: 3,
             polish_nodes: 400,
             exact_first_nodes: 200,
-            coupled_nodes: (200, 400),
+            coupled_nodes: (1000, 400),
             fallback_decel: 6.0,
             bnb_node_limit: 20_000,
             parallel: true,
