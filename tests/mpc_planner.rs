@@ -256,11 +256,13 @@ fn qp_structures_are_built_once_and_updated() {
         v
     };
     closed_loop(&mut planner, vehicles(()), lane_centre(1), false, 30);
-    let (builds1, updates1) = planner.qp_counts();
+    let c = planner.qp_counts();
+    let (builds1, updates1) = (c.builds, c.updates);
     assert!(updates1 > 10 * builds1, "first pass: {builds1} builds, {updates1} updates");
     planner.reset();
     closed_loop(&mut planner, vehicles(()), lane_centre(1), false, 30);
-    let (builds2, updates2) = planner.qp_counts();
+    let c = planner.qp_counts();
+    let (builds2, updates2) = (c.builds, c.updates);
     assert_eq!(builds2, builds1, "the second pass built new solvers");
     assert!(updates2 > updates1);
 }

@@ -68,6 +68,9 @@ fn planner_plans_with_the_shipped_model() {
         }
     }
     assert_eq!(solved, scenes.len(), "the learned model must let the MPC plan on recorded traffic");
+    // Coupled QPs go to the active-set method; Clarabel only where it fails.
+    let c = p.qp_counts();
+    assert!(c.active_set > 10 * c.builds.max(1), "{c:?}");
     assert_eq!(p.name(), "mpcformer");
 }
 

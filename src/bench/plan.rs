@@ -75,9 +75,10 @@ pub struct PlanLatencyRow {
     /// NaN): independent of other load on the machine (up to cache and SMT contention).
     #[serde(skip)]
     pub cpu_single_thread_ms: f64,
-    /// Clarabel solvers built from scratch / updated in place during the timed pass.
+    /// Clarabel solvers built from scratch / updated in place, and active-set solves, during
+    /// the timed pass.
     #[serde(skip)]
-    pub qp_builds_updates: (usize, usize),
+    pub qp_counts: crate::mpc::qp::QpCounts,
 }
 
 /// CPU time consumed by the calling thread (ns), from /proc/thread-self/schedstat (Linux).
@@ -187,7 +188,7 @@ pub fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> M, cfg:
             total_ms: median(&mut total),
             fallbacks,
             cpu_single_thread_ms: cpu_mean,
-            qp_builds_updates: planner.qp_counts(),
+            qp_counts: planner.qp_counts(),
         });
     }
     rows
@@ -204,19 +205,19 @@ pub fn write_report(rows: &[PlanLatencyRow], model_name: &str, scenes: &str, out
     writeln!(out, "# model: {model_name}; medians over {scenes}")?;
     writeln!(out, "# paper Table 11: RTX 3050 laptop GPU + i5-12500H; Gurobi MIQP")?;
     writeln!(out, "# wall-clock medians with rayon over the machine's cores; cpu1 = mean single-thread CPU time per step (independent of other load)")?;
-    writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | total p90 / max ms | cpu1 ms | steps | fallbacks | QP builds/updates")?;
+    writeln!(out, "# horizon_s | ours model/mpc/total ms | paper model/mpc/total ms | ratio mpc | ratio total | total p90 / max ms | cpu1 ms | steps | fallbacks | Clarabel builds/updates | active-set QPs")?;
     for r in rows {
         let paper = PAPER_TABLE_11.iter().find(|p| (p.0 - r.horizon_s).abs() < 1e-9);
         match paper {
             Some(p) => writeln!(
                 out,
-                "# {:>4} | {:.2} / {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.3} | {:.3} | {:.1} / {:.1} | {:.2} | {} | {} | {} / {}",
-                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, p.1, p.2, p.3, r.mpc_ms / p.2, r.total_ms / p.3, r.p90_total_ms, r.max_total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_builds_updates.0, r.qp_builds_updates.1
+                "# {:>4} | {:.2} / {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.3} | {:.3} | {:.1} / {:.1} | {:.2} | {} | {} | {} / {} | {}",
+                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, p.1, p.2, p.3, r.mpc_ms / p.2, r.total_ms / p.3, r.p90_total_ms, r.max_total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_counts.builds, r.qp_counts.updates, r.qp_counts.active_set
             )?,
             None => writeln!(
                 out,
-                "# {:>4} | {:.2} / {:.2} / {:.2} | (no paper figure) | | | {:.1} / {:.1} | {:.2} | {} | {} | {} / {}",
-                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, r.p90_total_ms, r.max_total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_builds_updates.0, r.qp_builds_updates.1
+                "# {:>4} | {:.2} / {:.2} / {:.2} | (no paper figure) | | | {:.1} / {:.1} | {:.2} | {} | {} | {} / {} | {}",
+                r.horizon_s, r.model_ms, r.mpc_ms, r.total_ms, r.p90_total_ms, r.max_total_ms, r.cpu_single_thread_ms, r.steps, r.fallbacks, r.qp_counts.builds, r.qp_counts.updates, r.qp_counts.active_set
             )?,
         }
     }

@@ -12,7 +12,11 @@
 //! Node QPs: for problems the state-space halves can solve ([`MpcProblem::banded_ok`], the
 //! physics-only model) a node's QP is its longitudinal and lateral halves, each memoised by
 //! the half-planes of its class; a child adds one half-plane, so it costs one half-QP (the
-//! other half is a memo hit). Other problems solve the condensed QP with lazy rows.
+//! other half is a memo hit). Other (coupled) problems solve the condensed QP of [`super::qp`]
+//! by the dual active-set method, each child resuming from its parent's final state (the
+//! child's rows are the parent's plus one half-plane at the end), with Clarabel where that
+//! fails; their answers are memoised by the half-planes in branching order (the order the
+//! state's row indices refer to).
 
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashMap};
@@ -22,7 +26,7 @@ use super::active_set::DualState;
 
 use super::banded::{join, BandedWorkspace};
 use super::problem::{LinRow, MpcProblem, Side};
-use super::qp::{QpMethod, QpSolution, QpWorkspace};
+use super::qp::{QpCounts, QpMethod, QpSolution, QpWorkspace};
 
 /// Violation (m) above which a disjunction counts as violated at a node's solution.
 pub const PAIR_TOL: f64 = 1e-4;
@@ -114,13 +118,9 @@ impl BranchAndBound {
         Self { full: QpWorkspace::with_method(method), ..Self::default() }
     }
 
-    /// Total (builds, in-place updates) of the workspace's QP solvers.
-    pub fn qp_counts(&self) -> (usize, usize) {
-        let mut c = (self.full.builds, self.full.updates);
-        for h in self.halves.iter() {
-            c = (c.0 + h.builds, c.1 + h.updates);
-        }
-        c
+    /// How the workspace's QPs were answered (Clarabel builds and updates, active-set solves).
+    pub fn qp_counts(&self) -> QpCounts {
+        self.halves.iter().fold(self.full.counts(), |c, h| c + QpCounts { builds: h.builds, updates: h.updates, active_set: 0 })
     }
 
     /// Branch and bound on `prob`, as [`solve_exact`]; remembered half-QPs are reused (see

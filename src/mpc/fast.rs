@@ -15,8 +15,13 @@
 //!    `polish_nodes` nodes (default 400).
 //!
 //! These budgets are for separable problems (one half-QP per node). Coupled problems (the
-//! learned model) have condensed nodes that cost several times more (rebuilt per solve), and
-//! their budgets (`coupled_nodes`) keep the 200-node first search but only a 20-node polish.
+//! learned model) have condensed nodes, each solved by the active-set method of
+//! [`super::active_set`] resumed from its parent's state (about 0.3 ms); their budgets
+//! (`coupled_nodes`, default 1000 and 400) give the first search more nodes, because coupled
+//! scenes that need several hundred nodes were otherwise left to the enumeration (`bench
+//! mpc-gap --model`, 1000 scenes: maximum gap 9.9 % and one scene without a plan with (200,
+//! 400), none with (1000, 400), on seeds 2 and 7). The polish reuses the first search's nodes
+//! (memo by half-planes in branching order), so it continues that tree.
 //!
 //! Tried and not kept: choosing the topology of coupled problems on a decoupled surrogate (all
 //! social blocks zero, neighbours on the model's reactions to the reference plan; banded
@@ -61,7 +66,7 @@
 //! bound node, splits into a longitudinal QP in the N accelerations and a lateral QP in the N
 //! steering angles, solved in the fixed-pattern state-space form of [`super::banded`]; equal
 //! halves are solved once per planning step. Coupled problems (the learned model) solve the
-//! condensed QP of [`super::qp`] with lazy rows.
+//! condensed QP of [`super::qp`] (active set first, Clarabel with lazy rows where it fails).
 //!
 //! Iterations ([`plan_fast`]): round 0 linearises once around a reference plan (the previous
 //! plan shifted by one step) and solves stages 1-3 against that shared model answer; each
@@ -84,7 +89,7 @@ use crate::scene::Scene;
 use super::problem::{linearise, LinRow, MpcProblem, Side, Targets};
 use super::banded::{join, solve_both, BandedWorkspace};
 use super::exact::{BranchAndBound, ExactStatus};
-use super::qp::{QpSolution, QpWorkspace};
+use super::qp::{QpCounts, QpSolution, QpWorkspace};
 use super::settings::MpcSettings;
 
 /// A candidate manoeuvre of the fast solver.
@@ -405,13 +410,12 @@ pub struct FastSolver {
 }
 
 impl FastSolver {
-    /// Total (builds, in-place updates) of the pool's QP solvers.
-    pub fn qp_counts(&self) -> (usize, usize) {
-        let full = self.workspaces.iter().fold((0, 0), |(b, u), (w, _)| (b + w.builds, u + w.updates));
+    /// How the pool's QPs were answered (Clarabel builds and updates, active-set solves).
+    pub fn qp_counts(&self) -> QpCounts {
+        let full = self.workspaces.iter().fold(QpCounts::default(), |c, (w, _)| c + w.counts());
         let banded = self.workspaces.iter().flat_map(|(_, h)| h.iter()).chain(self.halves.iter().flatten());
-        let (b, u) = banded.fold(full, |(b, u), w| (b + w.builds, u + w.updates));
-        let (bb, bu) = self.bnb.qp_counts();
-        (b + bb, u + bu)
+        let c = banded.fold(full, |c, w| c + QpCounts { builds: w.builds, updates: w.updates, active_set: 0 });
+        c + self.bnb.qp_counts()
     }
 
     /// Separable case: candidates of one problem share halves, so each distinct longitudinal

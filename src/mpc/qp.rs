@@ -1,6 +1,15 @@
-//! One convex QP of the condensed MPC (a fixed choice of collision half-planes), solved with
-//! Clarabel: min 1/2 U'PU + q'U s.t. G U <= h.
+//! One convex QP of the condensed MPC (a fixed choice of collision half-planes):
+//! min 1/2 U'PU + q'U s.t. G U <= h.
 //!
+//! Method ([`QpMethod`]): by default the dense dual active-set method of [`super::active_set`]
+//! with every row (it activates only the rows it needs, and in branch and bound it resumes from
+//! the parent node's state, [`QpWorkspace::solve_warm`]); where it fails (P not positive
+//! definite, iteration limit, a dependent row violated at rounding level) the QP goes to
+//! Clarabel as below. `QpMethod::Clarabel` skips the active-set method (the reference in tests).
+//! Measured on coupled problems of the learned model (60 scenes, 200-node searches at N = 25):
+//! a Clarabel node costs about 3 ms, a warm-started active-set node about 0.3 ms.
+//!
+//! Clarabel path:
 //! Structure reuse (STYLE item 7): a [`QpWorkspace`] could keep the Clarabel solver of its last
 //! problem and overwrite the numbers when the next problem has the same sparsity pattern; this
 //! is switched off (`REUSE_CONDENSED`) because updated solves of these dense condensed rows were
@@ -16,12 +25,12 @@
 //! infeasible so is the full QP. The working set is seeded with the slot's previous final
 //! working set and with the rows a hint point (e.g. the box-only optimum) violates.
 //!
-//! The trade-off, measured on this machine at the 5 s horizon: a condensed QP with all ~250
+//! The Clarabel trade-off, measured on this machine at the 5 s horizon: a condensed QP with all ~250
 //! dense rows present has a fixed pattern (always updatable) but costs about 1.8 ms per solve;
 //! with lazy rows a solve costs about 0.3-0.6 ms even when rebuilt, but patterns then vary with
-//! the data and few solves reuse a cached structure. This form is used for coupled problems
-//! (the learned model); separable physics-only problems use the fixed-pattern state-space
-//! halves of [`super::banded`] instead, which are always updated in place.
+//! the data and few solves reuse a cached structure. This condensed form is used for coupled
+//! problems (the learned model); separable physics-only problems use the fixed-pattern
+//! state-space halves of [`super::banded`] instead, which are always updated in place.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -92,6 +101,24 @@ pub struct QpWorkspace {
     seed: Vec<usize>,
 }
 
+/// How the QPs of a solver were answered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct QpCounts {
+    /// Clarabel solvers built from scratch.
+    pub builds: usize,
+    /// Clarabel solves that updated a kept solver in place.
+    pub updates: usize,
+    /// QPs answered by the dense active-set method.
+    pub active_set: usize,
+}
+
+impl std::ops::Add for QpCounts {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self { builds: self.builds + o.builds, updates: self.updates + o.updates, active_set: self.active_set + o.active_set }
+    }
+}
+
 /// The method of a [`QpWorkspace`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum QpMethod {
@@ -103,6 +130,11 @@ pub enum QpMethod {
 }
 
 impl QpWorkspace {
+    /// This workspace's counts.
+    pub fn counts(&self) -> QpCounts {
+        QpCounts { builds: self.builds, updates: self.updates, active_set: self.active_set_solves }
+    }
+
     /// A workspace that solves with `method`.
     pub fn with_method(method: QpMethod) -> Self {
         Self { method, ..Self::default() }

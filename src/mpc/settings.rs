@@ -99,10 +99,10 @@ pub struct MpcSettings {
     /// candidates on separable problems (0: none; 1: only the root check). Default 200.
     pub exact_first_nodes: usize,
     /// The same two budgets (short search, polish) for coupled problems (the learned model),
-    /// whose nodes are full condensed QPs rebuilt per node (about 1-2 ms each). Default (200, 20):
-    /// a polish of 400 coupled nodes made `mpcformer` episodes in SUMO several times slower (up
-    /// to 0.7 s per planning step) for little gain; without the short search (1, 20) the
-    /// median planning step on `bench plan --model` took 91 instead of 34 ms.
+    /// whose nodes are condensed QPs solved by the warm-started active-set method (about 0.3 ms
+    /// each at N = 25). Default (1000, 400): with (200, 400) two of 1000 `bench mpc-gap --model`
+    /// scenes that need 600-660 nodes got a 9.9 % worse plan or none (see [`crate::mpc::fast`]).
+    /// With Clarabel nodes (about 3 ms each) the budgets were (200, 20).
     pub coupled_nodes: (usize, usize),
     /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 6 (= -a_min: when no
     /// plan is feasible the ego is already too close, and braking as hard as the plans may is

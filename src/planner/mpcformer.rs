@@ -49,8 +49,8 @@ impl<M: SocialModel> MpcFormerPlanner<M> {
         &self.model
     }
 
-    /// QP solvers (built from scratch, updated in place) so far.
-    pub fn qp_counts(&self) -> (usize, usize) {
+    /// How the QPs so far were answered (Clarabel builds and updates, active-set solves).
+    pub fn qp_counts(&self) -> crate::mpc::qp::QpCounts {
         self.solver.qp_counts()
     }
 
