@@ -1,7 +1,7 @@
 //! `bench mpc-gap`: the fast candidate solver's cost against the exact branch and bound on the
 //! same condensed MIQPs.
 //!
-//! For each sampled scene (seeded [`SceneSampler`](super::scenes::SceneSampler)) the model is
+//! For each sampled scene (seeded [`super::scenes::SceneSampler`]) the model is
 //! queried once with the zero reference plan and the problem is linearised once; the fast
 //! solver (all candidates, one QP each) and the exact solver then solve that same MIQP. The
 //! model-query rounds of the closed loop are left out on purpose: they change the problem,

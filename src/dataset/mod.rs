@@ -5,7 +5,7 @@
 //!
 //! - [`sumo`]: record a case and seed from SUMO (FCD every 0.1 s), convert to corridor Frenet.
 //! - [`ngsim`]: the standard 18-column NGSIM file and the shared metric subset.
-//! - [`windows`]: 4 s history / N-step future windows, neighbour slots, control recovery.
+//! - [`windows`](mod@windows): 4 s history / N-step future windows, neighbour slots, control recovery.
 //! - [`store`]: write and read the dataset directory; [`npy`]: the `.npy` format.
 //! - [`split`]: the 70/10/20 split by track id, computed exactly as the Python side does.
 

@@ -110,7 +110,7 @@ pub struct Sample {
 }
 
 /// The ego controls of models/README.md "Controls recovered from ground truth", computed in
-/// float64 from the float32 states as the Python loader does: `x_now` [28], `x_future` [N,28].
+/// float64 from the float32 states as the Python loader does: `x_now` `[28]`, `x_future` `[N,28]`.
 pub fn recover_ego_controls(x_now: &[f32; 28], x_future: &[f32], n: usize) -> Vec<f32> {
     let v_t = x_now[1] as f64;
     let wheelbase = L_F_M + L_R_M;

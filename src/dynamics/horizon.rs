@@ -39,7 +39,7 @@ pub struct HorizonPrediction {
     pub g: Vec<DMatrix<f64>>,
     /// Which vehicles are present (rows of absent vehicles are zero).
     pub mask: [bool; N_VEH],
-    /// The ego's linearisation speeds v_lin[k][0] (m/s), k = 0..N-1 (A and B of eqs. 8-9).
+    /// The ego's linearisation speeds `v_lin[k][0]` (m/s), k = 0..N-1 (A and B of eqs. 8-9).
     pub ego_v_lin: Vec<f64>,
     /// True when every social block was zero (eqs. 15-17 physics-only): the ego evolves by
     /// its own block of eq. 13 and no neighbour's prediction depends on U.

@@ -8,7 +8,7 @@
 //! X_{t+1} = (A_t dt + I) X_t + B_ego,t dt U_ego,t + B_surr,t dt U_surr,t + C_t dt (X_t - X_{t-1}).
 //!
 //! Block structure (eqs. 14-17), block (i, j) acts on vehicle i from vehicle j:
-//! - A_t (eq. 14): block diagonal, A_i = [`linear_a`](super::bicycle::linear_a)(v_i). Physics.
+//! - A_t (eq. 14): block diagonal, A_i = [`super::bicycle::linear_a`] at v_i. Physics.
 //! - B_ego,t (eq. 15): only column block 0 is non-zero. (0, 0) is the ego's physics B (eq. 9);
 //!   (i, 0) for i >= 1 are the social blocks B_{surr_i,ego}: effect of the ego's control on i.
 //! - B_surr,t (eq. 16): column block 0 is zero; diagonal (i, i), i >= 1, is i's physics B;
@@ -41,20 +41,20 @@ pub type StackedState = SVector<f64, X_DIM>;
 /// The data-driven social blocks of eqs. 15-17 over a horizon of `n` steps, for one candidate
 /// ego plan, stored in the row-major layout of the model's output tensors so an ONNX batch
 /// element copies in directly:
-/// - `c`: [n][7][7][4][4], C block (i, j) at step k (ONNX `[B,N,7,7,4,4]`);
-/// - `b_ego`: [n][7][4][2], B_ego block (i, 0) at step k (ONNX `[B,N,7,4,2]`);
-/// - `b_surr`: [n][7][7][4][2], B_surr block (i, j) at step k (ONNX `[B,N,7,7,4,2]`).
+/// - `c`: `[n][7][7][4][4]`, C block (i, j) at step k (ONNX `[B,N,7,7,4,4]`);
+/// - `b_ego`: `[n][7][4][2]`, B_ego block (i, 0) at step k (ONNX `[B,N,7,4,2]`);
+/// - `b_surr`: `[n][7][7][4][2]`, B_surr block (i, j) at step k (ONNX `[B,N,7,7,4,2]`).
 ///
 /// First index after the step is the affected vehicle i, second the acting vehicle j. Entries
 /// that eqs. 14-17 fix (diagonals, B_ego (0, 0), B_surr column 0) are ignored.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SocialMatrices {
     n: usize,
-    /// C blocks, [n][7][7][4][4] row-major.
+    /// C blocks, `[n][7][7][4][4]` row-major.
     pub c: Vec<f64>,
-    /// B_ego social blocks, [n][7][4][2] row-major.
+    /// B_ego social blocks, `[n][7][4][2]` row-major.
     pub b_ego: Vec<f64>,
-    /// B_surr social blocks, [n][7][7][4][2] row-major.
+    /// B_surr social blocks, `[n][7][7][4][2]` row-major.
     pub b_surr: Vec<f64>,
 }
 

@@ -22,7 +22,7 @@ pub const DT_S: f64 = 0.2;
 
 /// A predictor under evaluation.
 pub enum Method<'m> {
-    /// A social model (the ONNX model or [`PhysicsModel`]) rolled out through eq. 13.
+    /// A social model (the ONNX model or [`PhysicsModel`](crate::model::PhysicsModel)) rolled out through eq. 13.
     Social { name: String, model: &'m dyn SocialModel, geometry: VehicleGeometry },
     /// Constant speed and heading per neighbour.
     ConstantVelocity,

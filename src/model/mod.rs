@@ -22,13 +22,13 @@ use crate::scene::Scene;
 
 /// One Gaussian mode of the neighbours' reactions over the horizon.
 ///
-/// `mu` and `sigma` are [N][6][2] row-major (step, neighbour slot 1..=6 at index 0..6,
+/// `mu` and `sigma` are `[N][6][2]` row-major (step, neighbour slot 1..=6 at index 0..6,
 /// (a, delta_f)), the layout of one `[M]` slice of the ONNX `[B,M,N,6,2]` outputs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReactionMode {
-    /// Mean reactions, [N][6][2] in (m/s^2, rad).
+    /// Mean reactions, `[N][6][2]` in (m/s^2, rad).
     pub mu: Vec<f64>,
-    /// Standard deviations, [N][6][2] in (m/s^2, rad); zero for a deterministic rule.
+    /// Standard deviations, `[N][6][2]` in (m/s^2, rad); zero for a deterministic rule.
     pub sigma: Vec<f64>,
     /// Mode probability (0..=1).
     pub prob: f64,

@@ -107,7 +107,7 @@ pub struct Manoeuvre {
     /// Per slot: keep ahead of (true) or behind (false) that neighbour when longitudinal.
     pub ahead_of: [bool; N_VEH],
     /// Per slot: entry step offset for target-lane neighbours (the ego may be longitudinal-only
-    /// to neighbour j from step start_step + enter_shift[j] + 1 on); set by the timing search.
+    /// to neighbour j from step `start_step + enter_shift[j] + 1` on); set by the timing search.
     pub enter_shift: [i8; N_VEH],
 }
 
