@@ -410,3 +410,24 @@ impl QpWorkspace {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A P that is only positive semi-definite has no Cholesky factor: the active-set method
+    /// refuses it and the workspace answers with Clarabel. min -y s.t. y <= 1 with P = diag(1, 0)
+    /// has x = 0, y = 1.
+    #[test]
+    fn active_set_failures_fall_back_to_clarabel() {
+        let p = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 0.0]);
+        let q = DVector::from_column_slice(&[0.0, -1.0]);
+        let rows = [LinRow { g: vec![0.0, 1.0], h: 1.0 }];
+        let mut ws = QpWorkspace::default();
+        let sol = ws.solve_parts(&p, &q, &rows, &[], &[], None);
+        assert!(sol.is_solved(), "{:?}", sol.status);
+        assert!(sol.u[0].abs() < 1e-6 && (sol.u[1] - 1.0).abs() < 1e-6, "{:?}", sol.u);
+        assert_eq!((ws.active_set_failures, ws.active_set_solves), (1, 0));
+        assert!(ws.builds >= 1);
+    }
+}
