@@ -65,7 +65,8 @@ pub struct ActiveSetSolution {
     pub state: Option<Box<DualState>>,
 }
 
-/// Cached factor of one P: J = L^-T (column-major, n x n) and the unconstrained optimum's map.
+/// Cached factor of one P: J = L^-T (column-major, n x n).
+#[derive(Debug)]
 struct Factor {
     p: DMatrix<f64>,
     /// J, column-major: J[(k, j)] = j0[k + n * j].
@@ -74,19 +75,9 @@ struct Factor {
 
 /// A dense active-set solver that keeps the factor of the last P (branch-and-bound nodes and
 /// candidates of one problem share P, so the Cholesky factorisation runs once per problem).
-#[derive(Default)]
+#[derive(Debug, Default)]
 pub struct ActiveSetSolver {
     factor: Option<Factor>,
-    /// Cholesky factorisations computed.
-    pub factorisations: usize,
-    /// Solves.
-    pub solves: usize,
-}
-
-impl std::fmt::Debug for ActiveSetSolver {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ActiveSetSolver").field("factorisations", &self.factorisations).field("solves", &self.solves).finish()
-    }
 }
 
 impl ActiveSetSolver {
@@ -95,7 +86,6 @@ impl ActiveSetSolver {
     pub fn solve(&mut self, p: &DMatrix<f64>, q: &DVector<f64>, rows: &[&SparseRow]) -> ActiveSetSolution {
         let n = q.len();
         let failed = |steps| ActiveSetSolution { status: ActiveSetStatus::Failed, x: vec![0.0; n], active: Vec::new(), steps, state: None };
-        self.solves += 1;
         if !self.factor.as_ref().is_some_and(|f| f.p == *p) {
             self.factor = None;
             let Some(chol) = nalgebra::Cholesky::new(p.clone()) else { return failed(0) };
@@ -103,7 +93,6 @@ impl ActiveSetSolver {
             let Some(linv) = chol.l().solve_lower_triangular(&DMatrix::identity(n, n)) else { return failed(0) };
             let j = linv.transpose();
             self.factor = Some(Factor { p: p.clone(), j0: j.as_slice().to_vec() });
-            self.factorisations += 1;
         }
         let factor = self.factor.as_ref().expect("factor set above");
         dual_active_set(n, DualState::cold(n, &factor.j0, q.as_slice()), rows)
@@ -119,7 +108,6 @@ impl ActiveSetSolver {
     /// is checked). From a parent's state a child with one more row usually needs a few steps.
     pub fn solve_from(&mut self, q_len: usize, start: &DualState, rows: &[&SparseRow]) -> ActiveSetSolution {
         assert!(rows.len() >= start.rows && start.x.len() == q_len, "a warm start must come from a problem whose rows are a prefix of these");
-        self.solves += 1;
         dual_active_set(q_len, start.clone(), rows)
     }
 }
