@@ -84,7 +84,8 @@ def forward_loss(model, b, args):
     valid = b["future_valid"].float()  # [B, n, 7]
     err = (x - b["x_future"]).reshape(bsz, -1, K.NUM_VEHICLES, 4)
     w = torch.tensor(args.state_weights, device=x.device)
-    sl1 = torch.nn.functional.smooth_l1_loss(err, torch.zeros_like(err), reduction="none", beta=1.0) * w
+    beta = getattr(args, "loss_beta", 1.0)
+    sl1 = torch.nn.functional.smooth_l1_loss(err, torch.zeros_like(err), reduction="none", beta=beta) * w
     l_veh = (sl1 * valid[..., None]).sum() / (valid.sum() * 4).clamp(min=1.0)
     present_sv = b["mask"][:, 1:].float()  # [B, 6]
     log_sig = torch.log(sigma[ar, sel])  # [B, n, 6, 2]
@@ -172,7 +173,9 @@ def lr_at(args, epoch):
 # Arguments that must match for --resume to continue a run instead of starting another.
 # More epochs than the interrupted run asked for extend it, unless the schedule depends on them.
 RESUME_KEYS = ("data", "train_every", "model", "lr", "batch", "seed", "split_seed", "lambda1", "lambda2", "state_weights",
-               "mode_selection", "grad_clip", "schedule")
+               "mode_selection", "grad_clip", "schedule", "loss_beta")
+# What a run saved before an argument existed was trained with.
+RESUME_DEFAULTS = {"loss_beta": 1.0}
 
 
 def train(args, log=print):
@@ -203,7 +206,7 @@ def train(args, log=print):
     if args.resume and os.path.exists(last_path):
         last = torch.load(last_path, map_location=device, weights_only=False)
         keys = RESUME_KEYS + (("epochs",) if args.schedule == "cosine" else ())
-        differ = [k for k in keys if last["train_args"].get(k) != getattr(args, k)]
+        differ = [k for k in keys if last["train_args"].get(k, RESUME_DEFAULTS.get(k)) != getattr(args, k)]
         if differ:
             raise SystemExit(f"--resume: {last_path} was trained with other {', '.join(differ)}; use a new --out")
         model.load_state_dict(last["state_dict"])
@@ -308,6 +311,9 @@ def parser():
     ap.add_argument("--lambda2", type=float, default=0.1, help="weight of the GMM loss (eq. 46)")
     ap.add_argument("--state-weights", type=float, nargs=4, default=[1.0, 1.0, 1.0, 1.0],
                     help="per-component weights of the smooth L1 on (s, v, y, psi)")
+    ap.add_argument("--loss-beta", type=float, default=1.0,
+                    help="SmoothL1 threshold of the state loss (m): quadratic below, linear above; smaller weighs "
+                         "the short horizons' small errors more (eq. 46 with beta 1 is the default)")
     ap.add_argument("--mode-selection", choices=["most-probable", "best-of-m"], default="most-probable")
     ap.add_argument("--grad-clip", type=float, default=1.0)
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch default)")

@@ -3,6 +3,7 @@
 import json
 import os
 
+import pytest
 import torch
 
 from scripts.model import dataset, network, train
@@ -15,8 +16,9 @@ def args_for(data, out, **kw):
     return train.resolve(a)
 
 
-def test_state_loss_falls_on_tiny_data(synthetic_dir, tmp_path):
-    a = args_for(synthetic_dir, str(tmp_path))
+@pytest.mark.parametrize("loss_beta", [1.0, 0.1])
+def test_state_loss_falls_on_tiny_data(synthetic_dir, tmp_path, loss_beta):
+    a = args_for(synthetic_dir, str(tmp_path), loss_beta=loss_beta)
     torch.manual_seed(0)
     _, arrays = dataset.load(synthetic_dir)
     data = train.to_tensors(arrays, torch.device("cpu"))
@@ -106,6 +108,22 @@ def test_resume_refuses_other_settings(synthetic_dir, tmp_path):
         assert "seed" in str(e) and "new --out" in str(e)
     else:
         raise AssertionError("resume with another seed was accepted")
+
+
+def test_resume_accepts_a_run_saved_before_loss_beta_existed_only_at_its_default(synthetic_dir, tmp_path):
+    a = args_for(synthetic_dir, str(tmp_path / "r"), epochs=1, seed=4)
+    train.train(a, log=lambda m: None)
+    last = tmp_path / "r" / "last.pt"
+    state = torch.load(last, weights_only=False)
+    del state["train_args"]["loss_beta"]
+    torch.save(state, last)
+    again = args_for(synthetic_dir, str(tmp_path / "r"), epochs=2, seed=4, resume=True)
+    logs = []
+    train.train(again, log=logs.append)
+    assert any("resuming" in m for m in logs)
+    other = args_for(synthetic_dir, str(tmp_path / "r"), epochs=3, seed=4, resume=True, loss_beta=0.1)
+    with pytest.raises(SystemExit, match="loss_beta"):
+        train.train(other, log=lambda m: None)
 
 
 def test_two_datasets_are_split_and_evaluated_separately(synthetic_dir, tmp_path):
