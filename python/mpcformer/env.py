@@ -20,7 +20,9 @@ collision penalty), adapted to this task:
   changes need the route's remaining lateral distance and the distance to the ramp.
 - Action: Box(2) in [-1, 1] (the NS action of ``mpcformer::planner::ns::NsAction``, applied in
   Rust exactly as the ``ns`` planner applies it in sweeps): a[0] the longitudinal acceleration
-  scaled onto [-6, 0] m/s^2 below 0 and [0, 3] above (0 holds the speed); a[1] the lateral target relative to the centre of the ego's lane
+  scaled onto [-6, 0] m/s^2 below 0 and [0, 3] above (0 holds the speed), lowered where it would
+  take the ego above the road's speed limit by the next decision (a speed governor, as the MPC's
+  speed bound and PAS's IDM have; ``NsAction::governed_accel_mps2``); a[1] the lateral target relative to the centre of the ego's lane
   in lane widths (-1: the centre of the lane to the right, +1: to the left; kept half a lane
   inside the road), which the project's one lane-keeping law (``LateralController``, also PAS's)
   turns into a front-wheel angle. Both are held over one planning interval (0.2 s, two 0.1 s SUMO

@@ -17,7 +17,7 @@ use super::{FallbackReason, PlanOutcome, PlanStatus, Planner};
 use crate::dynamics::{Control, SocialNorms};
 use crate::model::policy::{OnnxPolicy, PolicyObservation, ACTION_LEN, A_MAX_MPS2, A_MIN_MPS2, OBS_LEN};
 use crate::mpc::FastStats;
-use crate::scene::Scene;
+use crate::scene::{Scene, MODEL_STEP_S};
 
 /// Name of the planner.
 pub const NS: &str = "ns";
@@ -64,11 +64,23 @@ impl NsAction {
         }
     }
 
-    /// The control held until the next decision: the acceleration, and the steering of
-    /// `lateral` towards [`NsAction::target_y_m`].
+    /// The acceleration (m/s^2) held for one decision of [`MODEL_STEP_S`] at speed `v_mps`:
+    /// [`NsAction::accel_mps2`], lowered where it would take the ego above `limit_mps` (the
+    /// road's speed limit) by the next decision, never below [`A_MIN_MPS2`]. A speed governor,
+    /// as the MPC's speed bound and PAS's IDM (v0 at most the limit) have one: the policy's
+    /// reward, like [17]'s, does not stop it from speeding, and the ego is placed by
+    /// `moveToXY`, so SUMO's limits do not apply to it.
+    pub(crate) fn governed_accel_mps2(&self, v_mps: f64, limit_mps: f64) -> f64 {
+        self.accel_mps2().min((limit_mps - v_mps) / MODEL_STEP_S).max(A_MIN_MPS2)
+    }
+
+    /// The control held until the next decision: the governed acceleration
+    /// ([`NsAction::governed_accel_mps2`]), and the steering of `lateral` towards
+    /// [`NsAction::target_y_m`].
     pub fn control(&self, scene: &Scene, lateral: &LateralController) -> Control {
         let ego = scene.ego();
-        Control::new(self.accel_mps2(), lateral.steer(ego.state[2], ego.state[3], ego.state[1], self.target_y_m(scene)))
+        let accel = self.governed_accel_mps2(ego.state[1], scene.road.speed_limit_mps);
+        Control::new(accel, lateral.steer(ego.state[2], ego.state[3], ego.state[1], self.target_y_m(scene)))
     }
 }
 
@@ -153,5 +165,18 @@ mod tests {
         assert_eq!(NsAction { accel: 0.0, lateral: 0.0 }.accel_mps2(), 0.0);
         assert_eq!(NsAction { accel: -0.5, lateral: 0.0 }.accel_mps2(), 0.5 * A_MIN_MPS2);
         assert_eq!(NsAction::clipped([3.0, -7.0]), NsAction { accel: 1.0, lateral: -1.0 });
+    }
+
+    #[test]
+    fn the_governor_keeps_the_ego_at_or_below_the_speed_limit() {
+        let full = NsAction { accel: 1.0, lateral: 0.0 };
+        assert_eq!(full.governed_accel_mps2(20.0, 29.0), A_MAX_MPS2, "far below the limit: as asked");
+        let a = full.governed_accel_mps2(28.9, 29.0);
+        assert!((28.9 + a * MODEL_STEP_S - 29.0).abs() < 1e-9, "reaches the limit exactly: {a}");
+        assert_eq!(full.governed_accel_mps2(29.0, 29.0), 0.0);
+        assert!((full.governed_accel_mps2(30.0, 29.0) - -1.0 / MODEL_STEP_S).abs() < 1e-9, "above it: back to the limit");
+        assert_eq!(full.governed_accel_mps2(45.0, 29.0), A_MIN_MPS2, "never harder than the action range");
+        let brake = NsAction { accel: -0.5, lateral: 0.0 };
+        assert_eq!(brake.governed_accel_mps2(20.0, 29.0), 0.5 * A_MIN_MPS2, "braking is never lowered");
     }
 }
