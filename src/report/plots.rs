@@ -110,7 +110,7 @@ pub(crate) fn bars(
     let err = draw_err(file);
     let (cases, planners) = cases_and_planners(groups);
     let values: Vec<f64> = groups.iter().map(&value).chain(groups.iter().filter_map(&paper)).filter(|v| v.is_finite()).collect();
-    let y_max = values.iter().copied().fold(0.0f64, f64::max).max(1e-9) * 1.15;
+    let y_max = values.iter().copied().fold(0.0f64, f64::max).max(1e-9) * LEGEND_HEADROOM;
     let root = BitMapBackend::new(file, (900, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let n_p = planners.len().max(1) as f64;
@@ -152,9 +152,26 @@ pub(crate) fn bars(
             .label("paper")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 10, y)], BLACK.stroke_width(3)));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+    legend_above_the_data(&mut chart).map_err(&err)?;
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())
+}
+
+/// The y axis of bar and box plots reaches this factor above the largest value, so that the
+/// legend (upper right) sits above the data instead of over it.
+const LEGEND_HEADROOM: f64 = 1.5;
+
+/// The series legend in the upper right corner, over the headroom `LEGEND_HEADROOM` leaves.
+fn legend_above_the_data<'a, 'b: 'a>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())
 }
 
 /// Box plots of `samples(group)` by case and planner.
@@ -163,7 +180,7 @@ pub(crate) fn boxes(file: &Path, title: &str, y_label: &str, groups: &[Group], s
     let err = draw_err(file);
     let (cases, planners) = cases_and_planners(groups);
     let all: Vec<f64> = groups.iter().flat_map(&samples).filter(|v| v.is_finite()).collect();
-    let y_max = all.iter().copied().fold(0.0f64, f64::max).max(1e-9) * 1.1;
+    let y_max = all.iter().copied().fold(0.0f64, f64::max).max(1e-9) * LEGEND_HEADROOM;
     let root = BitMapBackend::new(file, (900, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let n_p = planners.len().max(1) as f64;
@@ -194,7 +211,7 @@ pub(crate) fn boxes(file: &Path, title: &str, y_label: &str, groups: &[Group], s
             .label(p.as_str())
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled()));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+    legend_above_the_data(&mut chart).map_err(&err)?;
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())
 }
