@@ -171,6 +171,17 @@ impl EpisodeRecorder {
     }
 }
 
+/// For unit tests elsewhere: an episode driven at a steady `speed_mps` for `steps` steps of 0.1 s
+/// in lane 1 on its centre, 8 m behind a leader, ending in `outcome`.
+#[cfg(test)]
+pub(crate) fn steady_episode(speed_mps: f64, steps: usize, outcome: Outcome) -> EpisodeMetrics {
+    let mut r = EpisodeRecorder::new(MetricSettings::default());
+    for i in 0..steps {
+        r.push(i as f64 * speed_mps * 0.1, speed_mps, Some(8.0), 1, 0.0);
+    }
+    r.finish(outcome)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -230,7 +230,7 @@ pub(crate) fn compare_csv(c: &Comparison) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::{EpisodeRecorder, MetricSettings};
+    use crate::metrics::recorder::steady_episode;
     use crate::report::group;
     use crate::sweep::{EpisodeRow, PlannerStats, RowContext};
 
@@ -240,22 +240,8 @@ mod tests {
             .iter()
             .enumerate()
             .map(|(i, o)| {
-                let ctx = RowContext {
-                    case: "case3".into(),
-                    vc: 0.8,
-                    style: "aggressive".into(),
-                    planner: planner.into(),
-                    episode: i as u32,
-                    seed: first_seed + i as u64,
-                    config: config.into(),
-                    attempts: 1,
-                    wall_s: 1.0,
-                };
-                let mut r = EpisodeRecorder::new(MetricSettings::default());
-                for t in 0..30 {
-                    r.push(t as f64, 10.0, Some(8.0), 1, 0.0);
-                }
-                EpisodeRow::ok(&ctx, &r.finish(*o), &PlannerStats::default())
+                let ctx = RowContext { vc: 0.8, episode: i as u32, seed: first_seed + i as u64, config: config.into(), ..RowContext::test("case3", planner) };
+                EpisodeRow::ok(&ctx, &steady_episode(10.0, 30, *o), &PlannerStats::default())
             })
             .collect()
     }

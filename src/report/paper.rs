@@ -160,31 +160,13 @@ pub(crate) fn against_paper_md(groups: &[Group]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::{EpisodeRecorder, MetricSettings, Outcome};
+    use crate::metrics::{recorder::steady_episode, Outcome};
     use crate::sweep::{EpisodeRow, PlannerStats, RowContext};
 
     /// An ok row of `planner` on `case` driving at `speed` m/s.
     fn row(case: &str, planner: &str, speed: f64) -> EpisodeRow {
-        let mut r = EpisodeRecorder::new(MetricSettings::default());
-        for i in 0..30 {
-            r.push(i as f64 * speed * 0.1, speed, Some(8.0), 1, 0.0);
-        }
-        let ctx = RowContext {
-            case: case.into(),
-            vc: 0.4,
-            style: "aggressive".into(),
-            planner: planner.into(),
-            episode: 0,
-            seed: 1,
-            config: "c0ffee".into(),
-            attempts: 1,
-            wall_s: 1.0,
-        };
-        EpisodeRow::ok(
-            &ctx,
-            &r.finish(Outcome::Success),
-            &PlannerStats { fallbacks: 0, ms_mean: 2.0, plans: 4, first_fallback: None, ..PlannerStats::default() },
-        )
+        let stats = PlannerStats { ms_mean: 2.0, plans: 4, ..PlannerStats::default() };
+        EpisodeRow::ok(&RowContext::test(case, planner), &steady_episode(speed, 30, Outcome::Success), &stats)
     }
 
     #[test]

@@ -414,30 +414,13 @@ pub(crate) fn collisions_md(rows: &[EpisodeRow], dir: &std::path::Path, scenario
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::{EpisodeRecorder, MetricSettings, Outcome};
+    use crate::metrics::{recorder::steady_episode, Outcome};
     use crate::sweep::{PlannerStats, RowContext};
 
     fn row(case: &str, planner: &str, ep: u32, outcome: Outcome) -> EpisodeRow {
-        let mut r = EpisodeRecorder::new(MetricSettings::default());
-        for i in 0..30 {
-            r.push(i as f64, 10.0, Some(8.0), 1, 0.0);
-        }
-        let ctx = RowContext {
-            case: case.into(),
-            vc: 0.4,
-            style: "aggressive".into(),
-            planner: planner.into(),
-            episode: ep,
-            seed: 1,
-            config: "c0ffee".into(),
-            attempts: 1,
-            wall_s: 1.0,
-        };
-        EpisodeRow::ok(
-            &ctx,
-            &r.finish(outcome),
-            &PlannerStats { fallbacks: 1, ms_mean: 2.0, plans: 4, first_fallback: Some("planning step 3: x".into()), ..PlannerStats::default() },
-        )
+        let ctx = RowContext { episode: ep, ..RowContext::test(case, planner) };
+        let stats = PlannerStats { fallbacks: 1, ms_mean: 2.0, plans: 4, first_fallback: Some("planning step 3: x".into()), ..PlannerStats::default() };
+        EpisodeRow::ok(&ctx, &steady_episode(10.0, 30, outcome), &stats)
     }
 
     #[test]
@@ -495,20 +478,9 @@ mod paired_tests {
     use crate::sweep::{PlannerStats, RowContext};
 
     fn row(planner: &str, seed: u64, outcome: Outcome) -> EpisodeRow {
-        let ctx = RowContext {
-            case: "case2".into(),
-            vc: 0.6,
-            style: "aggressive".into(),
-            planner: planner.into(),
-            episode: seed as u32,
-            seed,
-            config: "c".into(),
-            attempts: 1,
-            wall_s: 1.0,
-        };
-        let mut r = crate::metrics::EpisodeRecorder::new(crate::metrics::MetricSettings::default());
-        r.push(0.0, 10.0, None, 1, 0.0);
-        EpisodeRow::ok(&ctx, &r.finish(outcome), &PlannerStats { plans: 1, ..PlannerStats::default() })
+        let ctx = RowContext { vc: 0.6, episode: seed as u32, seed, ..RowContext::test("case2", planner) };
+        let m = crate::metrics::recorder::steady_episode(10.0, 1, outcome);
+        EpisodeRow::ok(&ctx, &m, &PlannerStats { plans: 1, ..PlannerStats::default() })
     }
 
     /// Five seeds that only mpcformer completed and one that only PAS completed: McNemar's exact
@@ -533,17 +505,7 @@ mod left_out_tests {
     use crate::sweep::{PlannerStats, RowContext};
 
     fn ctx(ep: u32, config: &str) -> RowContext {
-        RowContext {
-            case: "case1".into(),
-            vc: 0.4,
-            style: "aggressive".into(),
-            planner: "mpcformer".into(),
-            episode: ep,
-            seed: 1,
-            config: config.into(),
-            attempts: 1,
-            wall_s: 1.0,
-        }
+        RowContext { episode: ep, config: config.into(), ..RowContext::test("case1", "mpcformer") }
     }
 
     #[test]

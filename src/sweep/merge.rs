@@ -137,17 +137,7 @@ mod tests {
     use crate::sweep::results::{read_rows, RowContext};
 
     fn ctx(ep: u32, wall: f64) -> RowContext {
-        RowContext {
-            case: "c".into(),
-            vc: 0.6,
-            style: "normal".into(),
-            planner: "pas".into(),
-            episode: ep,
-            seed: 1,
-            config: "f00d".into(),
-            attempts: 1,
-            wall_s: wall,
-        }
+        RowContext { vc: 0.6, style: "normal".into(), episode: ep, config: "f00d".into(), wall_s: wall, ..RowContext::test("c", "pas") }
     }
 
     fn write(path: &Path, rows: &[EpisodeRow]) {

@@ -438,23 +438,32 @@ impl ResultsWriter {
     }
 }
 
+/// For unit tests elsewhere: `planner`'s episode 0 on `case` (v/c 0.4, aggressive), seed 1,
+/// configuration `c0ffee`, one attempt of 1 s; change fields with `RowContext { .., ..test(..) }`.
+#[cfg(test)]
+impl RowContext {
+    pub(crate) fn test(case: &str, planner: &str) -> Self {
+        Self {
+            case: case.into(),
+            vc: 0.4,
+            style: "aggressive".into(),
+            planner: planner.into(),
+            episode: 0,
+            seed: 1,
+            config: "c0ffee".into(),
+            attempts: 1,
+            wall_s: 1.0,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::metrics::{EpisodeRecorder, MetricSettings};
 
     fn ctx(ep: u32) -> RowContext {
-        RowContext {
-            case: "case1".into(),
-            vc: 0.4,
-            style: "aggressive".into(),
-            planner: "pas".into(),
-            episode: ep,
-            seed: 9,
-            config: "abc".into(),
-            attempts: 1,
-            wall_s: 1.5,
-        }
+        RowContext { episode: ep, seed: 9, config: "abc".into(), wall_s: 1.5, ..RowContext::test("case1", "pas") }
     }
 
     fn metrics() -> EpisodeMetrics {
