@@ -240,7 +240,13 @@ mod tests {
             .iter()
             .enumerate()
             .map(|(i, o)| {
-                let ctx = RowContext { vc: 0.8, episode: i as u32, seed: first_seed + i as u64, config: config.into(), ..RowContext::test("case3", planner) };
+                let ctx = RowContext {
+                    vc: 0.8,
+                    episode: i as u32,
+                    seed: first_seed + i as u64,
+                    config: config.into(),
+                    ..RowContext::test("case3", planner)
+                };
                 EpisodeRow::ok(&ctx, &steady_episode(10.0, 30, *o), &PlannerStats::default())
             })
             .collect()

@@ -419,7 +419,8 @@ mod tests {
 
     fn row(case: &str, planner: &str, ep: u32, outcome: Outcome) -> EpisodeRow {
         let ctx = RowContext { episode: ep, ..RowContext::test(case, planner) };
-        let stats = PlannerStats { fallbacks: 1, ms_mean: 2.0, plans: 4, first_fallback: Some("planning step 3: x".into()), ..PlannerStats::default() };
+        let stats =
+            PlannerStats { fallbacks: 1, ms_mean: 2.0, plans: 4, first_fallback: Some("planning step 3: x".into()), ..PlannerStats::default() };
         EpisodeRow::ok(&ctx, &steady_episode(10.0, 30, outcome), &stats)
     }
 
