@@ -269,7 +269,49 @@ pub(crate) fn table9_md(groups: &[Group]) -> String {
             num(100.0 * g.fallback_share(), 1)
         );
     }
+    s.push_str(&pooled_md(groups));
     s.push_str(&paired_md(groups));
+    s
+}
+
+/// Each planner's rates over every case it ran, its episodes pooled, with the mean of the
+/// paper's per-case figures over the same cases ("-" where the paper lacks one of them).
+/// Empty when no planner ran more than one case.
+pub(crate) fn pooled_md(groups: &[Group]) -> String {
+    let mut by_planner: BTreeMap<&str, Vec<&Group>> = BTreeMap::new();
+    for g in groups {
+        by_planner.entry(g.planner.as_str()).or_default().push(g);
+    }
+    if by_planner.values().all(|gs| gs.len() < 2) {
+        return String::new();
+    }
+    let mut s = String::from("\n## All cases pooled\n\nEvery episode a planner ran, over all its cases, in one rate (95 % Wilson interval); beside it the mean of the paper's per-case figures for the same cases.\n\n| Planner | Cases | Episodes | Success (%) | Failure (%) | Collision (%) | Paper S / F / C (%), mean of its cases |\n|---|---|---|---|---|---|---|\n");
+    for (planner, gs) in by_planner {
+        let n: usize = gs.iter().map(|g| g.episodes.len()).sum();
+        if n == 0 {
+            continue;
+        }
+        let count = |kind: fn(&Outcome) -> bool| gs.iter().flat_map(|g| &g.episodes).filter(|m| kind(&m.outcome)).count() as u64;
+        let failures = count(|o| matches!(o, Outcome::Failure(_)));
+        let mut cases: Vec<&str> = gs.iter().map(|g| g.case.as_str()).collect();
+        cases.dedup();
+        let paper: Option<Vec<(u32, u32, u32)>> = cases.iter().map(|c| super::paper::table9(c, planner)).collect();
+        let paper = paper.map_or_else(
+            || "-".to_string(),
+            |p| {
+                let mean = |f: fn(&(u32, u32, u32)) -> u32| p.iter().map(|t| f64::from(f(t))).sum::<f64>() / p.len() as f64;
+                format!("{:.1} / {:.1} / {:.1}", mean(|t| t.0), mean(|t| t.1), mean(|t| t.2))
+            },
+        );
+        let _ = writeln!(
+            s,
+            "| {planner} | {} | {n} | {} | {} | {} | {paper} |",
+            cases.len(),
+            rate_cell(wilson(count(is_success), n as u64, Z95)),
+            num(100.0 * failures as f64 / n as f64, 1),
+            rate_cell(wilson(count(is_collision), n as u64, Z95)),
+        );
+    }
     s
 }
 
@@ -453,6 +495,23 @@ mod tests {
     }
 
     #[test]
+    fn every_planner_is_pooled_over_its_cases_beside_the_papers_mean() {
+        let missed = Outcome::Failure(crate::metrics::FailureReason::MissedExit);
+        let rows = vec![
+            row("case1", "pas", 0, Outcome::Success),
+            row("case1", "pas", 1, Outcome::Collision),
+            row("case2", "pas", 0, missed),
+            row("case2", "pas", 1, Outcome::Success),
+            row("case1", "mpcformer-physics", 0, Outcome::Success),
+        ];
+        let md = pooled_md(&group(&rows));
+        // PAS: 2 of 4 successes, 1 missed exit, 1 collision; the paper's cases 1 and 2 are
+        // 39 / 44 / 17 and 31 / 46 / 23.
+        assert!(md.contains("| pas | 2 | 4 | 50.0 [15.0, 85.0] | 25.0 | 25.0 [4.6, 69.9] | 35.0 / 45.0 / 20.0 |"), "{md}");
+        assert!(md.contains("| mpcformer-physics | 1 | 1 | 100.0 [20.7, 100.0] | 0.0 | 0.0 [0.0, 79.3] | - |"), "{md}");
+    }
+
+    #[test]
     fn table9_has_the_exact_columns_and_rates() {
         let rows = vec![
             row("case1", "pas", 0, Outcome::Success),
@@ -467,6 +526,7 @@ mod tests {
         assert_eq!(lines[2], "case1,0.4,aggressive,pas,2,50.00,0.00,50.00,c0ffee,0,0,0.2500,9.45,90.55,9.45,90.55");
         let md = table9_md(&g);
         assert!(md.contains("| pas (2) | 50.0 [9.5, 90.5] | 0.0 | 50.0 [9.5, 90.5] | 25.0 | 39 / 44 / 17 |"), "{md}");
+        assert!(!md.contains("All cases pooled"), "one case each: nothing to pool: {md}");
         let m = metrics_csv(&g);
         assert!(m.starts_with(METRIC_COLUMNS));
         assert!(m.lines().nth(2).unwrap().contains(",2,0,3.000,10.000,0.800,"), "{m}");
