@@ -84,8 +84,7 @@ def forward_loss(model, b, args):
     valid = b["future_valid"].float()  # [B, n, 7]
     err = (x - b["x_future"]).reshape(bsz, -1, K.NUM_VEHICLES, 4)
     w = torch.tensor(args.state_weights, device=x.device)
-    beta = getattr(args, "loss_beta", 1.0)
-    sl1 = torch.nn.functional.smooth_l1_loss(err, torch.zeros_like(err), reduction="none", beta=beta) * w
+    sl1 = torch.nn.functional.smooth_l1_loss(err, torch.zeros_like(err), reduction="none", beta=args.loss_beta) * w
     l_veh = (sl1 * valid[..., None]).sum() / (valid.sum() * 4).clamp(min=1.0)
     present_sv = b["mask"][:, 1:].float()  # [B, 6]
     log_sig = torch.log(sigma[ar, sel])  # [B, n, 6, 2]
