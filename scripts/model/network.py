@@ -49,6 +49,10 @@ class ModelConfig:
     mu_steer_max: float = 0.2  # rad, |mean steering| < mu_steer_max
     sigma_min: tuple = (0.05, 0.002)  # (m/s^2, rad), sigma > sigma_min
     init_gain: float = 0.01  # scale of the output layers' initial weights
+    # s; > 0: each neighbour's mean acceleration starts from its present one (traj feature `a` at
+    # t, clipped to 0.95 mu_a_max) and decays as exp(-t_k / tau) unless the reaction head moves it;
+    # 0: the head's output alone (starts from zero, the models before 2026-12-21)
+    accel_prior_tau_s: float = 0.0
 
     def to_dict(self):
         d = asdict(self)
@@ -275,7 +279,8 @@ class SociallyAwareEncoderDecoder(nn.Module):
         # --- the pair latents of the reaction decoder (mean over each pair's valid tokens) ---
         z = (feat.reshape(bsz, npairs, tp, d) * src_valid.reshape(bsz, npairs, tp, 1).to(e.dtype)).sum(2)
         z = z / src_valid.reshape(bsz, npairs, tp).sum(2).clamp(min=1).to(e.dtype)[..., None]  # [B, 42, d]
-        return Encoding(C, B_ego, B_surr, z, pair_valid, mask)
+        a_now = torch.where(mask[:, 1:], traj[:, 1:, -1, 4], 0.0)  # [B, 6] m/s^2, present SV accelerations
+        return Encoding(C, B_ego, B_surr, z, pair_valid, mask, a_now)
 
     def react(self, enc: "Encoding", u_ego):
         """The reaction decoder: queries are the planned ego controls `u_ego [B, n, 2]`, keys the
@@ -295,7 +300,15 @@ class SociallyAwareEncoderDecoder(nn.Module):
             rq = h + layer.cross_block.ffn(layer.cross_block.ln_f(h))
         r = self.r_head(rq).reshape(bsz, n, cfg.modes, K.NUM_SURR, 4).permute(0, 2, 1, 3, 4)  # [B, M, n, 6, 4]
         sv_mask = mask[:, None, None, 1:, None]  # [B, 1, 1, 6, 1]
-        mu = torch.where(sv_mask, self.mu_max * torch.tanh(r[..., 0:2]), 0.0)
+        pre = r[..., 0:2]
+        if cfg.accel_prior_tau_s > 0.0:
+            # The head's output is added to the prior before the bound: at zero output the mean
+            # acceleration is the decaying present one (atanh of the prior in units of the bound).
+            t = (torch.arange(n, dtype=r.dtype, device=r.device) + 1.0) * K.DT  # [n] s
+            decay = torch.exp(-t / cfg.accel_prior_tau_s)[None, None, :, None]  # [1, 1, n, 1]
+            a0 = torch.clamp(enc.a_now / cfg.mu_a_max, -0.95, 0.95)[:, None, None, :] * decay  # [B, 1, n, 6]
+            pre = torch.stack([pre[..., 0] + torch.atanh(a0), pre[..., 1]], dim=-1)
+        mu = torch.where(sv_mask, self.mu_max * torch.tanh(pre), 0.0)
         sigma = torch.where(sv_mask, self.sigma_min + nn.functional.softplus(r[..., 2:4] - 2.0), 1.0)
         prob = torch.softmax(self.p_head(rq.mean(dim=1)), dim=-1)
         return mu, sigma, prob
@@ -310,6 +323,7 @@ class Encoding(NamedTuple):
     z: torch.Tensor  # [S, 42, d] pair latents
     pair_valid: torch.Tensor  # [S, 42] bool
     mask: torch.Tensor  # [S, 7] bool
+    a_now: torch.Tensor  # [S, 6] m/s^2, the neighbours' present accelerations (0 where absent)
 
     def shared_by(self, plans: int) -> "Encoding":
         """One scene's encoding ([1, ...]) repeated for `plans` plans (a view, no copy)."""

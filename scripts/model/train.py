@@ -172,9 +172,9 @@ def lr_at(args, epoch):
 # Arguments that must match for --resume to continue a run instead of starting another.
 # More epochs than the interrupted run asked for extend it, unless the schedule depends on them.
 RESUME_KEYS = ("data", "train_every", "model", "lr", "batch", "seed", "split_seed", "lambda1", "lambda2", "state_weights",
-               "mode_selection", "grad_clip", "schedule", "loss_beta")
+               "mode_selection", "grad_clip", "schedule", "loss_beta", "accel_prior_tau")
 # What a run saved before an argument existed was trained with.
-RESUME_DEFAULTS = {"loss_beta": 1.0}
+RESUME_DEFAULTS = {"loss_beta": 1.0, "accel_prior_tau": 0.0}
 
 
 def train(args, log=print):
@@ -190,7 +190,7 @@ def train(args, log=print):
     tr = np.concatenate([s[0] for s in splits.values()])
     te_all = {name: s[2] for name, s in splits.items()}
     data = to_tensors(arrays, device)
-    model = network.build(args.model).to(device)
+    model = network.build(args.model, accel_prior_tau_s=args.accel_prior_tau).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=lr_at(args, 1))
     for name, (a, b, c) in splits.items():
         log(f"data {name}: {len(a)} train / {len(b)} val / {len(c)} test samples")
@@ -313,6 +313,9 @@ def parser():
     ap.add_argument("--loss-beta", type=float, default=1.0,
                     help="SmoothL1 threshold of the state loss (m): quadratic below, linear above; smaller weighs "
                          "the short horizons' small errors more (eq. 46 with beta 1 is the default)")
+    ap.add_argument("--accel-prior-tau", type=float, default=0.0,
+                    help="s; > 0: the neighbours' predicted accelerations start from their present ones, decaying "
+                         "with this time constant, and the network learns the rest (0: from zero)")
     ap.add_argument("--mode-selection", choices=["most-probable", "best-of-m"], default="most-probable")
     ap.add_argument("--grad-clip", type=float, default=1.0)
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch default)")

@@ -126,3 +126,28 @@ def test_pair_order_places_source_in_column():
     assert len(pairs) == 42 and len(set(pairs)) == 42
     assert pairs[0] == (1, 0)  # row 0 (ego), column 1 (FV): the effect of FV on the ego
     assert all(src != dst for src, dst in pairs)
+
+
+def test_acceleration_prior_starts_reactions_at_the_present_acceleration():
+    """With the head's output at zero (zero output weights) the mean accelerations are the present
+    ones decaying as exp(-t/tau); steering means stay zero, absent slots zero, the bound holds."""
+    tau = 0.5
+    model = network.build("tiny", init_gain=0.0, accel_prior_tau_s=tau).eval()
+    traj, mp, mask, u = export.example_inputs(2, 25, seed=8, masked=[(1, 4)])
+    traj[0, 1:, -1, 4] = torch.tensor([1.5, -2.0, 0.0, 3.0, -0.5, 40.0])  # the last one beyond the bound
+    mu = run(model, traj, mp, mask, u)[3]
+    t = (torch.arange(25) + 1.0) * 0.2
+    decay = torch.exp(-t / tau)
+    for b in range(2):
+        for s in range(1, 7):
+            got = mu[b, :, :, s - 1, 0]
+            if not mask[b, s]:
+                assert got.abs().max() == 0
+                continue
+            a0 = float(traj[b, s, -1, 4])
+            if abs(a0) < 0.95 * model.cfg.mu_a_max:
+                torch.testing.assert_close(got, (a0 * decay).expand_as(got), rtol=1e-5, atol=1e-5)
+            assert got.abs().max() < model.cfg.mu_a_max
+    assert mu[..., 1].abs().max() < 1e-6
+    without = network.build("tiny", init_gain=0.0).eval()
+    assert run(without, traj, mp, mask, u)[3].abs().max() == 0

@@ -88,12 +88,13 @@ def test_onnxruntime_matches_pytorch(tiny_onnx, plans, n, masked):
         np.testing.assert_allclose(g, r.numpy(), rtol=0, atol=1e-4, err_msg=name)
 
 
-def test_default_size_export_matches_pytorch(tmp_path):
+@pytest.mark.parametrize("preset,prior_tau", [("default", 0.0), ("tiny", 0.3)])
+def test_default_size_and_acceleration_prior_exports_match_pytorch(tmp_path, preset, prior_tau):
     from scripts.model import network
 
     torch.manual_seed(3)
-    model = network.build("default", init_gain=1.0).eval()
-    path = str(tmp_path / "default.onnx")
+    model = network.build(preset, init_gain=1.0, accel_prior_tau_s=prior_tau).eval()
+    path = str(tmp_path / f"{preset}.onnx")
     export.export(model, path)
     inputs = one_scene(3, 25, seed=21, masked_slots=[2, 5])
     ref = per_plan_reference(model, *inputs)

@@ -16,13 +16,13 @@ def args_for(data, out, **kw):
     return train.resolve(a)
 
 
-@pytest.mark.parametrize("loss_beta", [1.0, 0.1])
-def test_state_loss_falls_on_tiny_data(synthetic_dir, tmp_path, loss_beta):
-    a = args_for(synthetic_dir, str(tmp_path), loss_beta=loss_beta)
+@pytest.mark.parametrize("loss_beta,prior_tau", [(1.0, 0.0), (0.1, 0.0), (1.0, 0.3)])
+def test_state_loss_falls_on_tiny_data(synthetic_dir, tmp_path, loss_beta, prior_tau):
+    a = args_for(synthetic_dir, str(tmp_path), loss_beta=loss_beta, accel_prior_tau=prior_tau)
     torch.manual_seed(0)
     _, arrays = dataset.load(synthetic_dir)
     data = train.to_tensors(arrays, torch.device("cpu"))
-    model = network.build("tiny")
+    model = network.build("tiny", accel_prior_tau_s=prior_tau)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     idx = torch.arange(0, 64)
     b = {k: v[idx] for k, v in data.items()}
@@ -116,6 +116,7 @@ def test_resume_accepts_a_run_saved_before_loss_beta_existed_only_at_its_default
     last = tmp_path / "r" / "last.pt"
     state = torch.load(last, weights_only=False)
     del state["train_args"]["loss_beta"]
+    del state["train_args"]["accel_prior_tau"]
     torch.save(state, last)
     again = args_for(synthetic_dir, str(tmp_path / "r"), epochs=2, seed=4, resume=True)
     logs = []
@@ -124,6 +125,9 @@ def test_resume_accepts_a_run_saved_before_loss_beta_existed_only_at_its_default
     other = args_for(synthetic_dir, str(tmp_path / "r"), epochs=3, seed=4, resume=True, loss_beta=0.1)
     with pytest.raises(SystemExit, match="loss_beta"):
         train.train(other, log=lambda m: None)
+    prior = args_for(synthetic_dir, str(tmp_path / "r"), epochs=3, seed=4, resume=True, accel_prior_tau=0.3)
+    with pytest.raises(SystemExit, match="accel_prior_tau"):
+        train.train(prior, log=lambda m: None)
 
 
 def test_two_datasets_are_split_and_evaluated_separately(synthetic_dir, tmp_path):
