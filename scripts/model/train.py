@@ -324,6 +324,8 @@ def parser():
 
 
 def resolve(args):
+    if not args.accel_prior_tau >= 0.0:
+        raise SystemExit(f"--accel-prior-tau {args.accel_prior_tau}: must be >= 0 s (0 turns the prior off)")
     for k, v in PRESETS[args.preset].items():
         if getattr(args, k) is None:
             setattr(args, k, v)

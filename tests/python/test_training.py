@@ -130,6 +130,12 @@ def test_resume_accepts_a_run_saved_before_loss_beta_existed_only_at_its_default
         train.train(prior, log=lambda m: None)
 
 
+@pytest.mark.parametrize("tau", ["-0.3", "nan"])
+def test_a_negative_or_undefined_prior_time_constant_is_refused(synthetic_dir, tmp_path, tau):
+    with pytest.raises(SystemExit, match="accel-prior-tau"):
+        train.main(["--data", synthetic_dir, "--out", str(tmp_path), "--preset", "cpu-fast", "--accel-prior-tau", tau])
+
+
 def test_two_datasets_are_split_and_evaluated_separately(synthetic_dir, tmp_path):
     from scripts.model import synthetic
 
