@@ -110,7 +110,7 @@ def test_resume_refuses_other_settings(synthetic_dir, tmp_path):
         raise AssertionError("resume with another seed was accepted")
 
 
-def test_resume_accepts_a_run_saved_before_loss_beta_existed_only_at_its_default(synthetic_dir, tmp_path):
+def test_resume_accepts_a_run_saved_before_loss_beta_and_the_prior_existed_only_at_their_defaults(synthetic_dir, tmp_path):
     a = args_for(synthetic_dir, str(tmp_path / "r"), epochs=1, seed=4)
     train.train(a, log=lambda m: None)
     last = tmp_path / "r" / "last.pt"
