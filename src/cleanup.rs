@@ -8,11 +8,18 @@
 //! cannot be handled: on Linux every SUMO child is started with `PR_SET_PDEATHSIG` (see
 //! `traci::launcher`), so the kernel kills it with its parent, and a sweep's `OUT/.work` is
 //! cleared at its next start.
+//!
+//! Other threads keep working while the interrupt is handled (a sweep worker whose SUMO was just
+//! killed makes a fresh worker folder for its retry). So the interrupt closes the registry: a
+//! temporary folder is created under its lock and never after the interrupt, and a folder or
+//! child registered after it is removed or killed at once. Either way the thread asking then
+//! parks until the process exits. Results are appended through [`unless_interrupted`], so no row
+//! describes an episode the interrupt broke (its SUMO killed under it).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Mutex;
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 
 enum Entry {
     /// A folder removed with everything in it.
@@ -21,8 +28,125 @@ enum Entry {
     Child(u32),
 }
 
-static NEXT: AtomicU64 = AtomicU64::new(0);
-static LIVE: Mutex<BTreeMap<u64, Entry>> = Mutex::new(BTreeMap::new());
+#[derive(Default)]
+struct State {
+    /// Set by the interrupt: nothing new is created or kept from then on.
+    interrupted: bool,
+    next: u64,
+    live: BTreeMap<u64, Entry>,
+}
+
+/// The live folders and children of this process.
+struct Registry(Mutex<State>);
+
+/// Whether a registration was taken, or cleaned at once because the interrupt came first.
+#[derive(Debug, PartialEq, Eq)]
+enum Taken<T> {
+    Live(T),
+    Interrupted,
+}
+
+impl Registry {
+    const fn new() -> Self {
+        Self(Mutex::new(State { interrupted: false, next: 0, live: BTreeMap::new() }))
+    }
+
+    fn state(&self) -> MutexGuard<'_, State> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn insert(state: &mut State, entry: Entry) -> u64 {
+        let id = state.next;
+        state.next += 1;
+        state.live.insert(id, entry);
+        id
+    }
+
+    /// Registers an existing folder or child; after the interrupt, removes or kills it at once.
+    fn register(&self, entry: Entry) -> Taken<u64> {
+        let mut state = self.state();
+        if state.interrupted {
+            clean(std::slice::from_ref(&entry));
+            return Taken::Interrupted;
+        }
+        Taken::Live(Self::insert(&mut state, entry))
+    }
+
+    /// Creates a folder with `make` and registers it, both under the lock; never after the interrupt.
+    fn create_dir(&self, make: impl FnOnce() -> std::io::Result<tempfile::TempDir>) -> Taken<std::io::Result<(u64, tempfile::TempDir)>> {
+        let mut state = self.state();
+        if state.interrupted {
+            return Taken::Interrupted;
+        }
+        Taken::Live(make().map(|dir| (Self::insert(&mut state, Entry::Dir(dir.path().to_path_buf())), dir)))
+    }
+
+    fn unregister(&self, id: u64) {
+        self.state().live.remove(&id);
+    }
+
+    /// Closes the registry and cleans everything registered, holding the lock throughout so a
+    /// thread registering meanwhile waits and then finds the registry closed.
+    fn interrupt(&self) -> Cleaned {
+        let mut state = self.state();
+        state.interrupted = true;
+        let live: Vec<Entry> = std::mem::take(&mut state.live).into_values().collect();
+        clean(&live)
+    }
+}
+
+static REGISTRY: Registry = Registry::new();
+
+/// Parks the calling thread for good: the process is exiting after an interrupt.
+fn park_until_exit() -> ! {
+    loop {
+        std::thread::park();
+    }
+}
+
+/// How long a killed child may take to die before its folders are removed anyway.
+const CHILD_DEATH_WAIT: Duration = Duration::from_secs(2);
+/// How often removing a folder is tried (a dying writer may add a file during the first try).
+const REMOVE_TRIES: usize = 5;
+
+/// Kills the children, waits for them to die (they may be writing into the folders), then
+/// removes the folders.
+fn clean(entries: &[Entry]) -> Cleaned {
+    let mut cleaned = Cleaned::default();
+    let mut killed = Vec::new();
+    for entry in entries {
+        if let Entry::Child(pid) = entry {
+            // SAFETY: kill(2) with a pid this process spawned and has not reaped (registrations
+            // end when the child is reaped), so the pid cannot have been reused.
+            if unsafe { libc::kill(*pid as libc::pid_t, libc::SIGKILL) } == 0 {
+                cleaned.children_killed += 1;
+                killed.push(*pid);
+            }
+        }
+    }
+    let t0 = Instant::now();
+    while killed.iter().any(|&pid| alive(pid)) && t0.elapsed() < CHILD_DEATH_WAIT {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for entry in entries {
+        if let Entry::Dir(path) = entry {
+            for _ in 0..REMOVE_TRIES {
+                if std::fs::remove_dir_all(path).is_ok() || !path.exists() {
+                    cleaned.dirs_removed += 1;
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+    cleaned
+}
+
+/// Whether process `pid` still runs (not gone, not a zombie).
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .is_ok_and(|s| s.rsplit_once(')').is_some_and(|(_, rest)| !rest.trim_start().starts_with('Z')))
+}
 
 /// A registration, undone when dropped (the owner has removed the folder or reaped the child).
 #[derive(Debug)]
@@ -31,14 +155,15 @@ pub(crate) struct Registered(u64);
 
 impl Drop for Registered {
     fn drop(&mut self) {
-        LIVE.lock().unwrap_or_else(|p| p.into_inner()).remove(&self.0);
+        REGISTRY.unregister(self.0);
     }
 }
 
 fn register(entry: Entry) -> Registered {
-    let id = NEXT.fetch_add(1, Ordering::Relaxed);
-    LIVE.lock().unwrap_or_else(|p| p.into_inner()).insert(id, entry);
-    Registered(id)
+    match REGISTRY.register(entry) {
+        Taken::Live(id) => Registered(id),
+        Taken::Interrupted => park_until_exit(),
+    }
 }
 
 /// Registers a folder this process created, to be removed (recursively) on an interrupt.
@@ -68,16 +193,19 @@ impl TempDir {
 
 /// A temporary folder in the system's temp directory.
 pub fn tempdir() -> std::io::Result<TempDir> {
-    wrap(tempfile::tempdir()?)
+    create(tempfile::tempdir)
 }
 
 /// A temporary folder named `prefix` + random characters inside `parent`.
 pub(crate) fn tempdir_in(parent: &Path, prefix: &str) -> std::io::Result<TempDir> {
-    wrap(tempfile::Builder::new().prefix(prefix).tempdir_in(parent)?)
+    create(|| tempfile::Builder::new().prefix(prefix).tempdir_in(parent))
 }
 
-fn wrap(dir: tempfile::TempDir) -> std::io::Result<TempDir> {
-    Ok(TempDir { _registered: register_dir(dir.path()), dir })
+fn create(make: impl FnOnce() -> std::io::Result<tempfile::TempDir>) -> std::io::Result<TempDir> {
+    match REGISTRY.create_dir(make) {
+        Taken::Live(made) => made.map(|(id, dir)| TempDir { _registered: Registered(id), dir }),
+        Taken::Interrupted => park_until_exit(),
+    }
 }
 
 /// What [`on_interrupt`] did.
@@ -87,28 +215,35 @@ pub(crate) struct Cleaned {
     pub dirs_removed: usize,
 }
 
-/// Kills every registered child and then removes every registered folder (children first:
-/// SUMO may be writing into its folder). Called once, by the signal thread, right before exit.
+/// Runs `write` unless the interrupt has begun, holding the registry's lock so the interrupt
+/// cannot begin meanwhile; after the interrupt, parks until the process exits. For results: a row
+/// written after the interrupt began could describe an episode the interrupt itself broke.
+pub(crate) fn unless_interrupted<T>(write: impl FnOnce() -> T) -> T {
+    let state = REGISTRY.state();
+    if state.interrupted {
+        drop(state);
+        park_until_exit();
+    }
+    write()
+}
+
+/// Parks the calling thread for good if the interrupt has begun (what it would report next may be
+/// the interrupt's doing).
+pub(crate) fn park_if_interrupted() {
+    unless_interrupted(|| ());
+}
+
+/// Closes the registry, kills every registered child and then removes every registered folder
+/// (children first: SUMO may be writing into its folder). Called once, by the signal thread,
+/// right before exit.
 pub(crate) fn on_interrupt() -> Cleaned {
-    let live = std::mem::take(&mut *LIVE.lock().unwrap_or_else(|p| p.into_inner()));
-    let mut cleaned = Cleaned::default();
-    for entry in live.values() {
-        if let Entry::Child(pid) = entry {
-            // SAFETY: kill(2) with a pid this process spawned and has not reaped (registrations
-            // end when the child is reaped), so the pid cannot have been reused.
-            if unsafe { libc::kill(*pid as libc::pid_t, libc::SIGKILL) } == 0 {
-                cleaned.children_killed += 1;
-            }
-        }
-    }
-    for entry in live.values() {
-        if let Entry::Dir(path) = entry {
-            if std::fs::remove_dir_all(path).is_ok() {
-                cleaned.dirs_removed += 1;
-            }
-        }
-    }
-    cleaned
+    REGISTRY.interrupt()
+}
+
+/// Waits until no other thread is inside the registry (one may be removing what it registered
+/// after the interrupt). Called by the signal thread after [`on_interrupt`], right before exit.
+pub(crate) fn settle() {
+    drop(REGISTRY.state());
 }
 
 #[cfg(test)]
@@ -123,10 +258,53 @@ mod tests {
         std::fs::create_dir(&inner).unwrap();
         let reg = register_dir(&inner);
         drop(reg);
-        assert!(LIVE.lock().unwrap().values().all(|e| !matches!(e, Entry::Dir(p) if *p == inner)));
-        assert!(LIVE.lock().unwrap().values().any(|e| matches!(e, Entry::Dir(p) if *p == path)));
+        let holds = |p: &Path| REGISTRY.state().live.values().any(|e| matches!(e, Entry::Dir(d) if d == p));
+        assert!(!holds(&inner));
+        assert!(holds(&path));
         drop(kept);
         assert!(!path.exists());
-        assert!(LIVE.lock().unwrap().values().all(|e| !matches!(e, Entry::Dir(p) if *p == path)));
+        assert!(!holds(&path));
+    }
+
+    /// The race a sweep worker runs: its SUMO killed by the interrupt, it makes a fresh folder for
+    /// the retry. After the interrupt nothing is created, and what is registered is removed at once.
+    #[test]
+    fn after_the_interrupt_nothing_new_is_created_or_kept() {
+        let registry = Registry::new();
+        let base = tempfile::tempdir().unwrap();
+        let before = match registry.create_dir(|| tempfile::Builder::new().prefix("w-").tempdir_in(base.path())) {
+            Taken::Live(made) => made.unwrap(),
+            Taken::Interrupted => panic!("not interrupted yet"),
+        };
+        let before_path = before.1.path().to_path_buf();
+        let kept = before.1.keep();
+        assert_eq!(kept, before_path);
+        let cleaned = registry.interrupt();
+        assert_eq!(cleaned, Cleaned { children_killed: 0, dirs_removed: 1 });
+        assert!(!before_path.exists());
+        let mut made = false;
+        let late = registry.create_dir(|| {
+            made = true;
+            tempfile::tempdir_in(base.path())
+        });
+        assert!(matches!(late, Taken::Interrupted));
+        assert!(!made, "a folder was created after the interrupt");
+        let existing = base.path().join("made-before-registering");
+        std::fs::create_dir(&existing).unwrap();
+        std::fs::write(existing.join("file"), "x").unwrap();
+        assert_eq!(registry.register(Entry::Dir(existing.clone())), Taken::Interrupted);
+        assert!(!existing.exists(), "a folder registered after the interrupt is removed at once");
+        assert!(registry.state().live.is_empty());
+    }
+
+    #[test]
+    fn a_child_registered_after_the_interrupt_is_killed_at_once() {
+        let registry = Registry::new();
+        let _ = registry.interrupt();
+        let mut child = std::process::Command::new("sleep").arg("30").spawn().unwrap();
+        assert_eq!(registry.register(Entry::Child(child.id())), Taken::Interrupted);
+        let status = child.wait().unwrap();
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(status.signal(), Some(libc::SIGKILL));
     }
 }

@@ -90,17 +90,25 @@ fn a_sweep_ended_by_sigterm_cleans_up_and_keeps_its_rows() {
     let child = sweep(&sc, &out, &["--workers", "2"]).spawn().unwrap();
     let pid = child.id();
     let t0 = Instant::now();
-    while rows_in(&out).is_empty() && t0.elapsed() < Duration::from_secs(120) {
-        std::thread::sleep(Duration::from_millis(50));
-    }
     // Children of any of the sweep's threads (each worker thread starts its own SUMO).
-    let sumo_children: Vec<u32> = std::fs::read_dir(format!("/proc/{pid}/task"))
-        .unwrap()
-        .flatten()
-        .filter_map(|t| std::fs::read_to_string(t.path().join("children")).ok())
-        .flat_map(|s| s.split_whitespace().filter_map(|p| p.parse().ok()).collect::<Vec<u32>>())
-        .collect();
-    assert!(!sumo_children.is_empty(), "the sweep runs SUMO while it writes rows");
+    let children = || -> Vec<u32> {
+        std::fs::read_dir(format!("/proc/{pid}/task"))
+            .map(|tasks| {
+                tasks
+                    .flatten()
+                    .filter_map(|t| std::fs::read_to_string(t.path().join("children")).ok())
+                    .flat_map(|s| s.split_whitespace().filter_map(|p| p.parse().ok()).collect::<Vec<u32>>())
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    // Wait for a row and a running SUMO together: between two episodes a worker may have none.
+    let mut sumo_children = Vec::new();
+    while (rows_in(&out).is_empty() || sumo_children.is_empty()) && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(20));
+        sumo_children = children();
+    }
+    assert!(!rows_in(&out).is_empty() && !sumo_children.is_empty(), "the sweep runs SUMO while it writes rows");
     // SAFETY: kill(2) on the child this test spawned and has not reaped.
     assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGTERM) }, 0);
     let done = child.wait_with_output().unwrap();

@@ -28,6 +28,7 @@ pub fn install() {
             continue;
         }
         let cleaned = crate::cleanup::on_interrupt();
+        crate::cleanup::settle();
         eprintln!(
             "mpcformer: interrupted by {}; killed {} SUMO process(es), removed {} temporary folder(s); results already written are kept (a sweep resumes when run again)",
             name(sig),

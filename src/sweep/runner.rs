@@ -214,6 +214,9 @@ where
                             }
                         }
                     }
+                    if report.is_none() {
+                        crate::cleanup::park_if_interrupted(); // its failure may be the interrupt's SUMO kills
+                    }
                     let (vc, style) = cases.describe(&job.case);
                     let ctx = RowContext {
                         case: job.case.clone(),
@@ -259,7 +262,8 @@ where
                             *s = Some(why);
                         }
                     }
-                    let appended = writer.lock().expect("writer lock").append(&row);
+                    // Not after an interrupt: its SUMO kills may be what failed this episode.
+                    let appended = crate::cleanup::unless_interrupted(|| writer.lock().expect("writer lock").append(&row));
                     if let Err(e) = appended {
                         *write_error.lock().expect("error lock") = Some(e);
                         return;
