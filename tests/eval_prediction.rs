@@ -46,7 +46,9 @@ fn dataset(dir: &Path) -> Dataset {
 fn ade_and_fde_follow_the_closed_form_truth() {
     let dir = tempfile::tempdir().unwrap();
     let d = dataset(dir.path());
-    let errs = evaluate(&d, &[0], &[Method::ConstantVelocity, Method::PhysicsOnly], default_road(29.0), &|| {});
+    // At t = 4 s every present acceleration is 0: the decaying-acceleration baseline is constant velocity.
+    let methods = [Method::ConstantVelocity, Method::DecayingAcceleration { tau_s: 0.3 }, Method::PhysicsOnly];
+    let errs = evaluate(&d, &[0], &methods, default_road(29.0), &|| {});
     for e in &errs {
         assert_eq!(e.points(), 3 * 25, "{}", e.method);
         // Only the RV deviates: 0.5 * 1 * t^2 at t = 0.2 (k + 1); three neighbours per step.
@@ -73,13 +75,14 @@ fn eval_prediction_and_explain_write_their_tables() {
         max_samples: None,
         speed_limit_mps: 29.0,
         threads: 1,
+        accel_tau: vec![0.3],
     })
     .unwrap();
     let csv = std::fs::read_to_string(out.join("prediction.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines[0], "method,ade_1s,ade_2s,ade_3s,ade_4s,ade_5s,fde");
     let methods: Vec<&str> = lines[1..].iter().map(|l| l.split(',').next().unwrap()).collect();
-    assert_eq!(methods, vec!["mpcformer-onnx", "constant-velocity", "physics-only", "physics-idm"]);
+    assert_eq!(methods, vec!["mpcformer-onnx", "constant-velocity", "decaying-accel-0.3s", "physics-only", "physics-idm"]);
     for l in &lines[1..] {
         let vals: Vec<f64> = l.split(',').skip(1).map(|x| x.parse().unwrap()).collect();
         assert_eq!(vals.len(), 6);
@@ -132,14 +135,19 @@ fn eval_prediction_puts_several_models_and_datasets_side_by_side() {
         max_samples: None,
         speed_limit_mps: 29.0,
         threads: 1,
+        accel_tau: vec![0.3],
     };
     let e = eval_prediction::run(args(vec![SplitArg::All; 3])).unwrap_err().to_string();
     assert!(e.contains("--split: 3 values for 2 --data"), "{e}");
+    for bad in [0.0, -0.3, f64::NAN] {
+        let e = eval_prediction::run(EvalPredictionArgs { accel_tau: vec![0.3, bad], ..args(vec![SplitArg::All]) }).unwrap_err().to_string();
+        assert!(e.contains(&format!("--accel-tau {bad}: each time constant must be a positive number of seconds")), "{e}");
+    }
     eval_prediction::run(args(vec![SplitArg::All, SplitArg::All])).unwrap();
     let csv = std::fs::read_to_string(out.join("table4.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines[0], "dataset,split,samples,method,ade_1s,ade_2s,ade_3s,ade_4s,ade_5s,fde");
-    let methods: Vec<String> = lines[1..8].iter().map(|l| l.split(',').take(4).collect::<Vec<_>>().join(",")).collect();
+    let methods: Vec<String> = lines[1..9].iter().map(|l| l.split(',').take(4).collect::<Vec<_>>().join(",")).collect();
     assert_eq!(
         methods,
         [
@@ -148,12 +156,13 @@ fn eval_prediction_puts_several_models_and_datasets_side_by_side() {
             "set_a,all,1,mpcformer-onnx mean",
             "set_a,all,1,mpcformer-onnx sd",
             "set_a,all,1,constant-velocity",
+            "set_a,all,1,decaying-accel-0.3s",
             "set_a,all,1,physics-only",
             "set_a,all,1,physics-idm"
         ]
     );
-    assert_eq!(lines.len(), 1 + 2 * 7);
-    assert!(lines[8].starts_with("set_b,all,1,mpcformer-onnx[tiny],"));
+    assert_eq!(lines.len(), 1 + 2 * 8);
+    assert!(lines[9].starts_with("set_b,all,1,mpcformer-onnx[tiny],"));
     // The same model twice: zero spread.
     assert!(lines[4].ends_with(",0.000,0.000,0.000,0.000,0.000,0.000"), "{}", lines[4]);
     let md = std::fs::read_to_string(out.join("table4.md")).unwrap();
@@ -162,8 +171,35 @@ fn eval_prediction_puts_several_models_and_datasets_side_by_side() {
     assert!(md.contains("constant velocity at every horizon"), "{md}");
     for d in ["set_a", "set_b"] {
         let p = std::fs::read_to_string(out.join(d).join("prediction.csv")).unwrap();
-        assert_eq!(p.lines().count(), 1 + 2 + 3, "{p}");
+        assert_eq!(p.lines().count(), 1 + 2 + 4, "{p}");
     }
+}
+
+/// A neighbour with present acceleration a_0 moves v t + a_0 tau (t - tau (1 - e^(-t/tau))) along
+/// its heading under the decaying-acceleration baseline; the others move as under constant velocity.
+#[test]
+fn decaying_acceleration_follows_its_closed_form() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dataset(dir.path());
+    let mut scene = d.scene(0, default_road(29.0));
+    let plan = d.ego_controls(0);
+    let (rv, tau, a0) = (2, 0.3, 2.0);
+    assert!(scene.vehicles[rv].is_some(), "slot 2 (RV) is present");
+    scene.history[rv][mpcformer::scene::TH - 1][4] = a0;
+    let cv = predict_states(&Method::ConstantVelocity, &scene, &plan).unwrap();
+    let da = predict_states(&Method::DecayingAcceleration { tau_s: tau }, &scene, &plan).unwrap();
+    for (k, (c, a)) in cv.iter().zip(&da).enumerate() {
+        let t = 0.2 * (k + 1) as f64;
+        let want = a0 * tau * (t - tau * (1.0 - (-t / tau).exp()));
+        assert!((a[4 * rv] - c[4 * rv] - want).abs() < 1e-9, "step {k}: {} vs {want}", a[4 * rv] - c[4 * rv]);
+        assert!((a[4 * rv + 2] - c[4 * rv + 2]).abs() < 1e-12, "heading 0: no lateral difference");
+        for i in (0..7).filter(|&i| i != rv) {
+            assert_eq!(a[4 * i], c[4 * i], "slot {i} has no acceleration");
+        }
+    }
+    // Long after the decay the extra distance grows like a_0 tau t: the speed settles a_0 tau higher.
+    let t = 5.0;
+    assert!((a0 * tau * (t - tau) - (da[24][4 * rv] - cv[24][4 * rv])).abs() < 1e-6);
 }
 
 /// The counterfactual plan of Table 5 under the physics-only dynamics: the ego ends exactly one

@@ -57,6 +57,11 @@ pub struct EvalPredictionArgs {
     /// ONNX Runtime intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Time constants (s, > 0) of the decaying-acceleration baseline, one row each: constant
+    /// heading, present acceleration decaying as e^(-t/tau). 0.3 is the shipped model's
+    /// acceleration prior (`train --accel-prior-tau`); several values screen it (on `--split validation`).
+    #[arg(long, num_args = 1.., default_values_t = [0.3])]
+    pub accel_tau: Vec<f64>,
 }
 
 /// The split's sample indices.
@@ -115,6 +120,9 @@ pub fn run(args: EvalPredictionArgs) -> anyhow::Result<ExitCode> {
     if args.split.len() != 1 && args.split.len() != args.data.len() {
         bail!("--split: {} values for {} --data directories (give one for all, or one per directory)", args.split.len(), args.data.len());
     }
+    if let Some(bad) = args.accel_tau.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
+        bail!("--accel-tau {bad}: each time constant must be a positive number of seconds");
+    }
     let mut labels: Vec<String> = args.data.iter().map(|d| label(d)).collect();
     for i in 0..labels.len() {
         if labels[..i].contains(&labels[i]) {
@@ -146,6 +154,7 @@ pub fn run(args: EvalPredictionArgs) -> anyhow::Result<ExitCode> {
         let mut methods: Vec<Method> =
             models.iter().zip(&model_names).map(|(m, name)| Method::Social { name: name.clone(), model: m, geometry: m.info().geometry }).collect();
         methods.push(Method::ConstantVelocity);
+        methods.extend(args.accel_tau.iter().map(|&tau_s| Method::DecayingAcceleration { tau_s }));
         methods.push(Method::PhysicsOnly);
         methods.push(Method::Social { name: "physics-idm".into(), model: &physics, geometry: physics.geom });
         let bar = ProgressBar::new(idx.len() as u64);

@@ -9,8 +9,11 @@
 //! Methods ([`Method`]): the learned model (eq. 13 rolled out with its matrices and the most
 //! probable mode's reactions, the model's l_f/l_r, current-speed linearisation), constant
 //! velocity (each neighbour keeps its speed and heading: s += v cos(psi) dt, y += v sin(psi) dt),
-//! physics-only (eq. 13 with every learned block and U_surr zero, the training script's
-//! baseline) and physics-IDM (the `mpcformer-physics` model: zero social blocks, IDM reactions, [`crate::model::PhysicsModel`]).
+//! constant velocity plus decaying acceleration (along the heading, each neighbour's present
+//! acceleration a_0, the history's last `a`, decays as a_0 e^(-t/tau): displacement
+//! v t + a_0 tau (t - tau (1 - e^(-t/tau))); the kinematic form of the training's acceleration
+//! prior, `--accel-prior-tau`), physics-only (eq. 13 with every learned block and U_surr zero, the
+//! training script's baseline) and physics-IDM (the `mpcformer-physics` model: zero social blocks, IDM reactions, [`crate::model::PhysicsModel`]).
 
 pub mod explain;
 pub mod table4;
@@ -26,6 +29,9 @@ pub enum Method<'m> {
     Social { name: String, model: &'m dyn SocialModel, geometry: VehicleGeometry },
     /// Constant speed and heading per neighbour.
     ConstantVelocity,
+    /// Constant heading; the present acceleration decays with time constant `tau_s` (s, > 0;
+    /// 0 is constant velocity).
+    DecayingAcceleration { tau_s: f64 },
     /// Eq. 13 with zero social blocks and zero reactions.
     PhysicsOnly,
 }
@@ -36,6 +42,7 @@ impl Method<'_> {
         match self {
             Method::Social { name, .. } => name.clone(),
             Method::ConstantVelocity => "constant-velocity".into(),
+            Method::DecayingAcceleration { tau_s } => format!("decaying-accel-{tau_s}s"),
             Method::PhysicsOnly => "physics-only".into(),
         }
     }
@@ -58,21 +65,42 @@ pub fn predict_states(method: &Method, scene: &Scene, plan: &[Control]) -> Resul
             let zeros = vec![[Control::zeros(); N_NEIGHBOURS]; n];
             rollout_linear(&contract, MODEL_STEP_S, &mask, &x0, &xp, &vec![v_lin; n], &SocialMatrices::zeros(n), &zeros, plan)
         }
-        Method::ConstantVelocity => {
-            let mut out = vec![x0];
-            for k in 1..=n {
-                let mut x = x0;
-                for i in 0..N_VEH {
-                    let (v, psi) = (x0[4 * i + 1], x0[4 * i + 3]);
-                    x[4 * i] += v * psi.cos() * MODEL_STEP_S * k as f64;
-                    x[4 * i + 2] += v * psi.sin() * MODEL_STEP_S * k as f64;
-                }
-                out.push(x);
-            }
-            out
+        Method::ConstantVelocity => along_heading(&x0, n, |i, t| x0[4 * i + 1] * t),
+        Method::DecayingAcceleration { tau_s } => {
+            let tau = *tau_s;
+            along_heading(&x0, n, |i, t| {
+                let a0 = present_acceleration(scene, i);
+                let decayed = if tau > 0.0 { a0 * tau * (t - tau * (1.0 - (-t / tau).exp())) } else { 0.0 };
+                x0[4 * i + 1] * t + decayed
+            })
         }
     };
     Ok(xs[1..].to_vec())
+}
+
+/// X_0..X_n with every vehicle moved `distance(slot, t)` metres along its present heading by t = k dt.
+fn along_heading(x0: &StackedState, n: usize, distance: impl Fn(usize, f64) -> f64) -> Vec<StackedState> {
+    let mut out = vec![*x0];
+    for k in 1..=n {
+        let mut x = *x0;
+        for i in 0..N_VEH {
+            let (d, psi) = (distance(i, MODEL_STEP_S * k as f64), x0[4 * i + 3]);
+            x[4 * i] += d * psi.cos();
+            x[4 * i + 2] += d * psi.sin();
+        }
+        out.push(x);
+    }
+    out
+}
+
+/// The present acceleration (m/s^2) of slot `i`: its history's last `a`, 0 where that row is not valid.
+fn present_acceleration(scene: &Scene, i: usize) -> f64 {
+    let now = scene.history[i][crate::scene::TH - 1];
+    if now[5] > 0.5 && now[4].is_finite() {
+        now[4]
+    } else {
+        0.0
+    }
 }
 
 /// Eq. 13 over the horizon with a prediction's matrices and most probable reactions.
