@@ -66,11 +66,16 @@ fn planner_plans_with_the_shipped_model() {
         }
     }
     assert_eq!(solved, scenes.len(), "the learned model must let the MPC plan on recorded traffic");
-    // With the ego moving by its own controls (MpcSettings::ego_social_rows off) one of the 12
-    // scenes (the ego at 7.1 m/s 13 m behind a 2 m/s slower leader, a faster car alongside in
-    // the lane it must change into) has no plan within the comfort limits and margins; the
-    // minimal-risk re-solve plans it. With the model's ego rows kept, all 12 solve nominally.
-    assert!(minimal_risk <= 1, "{minimal_risk} of {} scenes needed the minimal-risk plan", scenes.len());
+    // With the ego moving by its own controls (MpcSettings::ego_social_rows off) two of the 12
+    // scenes have no plan within the comfort limits and margins, and the minimal-risk re-solve
+    // plans them: the ego at 7.1 m/s 13 m behind a 2 m/s slower leader, a faster car alongside
+    // in the lane it must change into (every model so far); and the ego at 5.2 m/s 16 m behind
+    // a 3.2 m/s leader with a 3.2 m/s car 2.4 m ahead in the lane it must change into (since
+    // the acceleration-prior model of 2026-12-21, which predicts that leader 1.6 m closer at 5 s
+    // than the model before it). In the closed loop (Table 9) fallbacks, these plans among them,
+    // are 0.16 % of the learned planner's steps.
+    // More than two means the model makes recorded traffic unplannable at comfort limits.
+    assert!(minimal_risk <= 2, "{minimal_risk} of {} scenes needed the minimal-risk plan", scenes.len());
     // Coupled QPs go to the active-set method; Clarabel only where it fails.
     let c = p.qp_counts();
     assert!(c.active_set > 10 * c.builds.max(1), "{c:?}");
