@@ -2,6 +2,11 @@
 
     python -m scripts.model.export --checkpoint out/run1/model.pt --out models/mpcformer.onnx
     python -m scripts.model.export --random-init --model tiny --seed 0 --out /tmp/tiny.onnx
+    python -m scripts.model.export --random-init --model tiny --zero-heads --accel-prior-tau 0.3 --out /tmp/prior.onnx
+
+The last form is the acceleration prior on its own (models/README.md section 4): every head outputs
+zero, so C = B = 0 and the reactions are the prior, rolled out through eq. 13 like a trained model
+(a diagnostic: `eval-prediction` then separates what the prior gives from what training adds).
 
 The exported graph is `network.SharedSceneGraph` (schema version 2): one scene (`traj`, `map`,
 `mask` with leading dim 1) and a batch of candidate plans `u_ego [batch, n, 2]`; the scene is
@@ -119,9 +124,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description="Export the encoder-decoder to ONNX.")
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint", help="model.pt written by scripts.model.train")
-    src.add_argument("--random-init", action="store_true", help="untrained weights (tests, timing)")
+    src.add_argument("--random-init", action="store_true", help="untrained weights (tests, timing, the prior alone)")
     ap.add_argument("--model", choices=sorted(network.PRESETS), default="default", help="size for --random-init")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--accel-prior-tau", type=float, default=0.0,
+                    help="with --random-init: the acceleration prior's time constant (s; 0 = off)")
+    ap.add_argument("--zero-heads", action="store_true",
+                    help="with --random-init: zero output heads (no social blocks; reactions = the prior)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     if a.checkpoint:
@@ -129,9 +138,17 @@ def main(argv=None):
         model, ckpt = load_checkpoint(a.checkpoint)
         extra = {"trained_on": ckpt["dataset_manifest"].get("source"), "train_args": ckpt["train_args"]}
     else:
+        if not (a.accel_prior_tau >= 0.0):
+            ap.error(f"--accel-prior-tau {a.accel_prior_tau}: must be 0 (off) or a positive number of seconds")
         torch.manual_seed(a.seed)
-        model = network.build(a.model)
-        extra = {"trained_on": None, "note": "random initialisation, not trained"}
+        overrides = dict(accel_prior_tau_s=a.accel_prior_tau)
+        if a.zero_heads:
+            overrides["init_gain"] = 0.0
+        model = network.build(a.model, **overrides)
+        note = "random initialisation, not trained"
+        if a.zero_heads:
+            note = f"not trained: zero heads, so C = B = 0 and the reactions are the acceleration prior (tau {a.accel_prior_tau} s)"
+        extra = {"trained_on": None, "note": note}
     meta = export(model, a.out, extra)
     print(f"wrote {a.out} ({os.path.getsize(a.out)} bytes), opset {meta['opset']}")
 

@@ -103,6 +103,27 @@ def test_default_size_and_acceleration_prior_exports_match_pytorch(tmp_path, pre
         np.testing.assert_allclose(g, r.numpy(), rtol=0, atol=1e-4, err_msg=name)
 
 
+def test_zero_heads_export_is_the_acceleration_prior_alone(tmp_path):
+    """`--random-init --zero-heads --accel-prior-tau T`: C = B = 0 and every mode's mean
+    acceleration is the neighbour's present one decaying as exp(-t_k / T), t_k = (k + 1) dt."""
+    path = str(tmp_path / "prior.onnx")
+    export.main(["--random-init", "--model", "tiny", "--zero-heads", "--accel-prior-tau", "0.3", "--out", path])
+    traj, mp, mask, u = one_scene(2, 25, seed=5)
+    got = dict(zip(K.ONNX_OUTPUTS, session(path).run(list(K.ONNX_OUTPUTS), feeds(traj, mp, mask, u))))
+    assert np.all(got["C"] == 0.0) and np.all(got["B_ego"] == 0.0) and np.all(got["B_surr"] == 0.0)
+    a0 = np.where(mask[0, 1:].numpy(), traj[0, 1:, -1, 4].numpy(), 0.0)  # [6] present accelerations
+    t = K.DT * (np.arange(25) + 1)
+    want = np.clip(a0, -4.75, 4.75)[None, :] * np.exp(-t / 0.3)[:, None]  # [n, 6]
+    mu = got["mu"]  # [plans, M, n, 6, 2]
+    assert mu.shape == (2, 3, 25, 6, 2), mu.shape
+    for plan in range(2):
+        for mode in range(3):
+            np.testing.assert_allclose(mu[plan, mode, :, :, 0], want, atol=1e-5)
+            assert np.all(mu[plan, mode, :, :, 1] == 0.0), "zero steering"
+    with pytest.raises(SystemExit):
+        export.main(["--random-init", "--accel-prior-tau", "nan", "--out", str(tmp_path / "x.onnx")])
+
+
 def fixture_tensor(t):
     dtype = np.bool_ if t["dtype"] == "bool" else np.float32
     return np.array(t["data"], dtype=dtype).reshape(t["shape"])
