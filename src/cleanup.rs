@@ -28,7 +28,6 @@ enum Entry {
     Child(u32),
 }
 
-#[derive(Default)]
 struct State {
     /// Set by the interrupt: nothing new is created or kept from then on.
     interrupted: bool,
@@ -79,6 +78,15 @@ impl Registry {
             return Taken::Interrupted;
         }
         Taken::Live(make().map(|dir| (Self::insert(&mut state, Entry::Dir(dir.path().to_path_buf())), dir)))
+    }
+
+    /// Runs `write` under the lock unless the interrupt has begun.
+    fn unless_interrupted<T>(&self, write: impl FnOnce() -> T) -> Taken<T> {
+        let state = self.state();
+        if state.interrupted {
+            return Taken::Interrupted;
+        }
+        Taken::Live(write())
     }
 
     fn unregister(&self, id: u64) {
@@ -219,12 +227,10 @@ pub(crate) struct Cleaned {
 /// cannot begin meanwhile; after the interrupt, parks until the process exits. For results: a row
 /// written after the interrupt began could describe an episode the interrupt itself broke.
 pub(crate) fn unless_interrupted<T>(write: impl FnOnce() -> T) -> T {
-    let state = REGISTRY.state();
-    if state.interrupted {
-        drop(state);
-        park_until_exit();
+    match REGISTRY.unless_interrupted(write) {
+        Taken::Live(value) => value,
+        Taken::Interrupted => park_until_exit(),
     }
-    write()
 }
 
 /// Parks the calling thread for good if the interrupt has begun (what it would report next may be
@@ -276,6 +282,7 @@ mod tests {
             Taken::Live(made) => made.unwrap(),
             Taken::Interrupted => panic!("not interrupted yet"),
         };
+        assert_eq!(registry.unless_interrupted(|| 7), Taken::Live(7), "before the interrupt results are written");
         let before_path = before.1.path().to_path_buf();
         let kept = before.1.keep();
         assert_eq!(kept, before_path);
@@ -295,6 +302,9 @@ mod tests {
         assert_eq!(registry.register(Entry::Dir(existing.clone())), Taken::Interrupted);
         assert!(!existing.exists(), "a folder registered after the interrupt is removed at once");
         assert!(registry.state().live.is_empty());
+        let mut written = false;
+        assert_eq!(registry.unless_interrupted(|| written = true), Taken::Interrupted);
+        assert!(!written, "a result was written after the interrupt");
     }
 
     #[test]

@@ -68,9 +68,9 @@ pub fn predict_states(method: &Method, scene: &Scene, plan: &[Control]) -> Resul
         Method::ConstantVelocity => along_heading(&x0, n, |i, t| x0[4 * i + 1] * t),
         Method::DecayingAcceleration { tau_s } => {
             let tau = *tau_s;
+            let a0: [f64; N_VEH] = std::array::from_fn(|i| present_acceleration(scene, i));
             along_heading(&x0, n, |i, t| {
-                let a0 = present_acceleration(scene, i);
-                let decayed = if tau > 0.0 { a0 * tau * (t - tau * (1.0 - (-t / tau).exp())) } else { 0.0 };
+                let decayed = if tau > 0.0 { a0[i] * tau * (t - tau * (1.0 - (-t / tau).exp())) } else { 0.0 };
                 x0[4 * i + 1] * t + decayed
             })
         }
