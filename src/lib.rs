@@ -15,6 +15,7 @@ pub mod model;
 pub mod mpc;
 pub mod planner;
 pub mod report;
+pub mod rng;
 pub mod road;
 pub mod scene;
 pub mod sweep;

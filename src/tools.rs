@@ -1,5 +1,6 @@
 //! Where the external programs and libraries live: the real SUMO binaries, SUMO_HOME, the
-//! ONNX Runtime shared library and the project's Python.
+//! ONNX Runtime shared library, the project's Python and the plots' font; and the small
+//! utilities every layer shares (content hashes).
 //!
 //! Everything is found by itself inside the project-local Python environment that
 //! `scripts/setup` creates (`.venv`), with environment variables to override each piece:
@@ -190,9 +191,55 @@ pub(crate) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
     out
 }
 
+/// Where the plots' font (DejaVu Sans) is looked for after `MPCFORMER_FONT`.
+const FONT_CANDIDATES: [&str; 3] =
+    ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/dejavu/DejaVuSans.ttf", "/usr/share/fonts/TTF/DejaVuSans.ttf"];
+
+/// Registers the plots' text font with plotters as "sans-serif", once per process:
+/// `MPCFORMER_FONT`, else DejaVu Sans where Debian-like systems keep it. `Err`: the places looked.
+pub fn register_plot_font() -> Result<(), String> {
+    static FONT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    FONT.get_or_init(|| {
+        let env = std::env::var("MPCFORMER_FONT").ok();
+        let candidates: Vec<String> = env.iter().cloned().chain(FONT_CANDIDATES.iter().map(|s| s.to_string())).collect();
+        for c in &candidates {
+            if let Ok(bytes) = std::fs::read(c) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, bytes).is_ok() {
+                    return Ok(());
+                }
+            }
+        }
+        Err(candidates.join(", "))
+    })
+    .clone()
+}
+
+/// 64-bit FNV-1a of `bytes`: content fingerprints (models, result configurations, warm states).
+/// An identity check, not a defence against forged files.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// [`fnv1a64`] of a file's bytes as 16 hex digits.
+pub fn file_fnv1a_hex(path: &Path) -> std::io::Result<String> {
+    Ok(format!("{:016x}", fnv1a64(&std::fs::read(path)?)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fnv1a64_matches_the_reference_values() {
+        assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
+    }
 
     #[test]
     fn finds_the_real_sumo_binary_not_the_wrapper() {

@@ -280,6 +280,9 @@ impl SocialModel for GarbageForAbsent {
     fn planner_name(&self) -> &'static str {
         "garbage-for-absent"
     }
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({ "garbage_for_absent": self.0.config() })
+    }
     fn predict(&self, scene: &Scene, plans: &[Vec<Control>]) -> Result<Vec<SocialPrediction>, ModelError> {
         let mut out = self.0.predict(scene, plans)?;
         let mask = scene.mask();
@@ -420,6 +423,9 @@ struct CoupledModel(PhysicsModel);
 impl SocialModel for CoupledModel {
     fn planner_name(&self) -> &'static str {
         "coupled-test"
+    }
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({ "coupled_test": self.0.config() })
     }
     fn predict(&self, scene: &Scene, plans: &[Vec<Control>]) -> Result<Vec<SocialPrediction>, ModelError> {
         let mut out = self.0.predict(scene, plans)?;

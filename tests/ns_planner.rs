@@ -8,8 +8,9 @@ use mpcformer::episode::{offramp_scenario_file, EpisodeRunner, OffRampScenario};
 use mpcformer::model::onnx::OnnxError;
 use mpcformer::model::policy::{OnnxPolicy, ACTION_LEN, OBS_LEN};
 use mpcformer::planner::ns::{NsPlanner, NS};
-use mpcformer::planner::registry::{build, PlannerError, PlannerOptions};
+use mpcformer::planner::registry::build;
 use mpcformer::planner::Planner;
+use mpcformer::planner::{PlannerError, PlannerOptions};
 
 fn project(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(path)
@@ -41,14 +42,17 @@ fn wrong_files_are_refused_with_what_is_wrong() {
     assert!(e.to_string().contains("no such file"), "{e}");
     // Through the registry: the planner names its file and the contract.
     let sc = OffRampScenario::load(&offramp_scenario_file()).unwrap();
-    let opts =
-        PlannerOptions { ns_policy_file: project("models/test/tiny.onnx"), policy_observation: Some(sc.policy_observation()), ..Default::default() };
-    let e = build(NS, &opts).err().expect("refused");
+    let ctx = sc.planner_context();
+    let opts = PlannerOptions { ns_policy_file: project("models/test/tiny.onnx"), ..Default::default() };
+    let e = build(NS, &ctx, &opts).err().expect("refused");
     assert!(matches!(e, PlannerError::Policy { .. }));
     let chain = format!("{e}: {}", std::error::Error::source(&e).unwrap());
     assert!(chain.contains("tiny.onnx") && chain.contains("section 8"), "{chain}");
-    // Without the scenario's exit the observation cannot be built.
-    assert!(matches!(build(NS, &PlannerOptions::default()).err(), Some(PlannerError::NoPolicyObservation)));
+    // The scenario's facts come with the context: an MPC whose step is not the scenario's
+    // planning interval is refused when built, naming both.
+    let opts = PlannerOptions { mpc: mpcformer::mpc::MpcSettings { dt: 0.1, ..Default::default() }, ..Default::default() };
+    let e = build("mpcformer-physics", &ctx, &opts).err().expect("refused");
+    assert!(matches!(e, PlannerError::Interval { .. }) && e.to_string().contains("0.1 s") && e.to_string().contains("0.2 s"), "{e}");
 }
 
 #[test]

@@ -59,7 +59,6 @@ import numpy as np
 
 from mpcformer._mpcformer import A_MAX_MPS2, A_MIN_MPS2, EGO_FEATURES, SLOT_FEATURES, SLOTS, EpisodeCore
 
-LANE_WIDTH_M = 3.66
 OBS_LEN = EGO_FEATURES + SLOTS * SLOT_FEATURES
 
 
@@ -72,21 +71,24 @@ def check_action(action: Any, space: gym.spaces.Box) -> np.ndarray:
     return a
 
 
-def lanes_to_go(obs: np.ndarray) -> float:
-    """Lanes still to cross, from the route-lane offset (obs[2], m)."""
-    return abs(float(obs[2])) / LANE_WIDTH_M
+def lanes_to_go(obs: np.ndarray, lane_width_m: float) -> float:
+    """Lanes still to cross, from the route-lane offset (obs[2], m) and the corridor's lane
+    width (m, ``EpisodeCore.lane_width_m``: the road's, from Rust)."""
+    return abs(float(obs[2])) / lane_width_m
 
 
-def step_reward(before: float, obs: np.ndarray, outcome: Optional[str], detail: Optional[str], a0: float, v_des: float) -> tuple[float, float, bool, bool]:
+def step_reward(before: float, obs: np.ndarray, outcome: Optional[str], detail: Optional[str], a0: float, v_des: float,
+                lane_width_m: float) -> tuple[float, float, bool, bool]:
     """The reward of one decision (module docs) and the lanes to go after it, with
     (terminated, truncated): `before` the lanes to go before it, `obs` the observation after it,
     `outcome` / `detail` the episode's outcome and its detail once it ended, `a0` the action's
-    acceleration component in [-1, 1], `v_des` the ego's desired speed (m/s)."""
+    acceleration component in [-1, 1], `v_des` the ego's desired speed (m/s), `lane_width_m`
+    the corridor's lane width (m)."""
     # As NsAction::accel_mps2 (for the comfort term; Rust applies the action itself).
     accel = a0 * (A_MAX_MPS2 if a0 >= 0 else -A_MIN_MPS2)
     # The last observation of an ended episode has no route offset: progress counts only
     # for a success (the ego is on the ramp), never for a crash.
-    after = lanes_to_go(obs) if outcome is None else (0.0 if outcome == "success" else before)
+    after = lanes_to_go(obs, lane_width_m) if outcome is None else (0.0 if outcome == "success" else before)
     reward = (before - after) - 0.02 * abs(float(obs[0]) - v_des) / v_des - 0.01 * (accel / 3.0) ** 2
     terminated = truncated = False
     if outcome is not None:
@@ -122,7 +124,6 @@ class OffRampEnv(gym.Env):
         if case != "all" and case not in self._core.cases:
             raise ValueError(f"unknown case {case!r} (the scenario has: {', '.join(self._core.cases)})")
         self.case = case
-        self.v_des = self._core.desired_speed_mps
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBS_LEN,), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._episode_seed = 0
@@ -136,11 +137,13 @@ class OffRampEnv(gym.Env):
         # Without a seed, the next one from the env's own generator (seeded by the last seed).
         self._episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         obs, outcome = self._core.reset(case, self._episode_seed)
-        self._lanes_to_go = lanes_to_go(obs)
+        self._lanes_to_go = lanes_to_go(obs, self._core.lane_width_m)
         return obs, {"case": case, "seed": self._episode_seed, "outcome": outcome}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         a = check_action(action, self.action_space)
+        # The desired speed where the decision is made (the planners' rule, from Rust).
+        v_des = self.v_des
         obs, outcome = self._core.step(float(a[0]), float(a[1]))
         info: dict = {"outcome": outcome}
         detail = None
@@ -148,8 +151,14 @@ class OffRampEnv(gym.Env):
             metrics = self._core.finish()
             info["metrics"] = metrics
             detail = metrics["outcome_detail"] if metrics else outcome
-        reward, self._lanes_to_go, terminated, truncated = step_reward(self._lanes_to_go, obs, outcome, detail, float(a[0]), self.v_des)
+        reward, self._lanes_to_go, terminated, truncated = step_reward(self._lanes_to_go, obs, outcome, detail, float(a[0]), v_des, self._core.lane_width_m)
         return obs, float(reward), terminated, truncated, info
+
+    @property
+    def v_des(self) -> float:
+        """The ego's desired speed (m/s) at the current planning instant: the planners' rule
+        (the scenario's setting capped at the road's speed limit), computed in Rust."""
+        return self._core.desired_speed_mps
 
     @property
     def sumo_pid(self) -> Optional[int]:

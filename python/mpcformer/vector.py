@@ -43,7 +43,6 @@ class OffRampVectorEnv(VectorEnv):
         self.case = case
         self.seed_pool = None if seed_pool is None else [int(s) for s in seed_pool]
         self.num_envs = int(num_envs)
-        self.v_des = self._core.desired_speed_mps
         self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBS_LEN,), dtype=np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
@@ -63,7 +62,7 @@ class OffRampVectorEnv(VectorEnv):
     def _reset_envs(self, indices: list[int], cases: list[str], seeds: list[int]) -> np.ndarray:
         obs, outcomes = self._core.reset(indices, cases, seeds)
         for k, i in enumerate(indices):
-            self._lanes_to_go[i] = lanes_to_go(obs[k])
+            self._lanes_to_go[i] = lanes_to_go(obs[k], self._core.lane_width_m)
             self._episodes[i] = {"case": cases[k], "seed": seeds[k], "outcome": outcomes[k]}
         return obs
 
@@ -87,6 +86,8 @@ class OffRampVectorEnv(VectorEnv):
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 2) or not (np.isfinite(a).all() and (np.abs(a) <= 1.0).all()):
             raise ValueError(f"actions {actions!r} are outside the action space {self.action_space}")
+        # Each environment's desired speed where its decision is made (the planners' rule).
+        v_des = self._core.desired_speed_mps
         obs, outcomes = self._core.step(np.ascontiguousarray(a))
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
@@ -103,7 +104,7 @@ class OffRampVectorEnv(VectorEnv):
                 detail = metrics["outcome_detail"] if metrics else outcome
                 ended.append((i, info))
             rewards[i], self._lanes_to_go[i], terminated[i], truncated[i] = step_reward(
-                self._lanes_to_go[i], obs[i], outcome, detail, float(a[i, 0]), self.v_des)
+                self._lanes_to_go[i], obs[i], outcome, detail, float(a[i, 0]), v_des[i], self._core.lane_width_m)
         if ended:
             indices = [i for i, _ in ended]
             final_obs = np.full(self.num_envs, None, dtype=object)

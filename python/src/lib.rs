@@ -1,6 +1,6 @@
 //! `mpcformer._mpcformer`: the Rust episode session ([`mpcformer::episode::EpisodeRunner`]) for
 //! Python. `mpcformer.OffRampEnv` (python/mpcformer/env.py) wraps [`EpisodeCore`] as a
-//! `gymnasium.Env`. The observation ([`PolicyObservation`]) and the action ([`NsAction`]) are
+//! `gymnasium.Env`. The observation ([`mpcformer::model::policy::PolicyObservation`]) and the action ([`NsAction`]) are
 //! the crate's, the ones the `ns` planner uses in sweeps; their sizes are exported as constants.
 //! [`VecEpisodeCore`] runs several sessions (one SUMO each) and steps them all at once on scoped
 //! threads, the GIL released, for `mpcformer.OffRampVectorEnv`. Every call that waits on SUMO
@@ -14,11 +14,12 @@ use mpcformer::dynamics::Control;
 use mpcformer::episode::{Decision, EpisodeRunner, OffRampScenario, WarmStates};
 use mpcformer::metrics::Outcome;
 use mpcformer::model::policy::{
-    OnnxPolicy, PolicyObservation, ACTION_LAYOUT, ACTION_LEN, A_MAX_MPS2, A_MIN_MPS2, EGO_FEATURES, OBSERVATION_LAYOUT, OBS_LEN, POLICY_SCHEMA,
-    POLICY_SCHEMA_VERSION, SLOTS, SLOT_FEATURES,
+    OnnxPolicy, ACTION_LAYOUT, ACTION_LEN, A_MAX_MPS2, A_MIN_MPS2, EGO_FEATURES, OBSERVATION_LAYOUT, OBS_LEN, POLICY_SCHEMA, POLICY_SCHEMA_VERSION,
+    SLOTS, SLOT_FEATURES,
 };
 use mpcformer::planner::ns::{NsAction, NsPlanner};
-use mpcformer::planner::LateralController;
+use mpcformer::planner::{LateralController, PlannerContext};
+use mpcformer::scene::RoadFacts;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -51,7 +52,10 @@ fn outcome_name(o: Outcome) -> &'static str {
 struct Session {
     scenario: &'static OffRampScenario,
     runner: EpisodeRunner<'static>,
-    observation: PolicyObservation,
+    /// The scenario's facts the planners see (the `ns` observation, the desired-speed rule).
+    context: PlannerContext,
+    /// The road at the last planning instant (for the desired speed after an episode ended).
+    last_road: Option<RoadFacts>,
     lateral: LateralController,
     _dir: tempfile::TempDir,
 }
@@ -68,7 +72,8 @@ impl Session {
         let dir = tempfile::tempdir().map_err(err)?;
         let mut runner = EpisodeRunner::new(scenario, dir.path());
         runner.warm_states = warm_states.map(WarmStates::new);
-        Ok(Self { scenario, runner, observation: scenario.policy_observation(), lateral: LateralController::default(), _dir: dir })
+        let context = scenario.planner_context();
+        Ok(Self { scenario, runner, context, last_road: None, lateral: LateralController::default(), _dir: dir })
     }
 
     fn check_case(&self, case: &str) -> PyResult<()> {
@@ -79,16 +84,31 @@ impl Session {
         }
     }
 
-    fn observe(&self) -> Vec<f32> {
+    fn observe(&mut self) -> Vec<f32> {
+        if let Some(scene) = self.runner.scene() {
+            self.last_road = Some(scene.road);
+        }
+        let observation = &self.context.policy_observation;
         match (self.runner.scene(), self.runner.ego_state()) {
-            (Some(scene), _) => self.observation.observe(scene).to_vec(),
-            (None, Some(x)) => self.observation.observe_final(&x).to_vec(),
+            (Some(scene), _) => observation.observe(scene).to_vec(),
+            (None, Some(x)) => observation.observe_final(&x).to_vec(),
             (None, None) => vec![0.0; OBS_LEN],
+        }
+    }
+
+    /// The ego's desired speed (m/s) at the current planning instant (the last one after the
+    /// episode ended): the planners' rule, [`PlannerContext::desired_speed_mps`]; before any
+    /// episode, the scenario's setting.
+    fn desired_speed_mps(&self) -> f64 {
+        match self.last_road {
+            Some(road) => self.context.desired_speed_mps(&road),
+            None => self.context.desired_speed_setting_mps.unwrap_or(f64::NAN),
         }
     }
 
     /// Starts an episode (the case checked by the caller).
     fn reset(&mut self, case: &str, seed: u64) -> Result<Observed, String> {
+        self.last_road = None;
         self.runner.reset(case, seed).map_err(|e| format!("{e}"))?;
         Ok((self.observe(), self.runner.outcome().map(outcome_name)))
     }
@@ -139,16 +159,23 @@ impl EpisodeCore {
         self.session.scenario.cases.clone()
     }
 
+    /// The corridor's lane width (m): the road's, for the reward's lanes to go.
+    #[getter]
+    fn lane_width_m(&self) -> f64 {
+        self.session.scenario.world.corridor.lane_width_m()
+    }
+
     /// Neighbour range (m): empty slots read +-this.
     #[getter]
     fn neighbour_range_m(&self) -> f64 {
         self.session.scenario.spec.episode.neighbour_range_m
     }
 
-    /// The ego's desired speed (m/s).
+    /// The ego's desired speed (m/s) at the current planning instant: the planners' rule (the
+    /// scenario's setting capped at the road's speed limit), the reward's v_des.
     #[getter]
     fn desired_speed_mps(&self) -> f64 {
-        self.session.scenario.spec.episode.ego_desired_speed_mps
+        self.session.desired_speed_mps()
     }
 
     /// Starts an episode; returns the first observation and the outcome if it already ended.
@@ -186,7 +213,7 @@ impl EpisodeCore {
     /// (`EpisodeRunner::run`); returns (the observations the planner was given, the metrics).
     fn run_ns_planner<'py>(&mut self, py: Python<'py>, case: &str, seed: u64, policy_file: PathBuf) -> PyResult<(Vec<Vec<f32>>, Bound<'py, PyDict>)> {
         let policy = OnnxPolicy::load(&policy_file).map_err(|e| PyValueError::new_err(format!("{e}")))?;
-        let mut planner = NsPlanner::new(policy, self.session.observation);
+        let mut planner = NsPlanner::new(policy, self.session.context.policy_observation);
         planner.seen = Some(Vec::new());
         let r = self.session.runner.run(case, seed, &mut planner).map_err(err)?;
         let seen = planner.seen.take().unwrap_or_default().into_iter().map(|o| o.to_vec()).collect();
@@ -293,10 +320,17 @@ impl VecEpisodeCore {
         self.sessions[0].scenario.cases.clone()
     }
 
-    /// The ego's desired speed (m/s).
+    /// The corridor's lane width (m), as `EpisodeCore.lane_width_m`.
     #[getter]
-    fn desired_speed_mps(&self) -> f64 {
-        self.sessions[0].scenario.spec.episode.ego_desired_speed_mps
+    fn lane_width_m(&self) -> f64 {
+        self.sessions[0].scenario.world.corridor.lane_width_m()
+    }
+
+    /// Each environment's desired speed (m/s) at its current planning instant (as
+    /// `EpisodeCore.desired_speed_mps`).
+    #[getter]
+    fn desired_speed_mps(&self) -> Vec<f64> {
+        self.sessions.iter().map(Session::desired_speed_mps).collect()
     }
 
     /// Starts an episode in each environment `indices[k]` with `cases[k]` and `seeds[k]`, all
@@ -420,6 +454,8 @@ fn _mpcformer(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("EGO_FEATURES", EGO_FEATURES)?;
     m.add("SLOT_FEATURES", SLOT_FEATURES)?;
     m.add("SLOTS", SLOTS)?;
+    // The scene's slot names in order (ego first), the meaning of the observation's slots.
+    m.add("SLOT_NAMES", mpcformer::scene::SLOT_NAMES.to_vec())?;
     m.add("ACTION_LEN", ACTION_LEN)?;
     m.add("A_MIN_MPS2", A_MIN_MPS2)?;
     m.add("A_MAX_MPS2", A_MAX_MPS2)?;

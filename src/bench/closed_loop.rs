@@ -16,8 +16,9 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use crate::episode::{Decision, EpisodeError, EpisodeRunner, OffRampScenario, WarmStates};
-use crate::planner::registry::{build, PlannerError, PlannerOptions};
+use crate::planner::registry::build;
 use crate::planner::{Planner, MPCFORMER};
+use crate::planner::{PlannerError, PlannerOptions};
 use crate::scene::Scene;
 use crate::sweep::job::episode_seed;
 
@@ -134,10 +135,9 @@ pub(crate) fn measured_episode(
 
 /// Runs the episodes and returns the samples per (planner, case), in the order of the config.
 pub fn run(scenario: &OffRampScenario, cfg: &ClosedLoopConfig) -> Result<Vec<CaseSamples>, ClosedLoopError> {
-    let mut opts = cfg.options.clone();
-    opts.desired_speed_mps = Some(scenario.spec.episode.ego_desired_speed_mps);
+    let (ctx, opts) = (scenario.planner_context(), &cfg.options);
     for p in &cfg.planners {
-        build(p, &opts)?; // fail before any episode on a bad name or model
+        build(p, &ctx, opts)?; // fail before any episode on a bad name or model
     }
     let mut jobs = Vec::new();
     for case in &cfg.cases {
@@ -168,7 +168,7 @@ pub fn run(scenario: &OffRampScenario, cfg: &ClosedLoopConfig) -> Result<Vec<Cas
                     runner.warm_states = cfg.warm_states.clone();
                     let mut planners: Vec<(String, Box<dyn Planner>)> = Vec::new();
                     for p in &cfg.planners {
-                        planners.push((p.clone(), build(p, &opts)?));
+                        planners.push((p.clone(), build(p, &ctx, opts)?));
                     }
                     loop {
                         if failure.lock().map(|f| f.is_some()).unwrap_or(true) {
@@ -207,8 +207,7 @@ pub fn run(scenario: &OffRampScenario, cfg: &ClosedLoopConfig) -> Result<Vec<Cas
 /// `bench plan --closed-loop`.
 pub(crate) fn episode_scenes(scenario: &OffRampScenario, case: &str, max: usize) -> Result<Vec<Scene>, ClosedLoopError> {
     let ci = scenario.cases.iter().position(|c| c == case).ok_or_else(|| ClosedLoopError::UnknownCase(case.to_string()))?;
-    let opts = PlannerOptions { desired_speed_mps: Some(scenario.spec.episode.ego_desired_speed_mps), ..PlannerOptions::default() };
-    let mut planner = build(crate::planner::MPCFORMER_PHYSICS, &opts)?;
+    let mut planner = build(crate::planner::MPCFORMER_PHYSICS, &scenario.planner_context(), &PlannerOptions::default())?;
     let dir = crate::cleanup::tempdir()?;
     let mut runner = EpisodeRunner::new(scenario, dir.path());
     runner.warm_states = Some(WarmStates::new(&WarmStates::default_dir(std::path::Path::new(BENCH_OUT))));

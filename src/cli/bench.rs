@@ -153,7 +153,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
                     anyhow::ensure!(!given.is_empty(), "the episodes of {case} gave no scenes");
                     let text = format!("{} scenes met by mpcformer-physics in closed-loop SUMO episodes ({case}), sweep settings", given.len());
                     cfg.given = Some(given);
-                    cfg.settings.v_des_mps = Some(sc.spec.episode.ego_desired_speed_mps);
+                    cfg.settings.v_des_mps = sc.planner_context().desired_speed_setting_mps;
                     cfg.settings.parallel = false;
                     text
                 }

@@ -67,9 +67,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     if let Some(d) = args.deadline_ms.or_else(|| swept_deadline_ms(&args.from, row)) {
         opts.mpc.deadline_ms = d;
     }
-    opts.desired_speed_mps = Some(scenario.spec.episode.ego_desired_speed_mps);
-    opts.policy_observation = Some(scenario.policy_observation());
-    let mut planner = registry::build(&args.planner, &opts)?;
+    let mut planner = registry::build(&args.planner, &scenario.planner_context(), &opts)?;
     let dir = crate::cleanup::tempdir()?;
     let mut runner = EpisodeRunner::new(&scenario, dir.path());
     runner.gui = args.gui;
@@ -146,10 +144,19 @@ fn swept_deadline_ms(dir: &std::path::Path, row: &EpisodeRow) -> Option<f64> {
     deadline_of_planner_part(planner)
 }
 
-/// `deadline_ms: X` out of a planner part (`"<name> MpcSettings { ..., deadline_ms: X, ... }"`).
+/// The MPC's `deadline_ms` out of a planner part: `{"name": ..., "config": {"mpc": {...}}}`
+/// (the planner's own configuration, [`crate::planner::Planner::config`]); `None` for a planner
+/// without an MPC. Directories written before that format (the part was
+/// `"<name> MpcSettings { ..., deadline_ms: X, ... } desired speed ..."`, Rust's Debug text) are
+/// read by the old rule.
 fn deadline_of_planner_part(part: &str) -> Option<f64> {
-    let rest = &part[part.find("deadline_ms: ")? + "deadline_ms: ".len()..];
-    rest[..rest.find([',', ' ', '}'])?].parse().ok()
+    match serde_json::from_str::<serde_json::Value>(part) {
+        Ok(v) => v.pointer("/config/mpc/deadline_ms")?.as_f64(),
+        Err(_) => {
+            let rest = &part[part.find("deadline_ms: ")? + "deadline_ms: ".len()..];
+            rest[..rest.find([',', ' ', '}'])?].parse().ok()
+        }
+    }
 }
 
 #[cfg(test)]
@@ -158,6 +165,16 @@ mod tests {
 
     #[test]
     fn the_deadline_is_read_from_the_sweeps_planner_part() {
+        let ctx = crate::episode::OffRampScenario::load(&crate::episode::offramp_scenario_file()).unwrap().planner_context();
+        let part = |name: &str, deadline_ms: f64| {
+            let opts = PlannerOptions { mpc: crate::mpc::MpcSettings { deadline_ms, ..Default::default() }, ..Default::default() };
+            let config = registry::build(name, &ctx, &opts).unwrap().config();
+            serde_json::json!({ "name": name, "config": config }).to_string()
+        };
+        assert_eq!(deadline_of_planner_part(&part("mpcformer-physics", 0.0)), Some(0.0));
+        assert_eq!(deadline_of_planner_part(&part("mpcformer-physics", 35.0)), Some(35.0));
+        assert_eq!(deadline_of_planner_part(&part("pas", 35.0)), None);
+        // The format of directories written before the planners' own configurations.
         let part = format!("mpcformer {:?} desired speed Some(15.0)", crate::mpc::MpcSettings { deadline_ms: 0.0, ..Default::default() });
         assert_eq!(deadline_of_planner_part(&part), Some(0.0));
         let part = format!("mpcformer {:?} desired speed None", crate::mpc::MpcSettings::default());

@@ -17,9 +17,7 @@ use super::DatasetError;
 use crate::road::xml::{scan_file, Tag};
 use crate::road::Corridor;
 use crate::scene::builder::{Observation, SumoVehicle};
-use crate::tools;
-use crate::traffic::demand::{case_types, departures, od_routes, route_file_xml};
-use crate::traffic::world_sumo::{world_sumo, BoundaryClock};
+use crate::traffic::world_run::{RunPurpose, WorldRun};
 use crate::traffic::{CaseSpec, World};
 
 /// SUMO's passenger-car default length (m).
@@ -42,51 +40,17 @@ pub struct RecordRequest {
 
 /// Runs SUMO for `req` in `dir` (created) and returns the recording (FCD deleted unless `keep`).
 pub fn record_run(world: &World, req: &RecordRequest, dir: &Path, keep: bool) -> Result<Recording, DatasetError> {
-    let io = |file: &Path| {
-        let file = file.to_path_buf();
-        move |source| DatasetError::Io { file, source }
-    };
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
     let end = req.warmup_s + req.duration_s;
-    let types = case_types(world, &req.case, req.seed);
-    let routes = od_routes(world).map_err(|e| DatasetError::Sumo(e.to_string()))?;
-    let vehicles = departures(world, &req.case, &world.case_flows(&req.case), &types, end, req.seed);
-    let rou = dir.join("routes.rou.xml");
-    std::fs::write(&rou, route_file_xml(world, &req.case, &types, &routes, &vehicles)).map_err(io(&rou))?;
+    // History needs 4 s before the first sample: record from warm-up - 4 s.
+    let fcd_begin_s = (req.warmup_s - 4.0).max(0.0);
+    let run = WorldRun::of_case(world, &req.case, req.seed, end, RunPurpose::Recording { fcd_begin_s });
+    let prepared = run.prepare(dir).map_err(|e| DatasetError::Sumo(crate::tools::error_chain(&e)))?;
     let mut dims: HashMap<String, (f64, f64)> = HashMap::new();
-    for t in &types {
+    for t in &prepared.types {
         let get = |k: &str, d: f64| t.params.iter().find(|(p, _)| p == k).map_or(d, |(_, v)| *v);
         dims.insert(t.id.clone(), (get("length", DEFAULT_LENGTH_M), get("width", DEFAULT_WIDTH_M)));
     }
-    let sumo = tools::sumo_binary().map_err(|e| DatasetError::Sumo(e.to_string()))?;
-    let mut cmd = tools::sumo_command(&sumo).map_err(|e| DatasetError::Sumo(e.to_string()))?;
-    // History needs 4 s before the first sample: record from warm-up - 4 s.
-    let begin = (req.warmup_s - 4.0).max(0.0);
-    // The world's step, lane-change duration and downstream boundary (as calibration and episodes).
-    let shared = world_sumo(world, dir, BoundaryClock::AfterWarmup).map_err(io(&dir.join("boundary.add.xml")))?;
-    cmd.current_dir(dir)
-        .arg("-n")
-        .arg(world.net_file())
-        .args(["-r", "routes.rou.xml"])
-        .args(shared.additional_arg(&[]))
-        .args(&shared.args)
-        .args(["--begin", "0", "--end", &end.to_string()])
-        .args(["--seed", &req.seed.to_string()])
-        .args(["--no-step-log", "true", "--duration-log.disable", "true", "--no-warnings", "true"])
-        .args(["--collision.action", "warn", "--time-to-teleport", "300"])
-        .args(["--fcd-output", "fcd.xml", "--device.fcd.begin", &begin.to_string()])
-        .args(["--fcd-output.attributes", "id,x,y,angle,type,speed,acceleration,lane"]);
-    let output = cmd.output().map_err(io(&sumo))?;
-    if !output.status.success() {
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        let tail: Vec<&str> = stderr.lines().rev().take(8).collect();
-        return Err(DatasetError::Sumo(format!(
-            "sumo failed in {} ({}): {}",
-            dir.display(),
-            output.status,
-            tail.into_iter().rev().collect::<Vec<_>>().join("\n")
-        )));
-    }
+    prepared.run_process().map_err(|e| DatasetError::Sumo(crate::tools::error_chain(&e)))?;
     let fcd = dir.join("fcd.xml");
     let name = format!("{}/seed{}", req.case.name, req.seed);
     let rec = read_fcd(&world.corridor, &fcd, &dims, world.spec.step_length_s, req.s_window_m, name)?;

@@ -17,7 +17,7 @@ pub type Control = Vector2<f64>;
 /// The default is a typical mid-size passenger car: wheelbase 2.8 m with the centre of gravity
 /// slightly ahead of the middle, l_f = 1.2 m, l_r = 1.6 m (e.g. sedans of 4.7-4.9 m length have
 /// 2.7-2.9 m wheelbases).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct VehicleGeometry {
     /// Centre of gravity to front axle, l_f (m). Default 1.2.
     pub l_f: f64,

@@ -22,8 +22,7 @@ use crate::scene::Scene;
 use crate::scene::{Observation, SceneBuilder, SceneBuilderSettings, SumoVehicle};
 use crate::traci::constants::{lane_change_mode, move_to_xy, speed_mode};
 use crate::traci::{launch, Client, LaunchOptions, NewVehicle, StepResults, VehicleRecord, VehicleVar};
-use crate::traffic::demand::{case_types, departures, od_routes, route_file_xml};
-use crate::traffic::world_sumo::{world_sumo, BoundaryClock};
+use crate::traffic::world_run::{RunPurpose, WorldRun, WorldRunError};
 
 /// SUMO id of the ego.
 pub const EGO_ID: &str = "ego";
@@ -73,8 +72,8 @@ pub enum EpisodeError {
     Io { file: PathBuf, source: std::io::Error },
     #[error(transparent)]
     World(#[from] crate::traffic::WorldError),
-    #[error("building the routes")]
-    Routes(#[from] crate::traffic::demand::DemandError),
+    #[error(transparent)]
+    Run(#[from] WorldRunError),
     #[error(transparent)]
     Tool(#[from] crate::tools::ToolError),
     /// The corridor cannot place the ego at its configured start.
@@ -294,57 +293,8 @@ impl<'s> EpisodeRunner<'s> {
         let case = world.case(case_name)?;
         let ep = &self.scenario.spec.episode;
         let end = ep.warmup_s + ep.insert_timeout_s + ep.time_limit_s + 30.0;
-        let types = case_types(world, case, seed);
-        let routes = od_routes(world)?;
-        let flows = world.case_flows(case);
-        let vehicles = departures(world, case, &flows, &types, end, seed);
-        std::fs::create_dir_all(&self.dir).map_err(|source| EpisodeError::Io { file: self.dir.clone(), source })?;
-        let route_file = self.dir.join("episode.rou.xml");
-        std::fs::write(&route_file, route_file_xml(world, case, &types, &routes, &vehicles))
-            .map_err(|source| EpisodeError::Io { file: route_file.clone(), source })?;
-        let mut args: Vec<String> = vec![
-            "-n".into(),
-            world.net_file().display().to_string(),
-            "-r".into(),
-            route_file.display().to_string(),
-            "--seed".into(),
-            seed.to_string(),
-            "--begin".into(),
-            "0".into(),
-            "--no-step-log".into(),
-            "true".into(),
-            "--duration-log.disable".into(),
-            "true".into(),
-            "--no-warnings".into(),
-            "true".into(),
-            "--collision.action".into(),
-            "warn".into(),
-            "--collision.check-junctions".into(),
-            "true".into(),
-            // SUMO's default registers a "collision" whenever a gap falls below the follower's
-            // minGap; a collision here is physical contact (gap < 0), as in the paper.
-            "--collision.mingap-factor".into(),
-            "0".into(),
-            // Our own files, written or checked by this crate: SUMO's schema validation of the
-            // network, route and state files on every load took about a fifth of a reset
-            // (Xerces loading the XSDs; perf profile in README "Environment speed").
-            "--xml-validation".into(),
-            "never".into(),
-            "--xml-validation.net".into(),
-            "never".into(),
-            "--xml-validation.routes".into(),
-            "never".into(),
-        ];
-        // The world's step, lane-change duration and downstream boundary, as in calibration.
-        let shared = world_sumo(world, &self.dir, BoundaryClock::Episode { seed, length_s: end })
-            .map_err(|source| EpisodeError::Io { file: self.dir.join("boundary.add.xml"), source })?;
-        args.extend(shared.additional_arg(&[]));
-        args.extend(shared.args);
-        if ep.lateral_resolution_m > 0.0 {
-            args.push("--lateral-resolution".into());
-            args.push(ep.lateral_resolution_m.to_string());
-        }
-        Ok(args)
+        let purpose = RunPurpose::Episode { lateral_resolution_m: ep.lateral_resolution_m };
+        Ok(WorldRun::of_case(world, case, seed, end, purpose).prepare(&self.dir)?.args())
     }
 
     fn client(&mut self, args: &[String]) -> Result<&mut Client, EpisodeError> {
@@ -695,8 +645,10 @@ impl<'s> EpisodeRunner<'s> {
         let e = self.episode.as_mut().expect("episode running");
         let client = self.client.as_mut().expect("client started");
         let x = e.x;
-        let leader_gap =
-            e.slots[1].as_ref().and_then(|id| e.observations.iter().find(|o| &o.id == id)).map(|l| l.s - x[0] - (l.length_m + e.ego_length) / 2.0);
+        let leader_gap = e.slots[crate::scene::slot::FV]
+            .as_ref()
+            .and_then(|id| e.observations.iter().find(|o| &o.id == id))
+            .map(|l| l.s - x[0] - (l.length_m + e.ego_length) / 2.0);
         let (lane_index, offset) = match e.lane {
             Some(l) => {
                 let idx = match l {

@@ -164,6 +164,16 @@ impl OffRampScenario {
         crate::model::policy::PolicyObservation { exit_start_s_m, neighbour_range_m: self.spec.episode.neighbour_range_m }
     }
 
+    /// What every planner is built from ([`crate::planner::registry::build`]): the desired-speed
+    /// setting, the planning interval and the `ns` observation's facts.
+    pub fn planner_context(&self) -> crate::planner::PlannerContext {
+        crate::planner::PlannerContext {
+            desired_speed_setting_mps: Some(self.spec.episode.ego_desired_speed_mps),
+            planning_interval_s: self.spec.episode.planning_interval_s,
+            policy_observation: self.policy_observation(),
+        }
+    }
+
     /// (v/c, style name) of a case: the style is the mix's only style, or "mixed".
     pub(crate) fn describe(&self, case: &str) -> (f64, String) {
         match self.world.case(case) {

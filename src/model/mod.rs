@@ -97,6 +97,10 @@ pub trait SocialModel: Send + Sync {
     /// Name of the planner built on this model (`mpcformer` or `mpcformer-physics`).
     fn planner_name(&self) -> &'static str;
 
+    /// What determines its predictions, for a result's fingerprint: the physics model's
+    /// parameters, or the learned model file's content hash (never its path).
+    fn config(&self) -> serde_json::Value;
+
     /// Predicts social blocks and reactions for each candidate plan in `plans` (a batch; every
     /// plan has the same N steps of dt = 0.2 s). Returns one prediction per plan, in order.
     fn predict(&self, scene: &Scene, plans: &[Vec<Control>]) -> Result<Vec<SocialPrediction>, ModelError>;

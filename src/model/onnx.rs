@@ -284,6 +284,8 @@ pub struct ModelInfo {
 /// The learned encoder-decoder as a [`SocialModel`] (planner name `mpcformer`).
 pub struct OnnxSocialModel {
     file: PathBuf,
+    /// FNV-1a of the file's bytes (16 hex digits): the model's identity in fingerprints.
+    content_hash: String,
     session: Mutex<Session>,
     info: ModelInfo,
     settings: OnnxSettings,
@@ -497,7 +499,8 @@ impl OnnxSocialModel {
             return Err(OnnxError::Contract { file, problems });
         }
         let trained_on = metadata.get("trained_on").and_then(|v| v.as_str()).map(str::to_string);
-        Ok(Self { file, session: Mutex::new(session), info: ModelInfo { metadata, geometry, trained_on, layout }, settings })
+        let content_hash = crate::tools::file_fnv1a_hex(path).map_err(|e| load_err(format!("reading it for its content hash: {e}")))?;
+        Ok(Self { file, content_hash, session: Mutex::new(session), info: ModelInfo { metadata, geometry, trained_on, layout }, settings })
     }
 
     /// The model file.
@@ -572,6 +575,10 @@ pub(crate) fn unravel(mut pos: usize, shape: &[usize]) -> Vec<usize> {
 impl SocialModel for OnnxSocialModel {
     fn planner_name(&self) -> &'static str {
         super::MPCFORMER
+    }
+
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({ "onnx_fnv1a": self.content_hash, "intra_threads": self.settings.intra_threads })
     }
 
     fn predict(&self, scene: &Scene, plans: &[Vec<Control>]) -> Result<Vec<SocialPrediction>, ModelError> {

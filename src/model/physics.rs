@@ -29,7 +29,7 @@ use crate::scene::Scene;
 use super::{check_plans, ModelError, ReactionMode, SocialModel, SocialPrediction};
 
 /// Intelligent Driver Model parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct IdmParams {
     /// Maximum acceleration a (m/s^2). Default 1.5.
     pub a_max: f64,
@@ -79,7 +79,7 @@ impl IdmParams {
 }
 
 /// The physics-only model (`mpcformer-physics`).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct PhysicsModel {
     /// Vehicle geometry used for every vehicle's bicycle model.
     pub geom: VehicleGeometry,
@@ -147,6 +147,10 @@ impl PhysicsModel {
 impl SocialModel for PhysicsModel {
     fn planner_name(&self) -> &'static str {
         super::MPCFORMER_PHYSICS
+    }
+
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({ "physics": self })
     }
 
     fn predict(&self, scene: &Scene, plans: &[Vec<Control>]) -> Result<Vec<SocialPrediction>, ModelError> {

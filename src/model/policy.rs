@@ -61,7 +61,7 @@ pub const ACTION_LAYOUT: &str =
 
 /// What the observation needs beyond the scene: where the route's exit starts and the range
 /// that empty slots read.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct PolicyObservation {
     /// s of the off-ramp's start (m).
     pub exit_start_s_m: f64,
@@ -146,6 +146,8 @@ fn check_metadata(meta: &serde_json::Value, problems: &mut Vec<String>) {
 /// A trained lane-change policy (observation -> action) through ONNX Runtime.
 pub struct OnnxPolicy {
     file: PathBuf,
+    /// FNV-1a of the file's bytes (16 hex digits): the policy's identity in fingerprints.
+    content_hash: String,
     session: Mutex<Session>,
     metadata: serde_json::Value,
 }
@@ -157,6 +159,11 @@ impl std::fmt::Debug for OnnxPolicy {
 }
 
 impl OnnxPolicy {
+    /// FNV-1a of the policy file's bytes (16 hex digits): its identity in fingerprints.
+    pub fn content_hash(&self) -> &str {
+        &self.content_hash
+    }
+
     /// Loads `path` (one intra-op thread: the sweep runs one episode per core) and checks it
     /// against the contract (tensor names, types, shapes, metadata); every mismatch is named
     /// in [`OnnxError::PolicyContract`].
@@ -185,7 +192,8 @@ impl OnnxPolicy {
         if !problems.is_empty() {
             return Err(OnnxError::PolicyContract { file, problems });
         }
-        Ok(Self { file, session: Mutex::new(session), metadata })
+        let content_hash = crate::tools::file_fnv1a_hex(path).map_err(|e| load_err(format!("reading it for its content hash: {e}")))?;
+        Ok(Self { file, content_hash, session: Mutex::new(session), metadata })
     }
 
     /// The policy file.

@@ -315,7 +315,7 @@ mod tests {
     use super::*;
     use crate::mpc::problem::LinRow;
     use crate::mpc::qp::{QpMethod, QpStatus, QpWorkspace};
-    use crate::traffic::Rng;
+    use crate::rng::Rng;
 
     /// KKT conditions of an answer: feasible, multipliers of active rows non-negative,
     /// stationarity P x + q + sum lambda_i g_i = 0 (least squares on the active rows).

@@ -129,7 +129,7 @@ impl Targets {
     pub fn for_scene(scene: &Scene, settings: &MpcSettings) -> Self {
         let ego = scene.ego();
         let lanes = &scene.road.lanes;
-        let v_des = settings.v_des_mps.unwrap_or(scene.road.speed_limit_mps);
+        let v_des = scene.road.desired_speed_mps(settings.v_des_mps);
         let lane_now = lanes.index_of(ego.state[Y]);
         let lane_route = lanes.index_of(scene.road.route_lane_y_m);
         let lane_next = if settings.keep_lane { lane_now } else { lane_now + (lane_route - lane_now).clamp(-1, 1) };

@@ -8,7 +8,7 @@ use crate::dynamics::VehicleGeometry;
 /// theta_1..4 on the states (s, v, y, psi) and theta_5..6 on the controls (a, delta_f), but
 /// eq. 37 labels theta_3 as the acceleration term and theta_4 as the lateral term. We follow
 /// eq. 37's terms: s 10, v 10, a 10, y 100, psi 10, delta_f 50.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct CostWeights {
     /// theta_1, longitudinal target (s - s_des)^2, per m^2. Default 10.
     pub s: f64,
@@ -39,7 +39,7 @@ impl Default for CostWeights {
 }
 
 /// Settings of the socially-aware MPC (both solvers and the planner loop).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct MpcSettings {
     /// Horizon N (steps of `dt`). Default 25 (5 s).
     pub horizon_steps: usize,

@@ -9,7 +9,7 @@
 use crate::dynamics::VehicleGeometry;
 
 /// Lateral controller gains.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct LateralController {
     /// Look-ahead time (s). Default 2.0.
     pub t_ahead_s: f64,

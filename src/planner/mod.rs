@@ -6,6 +6,7 @@
 //! baseline `pas` (IDM + MOBIL, [`pas`]) with the shared lateral controller ([`lateral`]), and
 //! the NS baseline `ns` (a trained PPO lane-change policy through ONNX Runtime, [`ns`]).
 
+pub mod context;
 mod fallback;
 pub mod lateral;
 pub mod mpcformer;
@@ -13,11 +14,12 @@ pub mod ns;
 pub mod pas;
 pub mod registry;
 
+pub use context::{PlannerContext, PlannerError, PlannerOptions};
 pub use lateral::LateralController;
 pub use mpcformer::MpcFormerPlanner;
 pub use ns::NsPlanner;
 pub use pas::PasPlanner;
-pub use registry::{PlannerError, PlannerOptions, PLANNER_NAMES};
+pub use registry::planner_names;
 
 use crate::dynamics::{Control, SocialNorms, State};
 use crate::mpc::FastStats;
@@ -111,4 +113,7 @@ pub trait Planner {
     fn plan(&mut self, scene: &Scene) -> PlanOutcome;
     /// Forgets per-episode state (previous plan). Caches of structure may be kept.
     fn reset(&mut self) {}
+    /// Everything that determines its plans (settings, parameters, the model's or policy's
+    /// content hash; never a file path), serialised into the fingerprint of its result rows.
+    fn config(&self) -> serde_json::Value;
 }

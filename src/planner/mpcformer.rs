@@ -8,15 +8,49 @@
 //! needed (a follower is a neighbour too); only when that is infeasible too does the planner
 //! brake in lane ([`super::fallback`]).
 
-use super::fallback::brake_in_lane;
+use super::fallback::mpc_brake_in_lane;
 use crate::dynamics::{Control, SocialNorms, EGO};
 use crate::model::{PhysicsModel, SocialModel};
 use crate::mpc::{plan_fast, FastSolver, FastStats, MpcSettings, SettingsError};
 use crate::scene::Scene;
 
-use super::{FallbackReason, PlanOutcome, PlanStatus, Planner};
+use super::{FallbackReason, PlanOutcome, PlanStatus, Planner, PlannerContext, PlannerError, PlannerOptions, MPCFORMER, MPCFORMER_PHYSICS};
+use crate::model::onnx::OnnxSocialModel;
 
 /// MPCFormer over a social model `M`.
+/// The MPC settings of an MPCFormer planner under `ctx`: `opts.mpc` with the context's
+/// desired speed, one episode per core, its step checked against the planning interval.
+pub(crate) fn mpc_settings(name: &str, ctx: &PlannerContext, opts: &PlannerOptions) -> Result<MpcSettings, PlannerError> {
+    let mpc = MpcSettings { parallel: false, v_des_mps: ctx.desired_speed_setting_mps, ..opts.mpc.clone() };
+    if (mpc.dt - ctx.planning_interval_s).abs() > 1e-9 {
+        return Err(PlannerError::Interval { name: name.to_string(), dt_s: mpc.dt, interval_s: ctx.planning_interval_s });
+    }
+    Ok(mpc)
+}
+
+/// The registry's builder of `mpcformer-physics`: the MPC over the physics-only model.
+pub(crate) fn build_physics(ctx: &PlannerContext, opts: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerError> {
+    let name = MPCFORMER_PHYSICS;
+    let mpc = mpc_settings(name, ctx, opts)?;
+    Ok(Box::new(MpcFormerPlanner::physics(mpc).map_err(|source| PlannerError::Settings { name: name.into(), source })?))
+}
+
+/// The registry's builder of `mpcformer`: the MPC over the learned model of `opts.model_file`.
+pub(crate) fn build_learned(ctx: &PlannerContext, opts: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerError> {
+    let name = MPCFORMER;
+    let mpc = mpc_settings(name, ctx, opts)?;
+    let model = OnnxSocialModel::load(&opts.model_file, Default::default()).map_err(|source| {
+        let hint = match crate::tools::project_root() {
+            Err(e) if opts.model_file.is_relative() => format!("; {e}"),
+            _ => String::new(),
+        };
+        PlannerError::Model { name: name.to_string(), file: opts.model_file.clone(), hint, source }
+    })?;
+    // The MPC must integrate with the axle distances the model was trained with.
+    let mpc = MpcSettings { geom: model.info().geometry, ..mpc };
+    Ok(Box::new(MpcFormerPlanner::new(model, mpc).map_err(|source| PlannerError::Settings { name: name.into(), source })?))
+}
+
 #[derive(Debug)]
 pub struct MpcFormerPlanner<M: SocialModel> {
     model: M,
@@ -92,7 +126,7 @@ impl<M: SocialModel> MpcFormerPlanner<M> {
         self.fallbacks += 1;
         self.previous = None;
         let control =
-            if scene.vehicles[EGO].is_some() { brake_in_lane(scene, &self.settings) } else { Control::new(-self.settings.fallback_decel, 0.0) };
+            if scene.vehicles[EGO].is_some() { mpc_brake_in_lane(scene, &self.settings) } else { Control::new(-self.settings.fallback_decel, 0.0) };
         self.last_delta = Some(control[1]);
         PlanOutcome {
             control,
@@ -107,6 +141,10 @@ impl<M: SocialModel> MpcFormerPlanner<M> {
 }
 
 impl<M: SocialModel> Planner for MpcFormerPlanner<M> {
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({ "mpc": self.settings, "model": self.model.config() })
+    }
+
     fn name(&self) -> &str {
         self.model.planner_name()
     }

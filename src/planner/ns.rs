@@ -12,15 +12,26 @@
 //! project's one lane-keeping law follows (so NS, PAS and the MPC fallback steer alike).
 //! models/NS_MODEL_CARD.md lists every adaptation.
 
+use super::fallback::brake_in_lane;
 use super::lateral::LateralController;
-use super::{FallbackReason, PlanOutcome, PlanStatus, Planner};
+use super::{FallbackReason, PlanOutcome, PlanStatus, Planner, PlannerContext, PlannerError, PlannerOptions};
 use crate::dynamics::{Control, SocialNorms};
 use crate::model::policy::{OnnxPolicy, PolicyObservation, ACTION_LEN, A_MAX_MPS2, A_MIN_MPS2, OBS_LEN};
 use crate::mpc::FastStats;
-use crate::scene::{Scene, MODEL_STEP_S};
+use crate::scene::{slot, Scene, MODEL_STEP_S};
 
 /// Name of the planner.
 pub const NS: &str = "ns";
+
+/// Deceleration of `ns`'s fallback (m/s^2): braking in lane when the policy or the scene fails.
+const NS_FALLBACK_DECEL_MPS2: f64 = 3.0;
+
+/// The registry's builder of `ns`: the trained policy of `opts.ns_policy_file` on the
+/// context's observation.
+pub(crate) fn build(ctx: &PlannerContext, opts: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerError> {
+    let policy = OnnxPolicy::load(&opts.ns_policy_file).map_err(|source| PlannerError::Policy { file: opts.ns_policy_file.clone(), source })?;
+    Ok(Box::new(NsPlanner::new(policy, ctx.policy_observation)))
+}
 
 /// A policy action: both parts in [-1, 1] (see [`crate::model::policy`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,9 +63,8 @@ impl NsAction {
     /// The target lateral position (Frenet y, m): the ego's lane centre (from its local map)
     /// plus `lateral` lane widths, kept a half lane inside the road's edges.
     pub(crate) fn target_y_m(&self, scene: &Scene) -> f64 {
-        let y = scene.ego().state[2];
         let w = scene.road.lane_width_m;
-        let lane_centre = y + scene.maps[0][0][0][1];
+        let lane_centre = scene.ego_lane_centre_y();
         let (lo, hi) = (scene.road.y_right_edge_m + 0.5 * w, scene.road.y_left_edge_m - 0.5 * w);
         let target = lane_centre + self.lateral * w;
         if lo <= hi {
@@ -106,13 +116,15 @@ impl NsPlanner {
         &self.policy
     }
 
-    /// The fallback when the policy cannot answer: brake gently in lane (the MPC planners'
-    /// fallback law).
+    /// The fallback when the policy or the scene fails: brake in lane (the MPC planners'
+    /// fallback law, [`brake_in_lane`], at [`NS_FALLBACK_DECEL_MPS2`]).
     fn fallback(&self, scene: &Scene, reason: FallbackReason) -> PlanOutcome {
-        let ego = scene.ego();
-        let keep = NsAction { accel: 0.0, lateral: 0.0 };
-        let delta = self.lateral.steer(ego.state[2], ego.state[3], ego.state[1], keep.target_y_m(scene));
-        outcome(Control::new(-3.0, delta), PlanStatus::Fallback(reason))
+        let control = if scene.vehicles[slot::EGO].is_some() {
+            brake_in_lane(scene, NS_FALLBACK_DECEL_MPS2, MODEL_STEP_S, &self.lateral)
+        } else {
+            Control::new(-NS_FALLBACK_DECEL_MPS2, 0.0)
+        };
+        outcome(control, PlanStatus::Fallback(reason))
     }
 }
 
@@ -129,6 +141,10 @@ fn outcome(control: Control, status: PlanStatus) -> PlanOutcome {
 }
 
 impl Planner for NsPlanner {
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({ "policy_fnv1a": self.policy.content_hash(), "observation": self.observation, "lateral": self.lateral })
+    }
+
     fn name(&self) -> &str {
         NS
     }

@@ -12,15 +12,15 @@ use super::lateral::LateralController;
 use crate::dynamics::{Control, SocialNorms};
 use crate::model::physics::IdmParams;
 use crate::mpc::FastStats;
-use crate::scene::{Scene, SceneVehicle};
+use crate::scene::{slot, Scene, SceneVehicle};
 
-use super::{PlanOutcome, PlanStatus, Planner};
+use super::{PlanOutcome, PlanStatus, Planner, PlannerContext, PlannerError, PlannerOptions};
 
 /// Name of the planner.
 pub const PAS: &str = "pas";
 
 /// MOBIL parameters (defaults from Kesting et al. 2007, Table 2, with a route bias).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct MobilParams {
     /// Politeness p. Default 0.5.
     pub politeness: f64,
@@ -38,13 +38,19 @@ impl Default for MobilParams {
     }
 }
 
+/// The registry's builder of `pas`: IDM + MOBIL at the context's desired speed.
+pub(crate) fn build(ctx: &PlannerContext, _opts: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerError> {
+    Ok(Box::new(PasPlanner { desired_speed_mps: ctx.desired_speed_setting_mps, ..PasPlanner::default() }))
+}
+
 /// IDM + MOBIL.
 #[derive(Debug, Clone, Default)]
 pub struct PasPlanner {
     pub idm: IdmParams,
     pub mobil: MobilParams,
     pub lateral: LateralController,
-    /// Desired speed v0 of IDM (m/s); `None` uses the road's speed limit.
+    /// The desired-speed setting (m/s) that IDM's v0 follows through
+    /// [`crate::scene::RoadFacts::desired_speed_mps`]; `None`: the road's speed limit.
     pub desired_speed_mps: Option<f64>,
     /// (target, origin) lane centres (Frenet y) while a change is under way.
     target_y: Option<(f64, f64)>,
@@ -63,9 +69,9 @@ impl PasPlanner {
     /// MOBIL's safety criterion during a change to the right (`right`) or left: the new rear
     /// vehicle would not have to brake harder than b_safe, and no new neighbour overlaps.
     fn still_safe(&self, scene: &Scene, right: bool) -> bool {
-        let (front, rear) = if right { (5, 6) } else { (3, 4) };
+        let (front, rear) = slot::beside(!right);
         let ego = scene.ego();
-        let v0 = self.desired_speed_mps.unwrap_or(scene.road.speed_limit_mps).min(scene.road.speed_limit_mps);
+        let v0 = scene.road.desired_speed_mps(self.desired_speed_mps);
         for n in [scene.vehicles[front].as_ref(), scene.vehicles[rear].as_ref()].into_iter().flatten() {
             if (n.state[0] - ego.state[0]).abs() < (n.length_m + ego.length_m) / 2.0 + 1.0 {
                 return false;
@@ -78,7 +84,7 @@ impl PasPlanner {
     fn mobil_allows(&self, scene: &Scene, front: usize, rear: usize, v0: f64) -> bool {
         let ego = scene.ego();
         let v = &scene.vehicles;
-        let (fv, rv) = (v[1].as_ref(), v[2].as_ref());
+        let (fv, rv) = (v[slot::FV].as_ref(), v[slot::RV].as_ref());
         let (new_front, new_rear) = (v[front].as_ref(), v[rear].as_ref());
         // Physical room first: no overlap with the new neighbours.
         for n in [new_front, new_rear].into_iter().flatten() {
@@ -105,6 +111,15 @@ impl PasPlanner {
 }
 
 impl Planner for PasPlanner {
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({
+            "idm": self.idm,
+            "mobil": self.mobil,
+            "lateral": self.lateral,
+            "desired_speed_setting_mps": self.desired_speed_mps,
+        })
+    }
+
     fn name(&self) -> &str {
         PAS
     }
@@ -117,9 +132,8 @@ impl Planner for PasPlanner {
         let ego = *scene.ego();
         let (y, v, psi) = (ego.state[2], ego.state[1], ego.state[3]);
         let w = scene.road.lane_width_m;
-        let v0 = self.desired_speed_mps.unwrap_or(scene.road.speed_limit_mps).min(scene.road.speed_limit_mps);
-        // The ego's current lane centre from its local map (current lane, waypoint 0).
-        let lane_centre = y + scene.maps[0][0][0][1];
+        let v0 = scene.road.desired_speed_mps(self.desired_speed_mps);
+        let lane_centre = scene.ego_lane_centre_y();
         let want = scene.road.route_lane_y_m - lane_centre;
         let mut manoeuvre = "keep lane";
         if let Some((t, origin)) = self.target_y {
@@ -140,8 +154,8 @@ impl Planner for PasPlanner {
                     manoeuvre = "follow route lane";
                 }
             } else {
-                let (front, rear, dir, exists) =
-                    if want < 0.0 { (5, 6, -1.0, scene.maps[0][2][0][2] > 0.5) } else { (3, 4, 1.0, scene.maps[0][1][0][2] > 0.5) };
+                let left = want > 0.0;
+                let ((front, rear), dir, exists) = (slot::beside(left), if left { 1.0 } else { -1.0 }, scene.has_lane_beside(left));
                 if exists && self.mobil_allows(scene, front, rear, v0) {
                     self.target_y = Some((lane_centre + dir * w, lane_centre));
                     manoeuvre = if dir < 0.0 { "change right (MOBIL)" } else { "change left (MOBIL)" };
@@ -153,7 +167,7 @@ impl Planner for PasPlanner {
             None if want.abs() < 0.5 * w => scene.road.route_lane_y_m,
             None => lane_centre,
         };
-        let leader = scene.vehicles[1].as_ref();
+        let leader = scene.vehicles[slot::FV].as_ref();
         let a = self.accel(&ego, leader, v0);
         let delta = self.lateral.steer(y, psi, v, y_target);
         PlanOutcome {

@@ -12,6 +12,7 @@
 //! `mpcformer report DIR --compare OTHER` writes `DIR/compare.md` and `DIR/compare.csv`
 //! instead ([`compare`]): the two runs side by side with significance tests.
 
+pub mod against_paper;
 pub mod compare;
 pub mod paper;
 pub mod plots;
@@ -103,7 +104,7 @@ pub(crate) fn write_report(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
         ("table9.csv", tables::table9_csv(&groups)),
         ("table9.md", tables::table9_md(&groups) + &notes),
         ("metrics.csv", tables::metrics_csv(&groups)),
-        ("metrics.md", tables::metrics_md(&groups) + &paper::against_paper_md(&groups)),
+        ("metrics.md", tables::metrics_md(&groups) + &against_paper::against_paper_md(&groups)),
         ("collisions.md", tables::collisions_md(&rows, dir, "scenarios/offramp.toml")),
     ] {
         let f = dir.join(name);

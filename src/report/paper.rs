@@ -1,16 +1,14 @@
 //! The numbers the MPCFormer paper reports for its closed-loop results (Section III.B), in one
-//! place, and the same measures computed on a sweep for the side-by-side in `metrics.md`.
+//! place; [`super::against_paper`] computes the same measures on a sweep for the side-by-side in
+//! `metrics.md`.
 //!
 //! Per case and planner the paper gives Table 9 (success / failure / collision %) and, in the
 //! text of III.B.8, the Fig. 14 headways. Figures 12, 13 and 16 are given only as comparisons
 //! of MPCFormer against the two baselines (seconds saved, percent faster, percent shorter), and
-//! Fig. 15 only in words; [`against_paper_md`] computes those comparisons on our rows the same
-//! way, so they can be read side by side. The paper's planner names map to ours: PAS = `pas`,
+//! Fig. 15 only in words ([`CLAIMS`]); `against_paper_md` computes those comparisons on our rows
+//! the same way, so they can be read side by side. The paper's planner names map to ours: PAS = `pas`,
 //! NS = `ns` (PPO), the proposed planner = `mpcformer`.
 
-use std::fmt::Write as _;
-
-use super::tables::Group;
 use crate::model::MPCFORMER;
 use crate::planner::ns::NS;
 use crate::planner::pas::PAS;
@@ -55,134 +53,82 @@ pub(crate) fn fig14_headway_s(case: &str, planner: &str) -> Option<f64> {
     Some([pas, ns, mpc][planner_index(planner)?])
 }
 
-/// A comparison of MPCFormer against one baseline over the cases both were run on.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Comparison {
-    /// Cases compared.
-    pub cases: usize,
-    /// Mean over those cases.
-    pub mean: f64,
-    /// Largest over those cases.
-    pub max: f64,
+/// What a comparison of the paper's Figs. 12, 13, 15 and 16 measures, per case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ClaimKind {
+    /// Seconds of off-ramp duration MPCFormer saves (Fig. 12).
+    DurationSaved,
+    /// Percent higher average speed of MPCFormer (Fig. 13).
+    SpeedGain,
+    /// Whether MPCFormer's headway power at or above 1 Hz is lower (Fig. 15).
+    Calmer,
+    /// Percent of the other's lane-change distance MPCFormer saves (Fig. 16).
+    LaneChangeSaving,
 }
 
-/// A measure of MPCFormer's group against another planner's group of the same case.
-type PerCase = fn(&Group, &Group) -> f64;
-
-/// `per_case(mpcformer_group, other_group)` over every case where both planners have a finite
-/// value; `None` when there is no such case.
-fn compare(groups: &[Group], other: &str, per_case: impl Fn(&Group, &Group) -> f64) -> Option<Comparison> {
-    let values: Vec<f64> = groups
-        .iter()
-        .filter(|g| g.planner == MPCFORMER)
-        .filter_map(|m| {
-            let o = groups.iter().find(|o| o.planner == other && o.case == m.case && o.config.is_some() == m.config.is_some())?;
-            Some(per_case(m, o)).filter(|v| v.is_finite())
-        })
-        .collect();
-    (!values.is_empty()).then(|| Comparison {
-        cases: values.len(),
-        mean: values.iter().sum::<f64>() / values.len() as f64,
-        max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-    })
+/// One comparison the paper states of MPCFormer against a baseline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Claim {
+    pub figure: &'static str,
+    pub measure: &'static str,
+    /// The baseline (our planner name).
+    pub against: &'static str,
+    /// The paper's value, as it states it.
+    pub paper: &'static str,
+    pub kind: ClaimKind,
+    /// Decimals of ours in the table.
+    pub digits: usize,
 }
 
-fn mean(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v.iter().sum::<f64>() / v.len() as f64
-    }
-}
-
-/// Seconds of off-ramp duration MPCFormer saves over `other` (Fig. 12), per case.
-fn duration_saved_s(m: &Group, o: &Group) -> f64 {
-    o.stats.mean_offramp_duration_s - m.stats.mean_offramp_duration_s
-}
-
-/// Percent higher average speed of MPCFormer than `other` (Fig. 13), per case.
-fn speed_gain_pct(m: &Group, o: &Group) -> f64 {
-    100.0 * (m.stats.mean_avg_speed_mps / o.stats.mean_avg_speed_mps - 1.0)
-}
-
-/// Percent of `other`'s mean lane-change distance that MPCFormer saves (Fig. 16), per case.
-fn lane_change_saving_pct(m: &Group, o: &Group) -> f64 {
-    100.0 * (1.0 - mean(&m.stats.lane_change_distances_m) / mean(&o.stats.lane_change_distances_m))
-}
-
-/// 1 where MPCFormer's headway power at or above 1 Hz is below `other`'s (Fig. 15), else 0.
-fn calmer(m: &Group, o: &Group) -> f64 {
-    let (a, b) = (m.stats.mean_headway_power_above_cutoff, o.stats.mean_headway_power_above_cutoff);
-    if a.is_finite() && b.is_finite() {
-        f64::from(u8::from(a < b))
-    } else {
-        f64::NAN
-    }
-}
-
-/// The "against the paper" section of `metrics.md`: each comparison the paper states for
-/// Figs. 12, 13, 15 and 16, the paper's value and ours (mean and largest over the cases run
-/// with both planners), and Fig. 14 per case beside the paper's headways.
-pub(crate) fn against_paper_md(groups: &[Group]) -> String {
-    let mut s = String::from("\n## Against the paper (Figs. 12-16)\n\n");
-    s.push_str("The paper states Figs. 12, 13, 15 and 16 only as comparisons of MPCFormer with the baselines; the same comparisons on these rows, per case and then averaged over the cases that ran both planners (`-`: a planner missing). Ours rest on the episodes of each row (see the episode counts above); the paper's on 100 runs per case.\n\n");
-    s.push_str("| figure | measure (MPCFormer against) | paper | ours: mean over cases | ours: largest | cases |\n|---|---|---|---|---|---|\n");
-    let claims: [(&str, &str, &str, &str, PerCase, usize); 7] = [
-        ("Fig. 12", "off-ramp duration saved (s) vs NS", NS, "9.15 (up to 11.23)", duration_saved_s, 2),
-        ("Fig. 12", "off-ramp duration saved (s) vs PAS", PAS, "9.19 (up to 14.62)", duration_saved_s, 2),
-        ("Fig. 13", "average speed higher (%) vs NS", NS, "15.75", speed_gain_pct, 2),
-        ("Fig. 13", "average speed higher (%) vs PAS", PAS, "15.23", speed_gain_pct, 2),
-        ("Fig. 15", "share of cases with less headway power >= 1 Hz vs NS", NS, "1 (every case)", calmer, 2),
-        ("Fig. 15", "share of cases with less headway power >= 1 Hz vs PAS", PAS, "1 (every case)", calmer, 2),
-        ("Fig. 16", "lane-change distance saved (%) vs PAS", PAS, "49.01", lane_change_saving_pct, 1),
-    ];
-    for (figure, measure, other, paper, f, digits) in claims {
-        match compare(groups, other, f) {
-            Some(c) => {
-                let _ = writeln!(s, "| {figure} | {measure} | {paper} | {:.*} | {:.*} | {} |", digits, c.mean, digits, c.max, c.cases);
-            }
-            None => {
-                let _ = writeln!(s, "| {figure} | {measure} | {paper} | - | - | 0 |");
-            }
-        }
-    }
-    s.push_str("\nFig. 14, actual safety (mean time headway under 1 s in collision-free episodes, s), ours against the paper's per case:\n\n| case | planner | ours | paper |\n|---|---|---|---|\n");
-    for g in groups {
-        if let Some(p) = fig14_headway_s(&g.case, &g.planner) {
-            let ours = g.stats.mean_actual_safety_headway_s;
-            let ours = if ours.is_finite() { format!("{ours:.2}") } else { "-".into() };
-            let _ = writeln!(s, "| {} | {} | {ours} | {p:.2} |", g.case, g.planner);
-        }
-    }
-    s
-}
+/// The comparisons the paper states for Figs. 12, 13, 15 and 16 (Section III.B).
+pub(crate) const CLAIMS: [Claim; 7] = [
+    Claim {
+        figure: "Fig. 12",
+        measure: "off-ramp duration saved (s) vs NS",
+        against: NS,
+        paper: "9.15 (up to 11.23)",
+        kind: ClaimKind::DurationSaved,
+        digits: 2,
+    },
+    Claim {
+        figure: "Fig. 12",
+        measure: "off-ramp duration saved (s) vs PAS",
+        against: PAS,
+        paper: "9.19 (up to 14.62)",
+        kind: ClaimKind::DurationSaved,
+        digits: 2,
+    },
+    Claim { figure: "Fig. 13", measure: "average speed higher (%) vs NS", against: NS, paper: "15.75", kind: ClaimKind::SpeedGain, digits: 2 },
+    Claim { figure: "Fig. 13", measure: "average speed higher (%) vs PAS", against: PAS, paper: "15.23", kind: ClaimKind::SpeedGain, digits: 2 },
+    Claim {
+        figure: "Fig. 15",
+        measure: "share of cases with less headway power >= 1 Hz vs NS",
+        against: NS,
+        paper: "1 (every case)",
+        kind: ClaimKind::Calmer,
+        digits: 2,
+    },
+    Claim {
+        figure: "Fig. 15",
+        measure: "share of cases with less headway power >= 1 Hz vs PAS",
+        against: PAS,
+        paper: "1 (every case)",
+        kind: ClaimKind::Calmer,
+        digits: 2,
+    },
+    Claim {
+        figure: "Fig. 16",
+        measure: "lane-change distance saved (%) vs PAS",
+        against: PAS,
+        paper: "49.01",
+        kind: ClaimKind::LaneChangeSaving,
+        digits: 1,
+    },
+];
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::{recorder::steady_episode, Outcome};
-    use crate::sweep::{EpisodeRow, PlannerStats, RowContext};
-
-    /// An ok row of `planner` on `case` driving at `speed` m/s.
-    fn row(case: &str, planner: &str, speed: f64) -> EpisodeRow {
-        let stats = PlannerStats { ms_mean: 2.0, plans: 4, ..PlannerStats::default() };
-        EpisodeRow::ok(&RowContext::test(case, planner), &steady_episode(speed, 30, Outcome::Success), &stats)
-    }
-
-    #[test]
-    fn the_comparisons_are_computed_per_case_and_averaged() {
-        // MPCFormer 20 % faster than PAS in case1, 10 % in case2; no NS rows.
-        let rows = vec![row("case1", MPCFORMER, 12.0), row("case1", PAS, 10.0), row("case2", MPCFORMER, 11.0), row("case2", PAS, 10.0)];
-        let groups = super::super::tables::group(&rows);
-        let c = compare(&groups, PAS, speed_gain_pct).unwrap();
-        assert_eq!(c.cases, 2);
-        assert!((c.mean - 15.0).abs() < 1e-9 && (c.max - 20.0).abs() < 1e-9, "{c:?}");
-        assert_eq!(compare(&groups, NS, speed_gain_pct), None);
-        let md = against_paper_md(&groups);
-        assert!(md.contains("| Fig. 13 | average speed higher (%) vs PAS | 15.23 | 15.00 | 20.00 | 2 |"), "{md}");
-        assert!(md.contains("| Fig. 13 | average speed higher (%) vs NS | 15.75 | - | - | 0 |"), "{md}");
-        assert!(md.contains("| case2 | pas |"), "Fig. 14 rows per case: {md}");
-    }
 
     #[test]
     fn the_papers_figures_are_found_by_case_and_planner() {

@@ -6,15 +6,11 @@
 use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
-use plotters::style::{register_font, FontStyle};
 
 use super::tables::Group;
 use crate::metrics::recorder::HEADWAY_BANDS_HZ;
 
 /// Where the font is looked for (override with MPCFORMER_FONT).
-const FONT_CANDIDATES: [&str; 3] =
-    ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/dejavu/DejaVuSans.ttf", "/usr/share/fonts/TTF/DejaVuSans.ttf"];
-
 /// A plot could not be drawn.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
@@ -25,22 +21,7 @@ pub enum PlotError {
 }
 
 pub(crate) fn ensure_font() -> Result<(), PlotError> {
-    static FONT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
-    FONT.get_or_init(|| {
-        let env = std::env::var("MPCFORMER_FONT").ok();
-        let candidates: Vec<String> = env.iter().cloned().chain(FONT_CANDIDATES.iter().map(|s| s.to_string())).collect();
-        for c in &candidates {
-            if let Ok(bytes) = std::fs::read(c) {
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return Ok(());
-                }
-            }
-        }
-        Err(candidates.join(", "))
-    })
-    .clone()
-    .map_err(|looked| PlotError::NoFont { looked })
+    crate::tools::register_plot_font().map_err(|looked| PlotError::NoFont { looked })
 }
 
 fn draw_err(file: &Path) -> impl Fn(String) -> PlotError + '_ {

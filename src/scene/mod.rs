@@ -25,7 +25,40 @@ pub const F_VEH: usize = 6;
 pub use crate::road::{LocalMap, F_MAP, MAP_LANES, MAP_POINTS};
 
 /// Slot names in the fixed vehicle order.
-pub(crate) const SLOT_NAMES: [&str; N_VEH] = ["EAV", "FV", "RV", "LFV", "LRV", "RFV", "RRV"];
+pub const SLOT_NAMES: [&str; N_VEH] = ["EAV", "FV", "RV", "LFV", "LRV", "RFV", "RRV"];
+/// The slots of a scene by meaning (indices of [`Scene::vehicles`], order of [`SLOT_NAMES`]):
+/// the ego, its leader and follower in its lane, and the leaders and followers in the lanes to
+/// its left and right (paper Fig. 3).
+pub mod slot {
+    pub const EGO: usize = 0;
+    pub const FV: usize = 1;
+    pub const RV: usize = 2;
+    pub const LFV: usize = 3;
+    pub const LRV: usize = 4;
+    pub const RFV: usize = 5;
+    pub const RRV: usize = 6;
+
+    /// The (front, rear) slots of the lane beside the ego on its left (`left`) or right.
+    pub const fn beside(left: bool) -> (usize, usize) {
+        if left {
+            (LFV, LRV)
+        } else {
+            (RFV, RRV)
+        }
+    }
+}
+
+/// Lanes of a local map ([`LocalMap`]'s first index) by meaning.
+mod map_lane {
+    pub const CURRENT: usize = 0;
+    pub const LEFT: usize = 1;
+    pub const RIGHT: usize = 2;
+}
+/// Features of a local-map waypoint by meaning.
+mod map_feature {
+    pub const DY: usize = 1;
+    pub const EXISTS: usize = 2;
+}
 
 /// History of one vehicle, [TH][F_VEH]: per step (oldest first, last = now)
 /// [s - s_ego_now (m), y - y_ego_now (m), v (m/s), psi (rad), a (m/s^2), valid (0/1)].
@@ -147,6 +180,34 @@ pub struct RoadFacts {
     pub lanes: Lanes,
 }
 
+impl Scene {
+    /// The centre y (m) of the lane the ego is in, as its local map has it (the corridor lane
+    /// SUMO has the ego in; during a lane change it switches when SUMO moves the ego).
+    pub fn ego_lane_centre_y(&self) -> f64 {
+        self.ego().state[crate::dynamics::Y] + self.maps[slot::EGO][map_lane::CURRENT][0][map_feature::DY]
+    }
+
+    /// Whether the ego's local map has a lane beside it on its left (`left`) or right, here.
+    pub fn has_lane_beside(&self, left: bool) -> bool {
+        let lane = if left { map_lane::LEFT } else { map_lane::RIGHT };
+        self.maps[slot::EGO][lane][0][map_feature::EXISTS] > 0.5
+    }
+}
+
+impl RoadFacts {
+    /// The ego's desired speed here (m/s): `setting_mps` (the scenario's
+    /// `ego_desired_speed_mps`) capped at the speed limit, or the limit when none is set. The one
+    /// rule of every planner (PAS's IDM v0, the MPC's v_des) and of the Gymnasium reward.
+    pub fn desired_speed_mps(&self, setting_mps: Option<f64>) -> f64 {
+        desired_speed_mps(setting_mps, self.speed_limit_mps)
+    }
+}
+
+/// [`RoadFacts::desired_speed_mps`] on a road whose limit is `speed_limit_mps` (m/s).
+pub fn desired_speed_mps(setting_mps: Option<f64>, speed_limit_mps: f64) -> f64 {
+    setting_mps.map_or(speed_limit_mps, |v| v.min(speed_limit_mps))
+}
+
 /// The scene at one planning instant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
@@ -241,6 +302,13 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_desired_speed_is_the_setting_capped_at_the_limit_or_the_limit() {
+        assert_eq!(desired_speed_mps(Some(15.0), 29.0), 15.0);
+        assert_eq!(desired_speed_mps(Some(35.0), 29.0), 29.0);
+        assert_eq!(desired_speed_mps(None, 29.0), 29.0);
+    }
 
     fn ego_only() -> Scene {
         let v = SceneVehicle { state: State::new(10.0, 20.0, 5.49, 0.0), state_prev: State::new(6.0, 20.0, 5.49, 0.0), length_m: 4.8, width_m: 1.9 };

@@ -11,8 +11,8 @@
 //! the straight corridor's lanes.
 
 use crate::dynamics::{State, N_VEH, S, V, Y};
+use crate::rng::Rng;
 use crate::scene::{Lanes, LocalMap, RoadFacts, Scene, SceneVehicle, F_MAP, F_VEH, MAP_LANES, MAP_POINTS, TH};
-use crate::traffic::Rng;
 
 /// Lane width of the corridor (m).
 pub const LANE_W: f64 = 3.66;

@@ -59,7 +59,7 @@ impl Shard {
     }
 }
 
-use crate::traffic::splitmix64 as mix;
+use crate::rng::splitmix64 as mix;
 
 /// The seed of episode `episode` of the case at `case_index`, from the sweep's base seed.
 /// Kept below 2^31 so SUMO's `--seed` (an int) takes it.

@@ -16,9 +16,9 @@ use super::lock::{DirLock, LockError};
 use super::results::{latest_by_key, read_rows, ResultsError};
 use super::runner::{run_sweep, CaseInfo, EpisodeReport, EpisodeWorker, RunSettings, SweepSummary, WorkerError};
 use crate::episode::{EpisodeRunner, OffRampScenario, WarmStates};
-use crate::planner::ns::NS;
-use crate::planner::registry::{build, check_names, PlannerError, PlannerOptions};
-use crate::planner::{Planner, MPCFORMER};
+use crate::planner::registry::{build, check_names};
+use crate::planner::Planner;
+use crate::planner::{PlannerError, PlannerOptions};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -115,14 +115,16 @@ fn hash_of(file: &Path) -> Result<String, SweepError> {
     file_hash(file).map_err(|source| SweepError::Fingerprint { file: file.into(), source })
 }
 
-/// The configuration of (case, planner) under `scenario` and `opts` (see [`super::fingerprint`]).
+/// The configuration of (case, planner) under `scenario`, with the planner's own configuration
+/// `planner_config` ([`Planner::config`]: its settings and its model's content hash; see
+/// [`super::fingerprint`]).
 /// `warm_states`: whether episodes start from warm states (their traffic can differ from the
 /// uninterrupted warm-up in the 5th-6th digit, see `episode::warm`, so it is part of the result).
 pub(crate) fn run_config(
     scenario: &OffRampScenario,
     case: &str,
     planner: &str,
-    opts: &PlannerOptions,
+    planner_config: &serde_json::Value,
     warm_states: bool,
 ) -> Result<RunConfig, SweepError> {
     let world = &scenario.world;
@@ -142,13 +144,7 @@ pub(crate) fn run_config(
     let styles: BTreeMap<&String, _> = spec.mix.keys().filter_map(|s| world.spec.styles.get(s).map(|st| (s, st))).collect();
     let case_json = serde_json::json!({"vc": spec.vc, "mix": spec.mix, "styles": styles, "episode": format!("{:?}", scenario.spec.episode)});
     parts.insert("case".to_string(), case_json.to_string());
-    parts.insert("planner".to_string(), format!("{planner} {:?} desired speed {:?}", opts.mpc, opts.desired_speed_mps));
-    if planner == MPCFORMER {
-        parts.insert("model".to_string(), format!("{} {}", hash_of(&opts.model_file)?, opts.model_file.display()));
-    }
-    if planner == NS {
-        parts.insert("model".to_string(), format!("{} {}", hash_of(&opts.ns_policy_file)?, opts.ns_policy_file.display()));
-    }
+    parts.insert("planner".to_string(), serde_json::json!({ "name": planner, "config": planner_config }).to_string());
     parts.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
     if warm_states {
         // Only when on: directories written before this part existed stay resumable cold.
@@ -232,13 +228,12 @@ fn clear_stale_work(work: &Path) {
 /// Runs the sweep into `out_dir/episodes.jsonl` (resuming what is there).
 pub fn run_offramp_sweep(scenario: &OffRampScenario, req: &SweepRequest, out_dir: &Path) -> Result<SweepSummary, SweepError> {
     let mut jobs = jobs_of(scenario, req)?;
-    let mut req = req.clone();
-    req.planner_options.desired_speed_mps = Some(scenario.spec.episode.ego_desired_speed_mps);
-    req.planner_options.policy_observation = Some(scenario.policy_observation());
-    let req = &req;
-    // Build each planner once up front so a bad model file fails before any episode.
+    let ctx = scenario.planner_context();
+    // Build each planner once up front so a bad model file fails before any episode; its
+    // configuration goes into the fingerprint.
+    let mut planner_configs: HashMap<&str, serde_json::Value> = HashMap::new();
     for p in &req.planners {
-        build(p, &req.planner_options)?;
+        planner_configs.insert(p, build(p, &ctx, &req.planner_options)?.config());
     }
     std::fs::create_dir_all(out_dir).map_err(|source| SweepError::Dir { dir: out_dir.display().to_string(), source })?;
     let _lock = DirLock::acquire(out_dir)?;
@@ -247,7 +242,7 @@ pub fn run_offramp_sweep(scenario: &OffRampScenario, req: &SweepRequest, out_dir
     for job in &mut jobs {
         let k = (job.case.clone(), job.planner.clone());
         if !fp_of.contains_key(&k) {
-            let c = run_config(scenario, &job.case, &job.planner, &req.planner_options, req.warm_states.is_some())?;
+            let c = run_config(scenario, &job.case, &job.planner, &planner_configs[job.planner.as_str()], req.warm_states.is_some())?;
             let fp = c.fingerprint();
             configs.insert(fp.clone(), c);
             fp_of.insert(k.clone(), fp);
@@ -279,7 +274,7 @@ pub fn run_offramp_sweep(scenario: &OffRampScenario, req: &SweepRequest, out_dir
         runner.warm_states = req.warm_states.clone();
         let mut planners = HashMap::new();
         for p in &req.planners {
-            planners.insert(p.clone(), build(p, &req.planner_options).map_err(OffRampWorkerError::from)?);
+            planners.insert(p.clone(), build(p, &ctx, &req.planner_options).map_err(OffRampWorkerError::from)?);
         }
         Ok(OffRampWorker { runner, planners, _dir: dir })
     };
@@ -293,14 +288,44 @@ mod tests {
     use super::*;
     use crate::episode::spec::offramp_scenario_file;
 
+    /// Each planner contributes its own configuration: an MPC setting changes the MPC planners'
+    /// fingerprints, not PAS's or NS's; a model is its contents, not its path.
+    #[test]
+    fn a_planner_fingerprint_follows_its_own_settings_and_its_models_contents() {
+        let sc = OffRampScenario::load(&offramp_scenario_file()).unwrap();
+        let ctx = sc.planner_context();
+        let fp = |planner: &str, opts: &PlannerOptions| {
+            let config = build(planner, &ctx, opts).unwrap().config();
+            run_config(&sc, "case1", planner, &config, true).unwrap().fingerprint()
+        };
+        let base = PlannerOptions::default();
+        let other_mpc = PlannerOptions { mpc: crate::mpc::MpcSettings { deadline_ms: 7.0, ..Default::default() }, ..Default::default() };
+        for p in ["pas", "ns"] {
+            assert_eq!(fp(p, &base), fp(p, &other_mpc), "{p}");
+        }
+        assert_ne!(fp(crate::planner::MPCFORMER_PHYSICS, &base), fp(crate::planner::MPCFORMER_PHYSICS, &other_mpc));
+        assert_ne!(fp(crate::planner::MPCFORMER, &base), fp(crate::planner::MPCFORMER, &other_mpc));
+        // The same model and policy files copied elsewhere: the same configuration.
+        let d = tempfile::tempdir().unwrap();
+        let (model, policy) = (d.path().join("copy.onnx"), d.path().join("policy copy.onnx"));
+        std::fs::copy(&base.model_file, &model).unwrap();
+        std::fs::copy(&base.ns_policy_file, &policy).unwrap();
+        let copied = PlannerOptions { model_file: model, ns_policy_file: policy, ..Default::default() };
+        assert_eq!(fp(crate::planner::MPCFORMER, &base), fp(crate::planner::MPCFORMER, &copied));
+        assert_eq!(fp("ns", &base), fp("ns", &copied));
+        // Another model file: another configuration.
+        let tiny = PlannerOptions { model_file: crate::tools::project_file("models/test/tiny.onnx"), ..Default::default() };
+        assert_ne!(fp(crate::planner::MPCFORMER, &base), fp(crate::planner::MPCFORMER, &tiny));
+    }
+
     /// Warm-state use and the boundary's speed file change the traffic, so they change the
     /// configuration a row belongs to.
     #[test]
     fn warm_states_and_the_boundary_file_are_part_of_the_configuration() {
         let sc = OffRampScenario::load(&offramp_scenario_file()).unwrap();
-        let opts = PlannerOptions::default();
-        let cold = run_config(&sc, "case1", "pas", &opts, false).unwrap();
-        let warm = run_config(&sc, "case1", "pas", &opts, true).unwrap();
+        let pas = build("pas", &sc.planner_context(), &PlannerOptions::default()).unwrap().config();
+        let cold = run_config(&sc, "case1", "pas", &pas, false).unwrap();
+        let warm = run_config(&sc, "case1", "pas", &pas, true).unwrap();
         assert_ne!(cold.fingerprint(), warm.fingerprint());
         assert_eq!(warm.differences(&cold).len(), 1, "{:?}", warm.differences(&cold));
         let files = if sc.world.spec.boundary.is_some() { 5 } else { 4 } - usize::from(!sc.world.calibrated_applied);

@@ -23,8 +23,20 @@ pub enum CalibrationError {
     Data { file: PathBuf, line: usize, message: String },
 }
 
-/// Measures a target may name (keys of [`RunMeasures`]).
-pub(crate) const MEASURE_KEYS: &[&str] = &["main_entrance_vph", "on_entrance_vph", "main_exit_vph", "off_exit_vph", "avg_speed_kmh", "lane_changes"];
+/// How a measure is read off one run.
+pub(crate) type MeasureOf = fn(&RunMeasures) -> f64;
+
+/// Every measure a target may name, with how it is read off one run: a new measure is one
+/// line here (and its field of [`RunMeasures`], if the run does not measure it yet) plus its
+/// target in the targets file.
+pub(crate) const MEASURES: [(&str, MeasureOf); 6] = [
+    ("main_entrance_vph", |m| m.main_entrance_vph),
+    ("on_entrance_vph", |m| m.on_entrance_vph),
+    ("main_exit_vph", |m| m.main_exit_vph),
+    ("off_exit_vph", |m| m.off_exit_vph),
+    ("avg_speed_kmh", |m| m.avg_speed_kmh),
+    ("lane_changes", |m| m.lane_changes_per_ngsim_period),
+];
 
 /// One target row.
 #[derive(Debug, Clone, Deserialize)]
@@ -63,11 +75,11 @@ impl Targets {
         let text = std::fs::read_to_string(file).map_err(|source| CalibrationError::Io { file: file.to_path_buf(), source })?;
         let t: Targets = toml::from_str(&text).map_err(|e| CalibrationError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
         for (i, m) in t.measures.iter().enumerate() {
-            if !MEASURE_KEYS.contains(&m.key.as_str()) {
+            if !MEASURES.iter().any(|(key, _)| *key == m.key) {
                 return Err(CalibrationError::Field {
                     file: file.to_path_buf(),
                     field: format!("measures[{i}].key"),
-                    message: format!("unknown measure `{}` (known: {})", m.key, MEASURE_KEYS.join(", ")),
+                    message: format!("unknown measure `{}` (known: {})", m.key, MEASURES.map(|(key, _)| key).join(", ")),
                 });
             }
             if !(m.ngsim.is_finite() && m.ngsim > 0.0) {
@@ -85,17 +97,10 @@ impl Targets {
     }
 }
 
-/// The value of a measure in one run.
+/// The value of a measure in one run (NaN for a key [`MEASURES`] does not have; the targets
+/// file is checked against it at load).
 pub(crate) fn measure_value(m: &RunMeasures, key: &str) -> f64 {
-    match key {
-        "main_entrance_vph" => m.main_entrance_vph,
-        "on_entrance_vph" => m.on_entrance_vph,
-        "main_exit_vph" => m.main_exit_vph,
-        "off_exit_vph" => m.off_exit_vph,
-        "avg_speed_kmh" => m.avg_speed_kmh,
-        "lane_changes" => m.lane_changes_per_ngsim_period,
-        _ => f64::NAN,
-    }
+    MEASURES.iter().find(|(k, _)| *k == key).map_or(f64::NAN, |(_, value)| value(m))
 }
 
 /// One compared row.

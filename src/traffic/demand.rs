@@ -4,8 +4,8 @@
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::fmt::Write as _;
 
-use super::rng::{truncated_normal_quantile, Rng};
 use super::scenario::{Arrivals, CaseSpec, OdFlows, StyleSpec, World};
+use crate::rng::{truncated_normal_quantile, Rng};
 use crate::road::Network;
 
 /// One sampled vehicle type.

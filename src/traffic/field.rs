@@ -162,7 +162,8 @@ pub(crate) const DIAGRAM_MAX_KMH: f64 = 100.0;
 /// rename): `left` and `right` (m/s) with their titles, time in minutes to the right, position
 /// in metres up (the direction of travel), one colour bar in km/h for both panels.
 pub(crate) fn diagram_png(file: &Path, left: &Field, left_title: &str, right: &Field, right_title: &str, cols: usize) -> Result<(), String> {
-    crate::report::plots::ensure_font().map_err(|e| e.to_string())?;
+    crate::tools::register_plot_font()
+        .map_err(|looked| format!("no font for plot text (looked for {looked}); install fonts-dejavu-core or set MPCFORMER_FONT"))?;
     let (w, h) = (1500u32, 620u32);
     let tmp = file.with_extension("tmp.png");
     {

@@ -6,11 +6,9 @@ pub mod calibration;
 pub mod demand;
 pub mod field;
 pub mod measure;
-mod rng;
 pub mod scenario;
 pub mod search;
 pub mod sim;
-pub mod world_sumo;
+pub mod world_run;
 
-pub use rng::{splitmix64, Rng};
 pub use scenario::{us101_world_file, Arrivals, CaseSpec, OdFlows, World, WorldError, WorldSpec};

@@ -3,10 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
-use super::demand::{case_types, departures, od_routes, route_file_xml, DemandError};
-use super::measure::{additional_xml, parse_e1, parse_edge_data, parse_fcd, parse_lane_changes, parse_statistics, RunStatistics, Station};
+use super::measure::{parse_e1, parse_edge_data, parse_fcd, parse_lane_changes, parse_statistics, RunStatistics, Station};
 use super::scenario::{CaseSpec, OdFlows, World};
-use super::world_sumo::{world_sumo, BoundaryClock};
+use super::world_run::{RunPurpose, WorldRun, WorldRunError};
 use crate::road::{CorridorLane, XmlError};
 use crate::tools;
 
@@ -25,13 +24,11 @@ pub enum SimError {
     #[error(transparent)]
     Tool(#[from] tools::ToolError),
     #[error(transparent)]
-    Demand(#[from] DemandError),
+    Run(#[from] WorldRunError),
     #[error(transparent)]
     Xml(#[from] XmlError),
     #[error("cannot write {file}: {source}")]
     Io { file: PathBuf, source: std::io::Error },
-    #[error("sumo failed in {dir} (exit {status}): {stderr}")]
-    Sumo { dir: PathBuf, status: String, stderr: String },
     #[error("bad run request: {0}")]
     Request(String),
 }
@@ -106,55 +103,22 @@ pub struct RunMeasures {
     pub speed_field: Option<SpeedField>,
 }
 
-fn write(file: &Path, text: &str) -> Result<(), SimError> {
-    std::fs::write(file, text).map_err(|source| SimError::Io { file: file.to_path_buf(), source })
-}
-
 /// Runs SUMO for `req` in `dir` (created; its files stay for inspection) and measures.
 pub fn run(world: &World, req: &RunRequest, dir: &Path) -> Result<RunMeasures, SimError> {
     if !(req.duration_s.is_finite() && req.duration_s > 0.0) {
         return Err(SimError::Request(format!("duration must be > 0 s, got {}", req.duration_s)));
     }
     std::fs::create_dir_all(dir).map_err(|source| SimError::Io { file: dir.to_path_buf(), source })?;
-    let warmup = world.spec.warmup_s;
-    let end = warmup + req.duration_s;
-    let types = case_types(world, &req.case, req.seed);
-    let routes = od_routes(world)?;
-    let vehicles = departures(world, &req.case, &req.flows, &types, end, req.seed);
-    write(&dir.join("routes.rou.xml"), &route_file_xml(world, &req.case, &types, &routes, &vehicles))?;
-    write(&dir.join("detectors.add.xml"), &additional_xml(&world.corridor, "e1.xml", "edgedata.xml", 60.0, warmup, end))?;
-    let (s0, s1) = world.corridor.study_section();
-    let study_edges = world.corridor.main_edges_in(s0, s1);
-    let selection: String = study_edges.iter().map(|(e, _, _)| format!("edge:{e}\n")).collect();
-    write(&dir.join("study_edges.txt"), &selection)?;
-
-    let shared = world_sumo(world, dir, BoundaryClock::AfterWarmup).map_err(|source| SimError::Io { file: dir.join("boundary.add.xml"), source })?;
-    let sumo = tools::sumo_binary()?;
-    let mut cmd = tools::sumo_command(&sumo)?;
-    cmd.current_dir(dir)
-        .arg("-n")
-        .arg(world.net_file())
-        .args(["-r", "routes.rou.xml"])
-        .args(shared.additional_arg(&["detectors.add.xml"]))
-        .args(&shared.args)
-        .args(["--begin", "0", "--end", &end.to_string()])
-        .args(["--seed", &req.seed.to_string()])
-        .args(["--no-step-log", "true", "--duration-log.disable", "true"])
-        .args(["--collision.action", "warn", "--time-to-teleport", "300"])
-        .args(["--lanechange-output", "lanechanges.xml"])
-        .args(["--statistic-output", "statistics.xml"]);
-    if req.speed_field {
-        cmd.args(["--fcd-output", "fcd.xml", "--device.fcd.period", "1", "--device.fcd.begin", &warmup.to_string()])
-            .args(["--fcd-output.filter-edges.input-file", "study_edges.txt"])
-            .args(["--fcd-output.attributes", "id,x,y,speed,lane,pos"]);
-    }
-    let output = cmd.output().map_err(|source| SimError::Io { file: sumo.clone(), source })?;
-    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
-    let _ = std::fs::write(dir.join("sumo.log"), &stderr);
-    if !output.status.success() {
-        let tail: String = stderr.lines().rev().take(10).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n");
-        return Err(SimError::Sumo { dir: dir.to_path_buf(), status: output.status.to_string(), stderr: tail });
-    }
+    let end = world.spec.warmup_s + req.duration_s;
+    let run = WorldRun {
+        world,
+        case: &req.case,
+        flows: req.flows,
+        seed: req.seed,
+        end_s: end,
+        purpose: RunPurpose::Calibration { speed_field: req.speed_field },
+    };
+    run.prepare(dir)?.run_process()?;
     measure(world, req, dir)
 }
 
