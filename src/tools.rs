@@ -17,6 +17,9 @@
 //!
 //! Nothing is found through the build-time crate path: a relocated binary finds the project from
 //! where it runs or from `MPCFORMER_ROOT`.
+//!
+//! Also the small utilities every layer may use: [`fnv1a64`] (the one hash) and [`write_atomic`]
+//! (the one write-temporary-then-rename).
 
 use std::path::{Path, PathBuf};
 
@@ -174,6 +177,43 @@ pub fn sumo_command(binary: &Path) -> Result<std::process::Command, ToolError> {
     Ok(cmd)
 }
 
+/// 64-bit FNV-1a (offset basis 0xcbf29ce484222325, prime 0x100000001b3) of `bytes`: the one
+/// hash of the crate's content fingerprints, cache file names and RNG stream labels. An identity
+/// check, not a defence against forged inputs.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// Writes `bytes` to `file` so that a reader sees the old file or the whole new one, never a
+/// half-written file: through a temporary file in the same folder (see [`write_atomic_with`]).
+pub fn write_atomic(file: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_atomic_with(file, |tmp| std::fs::write(tmp, bytes), |e| e)
+}
+
+/// Makes `file` with `write`, which is given a fresh temporary path in the same folder (a unique
+/// name ending in `file`'s own name, so a writer that picks its format from the extension, such
+/// as a PNG backend, sees the same one), then renames it onto `file` (atomic on one file
+/// system). When `write` or the rename fails, the temporary file is removed and `file` is left
+/// as it was; `io_error` turns a failed rename into the caller's error type.
+pub fn write_atomic_with<E>(file: &Path, write: impl FnOnce(&Path) -> Result<(), E>, io_error: impl FnOnce(std::io::Error) -> E) -> Result<(), E> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    /// Tells apart the temporary files of one process (threads may write into one folder).
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let name = file.file_name().map_or_else(|| "file".into(), |n| n.to_string_lossy().into_owned());
+    let unique = format!(".{}-{}.partial.{name}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed));
+    let tmp = file.with_file_name(unique);
+    let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, file).map_err(io_error));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
 /// An error and its causes on one line, each cause once: most errors here already write their
 /// source into their own message, so a cause whose text is already there is not repeated.
 pub(crate) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
@@ -193,6 +233,50 @@ pub(crate) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fnv1a64_gives_the_published_test_vectors() {
+        // The FNV authors' reference values for 64-bit FNV-1a.
+        assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325, "the offset basis");
+        assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a64(b"foobar"), 0x8594_4171_f739_67e8);
+    }
+
+    #[test]
+    fn write_atomic_replaces_the_file_and_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("table.md");
+        write_atomic(&file, b"old").unwrap();
+        write_atomic(&file, b"new").unwrap();
+        assert_eq!(std::fs::read(&file).unwrap(), b"new");
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names, ["table.md"]);
+    }
+
+    #[test]
+    fn a_failed_write_removes_its_temporary_and_keeps_the_old_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("plot.png");
+        std::fs::write(&file, b"old").unwrap();
+        let mut seen = None;
+        let r = write_atomic_with(
+            &file,
+            |tmp| {
+                seen = Some(tmp.to_path_buf());
+                std::fs::write(tmp, b"half")?;
+                Err(std::io::Error::other("drawing failed"))
+            },
+            |e| e,
+        );
+        assert_eq!(r.unwrap_err().to_string(), "drawing failed");
+        let tmp = seen.unwrap();
+        assert_eq!(tmp.parent(), Some(dir.path()), "the temporary file is in the same folder");
+        assert!(tmp.to_string_lossy().ends_with(".png"), "and keeps the extension: {}", tmp.display());
+        assert!(!tmp.exists());
+        assert_eq!(std::fs::read(&file).unwrap(), b"old");
+        // A folder that does not exist: an error, nothing left behind.
+        assert!(write_atomic(&dir.path().join("missing/x.csv"), b"x").is_err());
+    }
 
     #[test]
     fn finds_the_real_sumo_binary_not_the_wrapper() {

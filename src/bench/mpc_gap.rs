@@ -17,6 +17,7 @@ use std::io::Write;
 use rayon::prelude::*;
 
 use crate::dynamics::Control;
+use crate::metrics::stats;
 use crate::model::SocialModel;
 use crate::mpc::fast::{cheapest, Origin};
 use crate::mpc::{linearise, solve_exact, ExactStatus, FastSolver, MpcSettings, Targets};
@@ -150,18 +151,19 @@ pub(crate) fn mpc_gap<M: SocialModel>(model: &M, cfg: &GapBenchConfig) -> (Vec<G
 
 fn summarise(rows: &[GapRow]) -> GapSummary {
     let gaps: Vec<f64> = rows.iter().filter(|r| r.exact_status == "optimal").filter_map(GapRow::gap_pct).collect();
-    let n = rows.len().max(1) as f64;
+    // 0 when there is nothing to average.
+    let mean_or_0 = |xs: &[f64]| if xs.is_empty() { 0.0 } else { stats::mean(xs) };
     GapSummary {
         scenes: rows.len(),
         both_feasible: rows.iter().filter(|r| r.gap_pct().is_some()).count(),
         max_gap_pct: gaps.iter().copied().fold(0.0, f64::max),
-        mean_gap_pct: if gaps.is_empty() { 0.0 } else { gaps.iter().sum::<f64>() / gaps.len() as f64 },
+        mean_gap_pct: mean_or_0(&gaps),
         scenes_with_gap: gaps.iter().filter(|g| **g > 0.01).count(),
         infeasible_when_exact_feasible: rows.iter().filter(|r| r.fast_cost.is_none() && r.exact_cost.is_some()).count(),
         exact_infeasible: rows.iter().filter(|r| r.exact_status == "infeasible").count(),
         exact_node_limit: rows.iter().filter(|r| r.exact_status == "node_limit").count(),
-        mean_fast_ms: rows.iter().map(|r| r.fast_ms).sum::<f64>() / n,
-        mean_exact_ms: rows.iter().map(|r| r.exact_ms).sum::<f64>() / n,
+        mean_fast_ms: mean_or_0(&rows.iter().map(|r| r.fast_ms).collect::<Vec<_>>()),
+        mean_exact_ms: mean_or_0(&rows.iter().map(|r| r.exact_ms).collect::<Vec<_>>()),
     }
 }
 
@@ -192,10 +194,9 @@ pub(crate) fn write_report(rows: &[GapRow], s: &GapSummary, model_name: &str, ho
         count("enumerated"),
         count("none")
     )?;
-    let mut fast_ms: Vec<f64> = rows.iter().map(|r| r.fast_ms).collect();
-    fast_ms.sort_by(f64::total_cmp);
+    let fast_ms = stats::sorted(&rows.iter().map(|r| r.fast_ms).collect::<Vec<_>>());
     if !fast_ms.is_empty() {
-        let q = |p: f64| fast_ms[((fast_ms.len() - 1) as f64 * p).round() as usize];
+        let q = |p: f64| stats::quantile_of_sorted(&fast_ms, p);
         writeln!(out, "# fast time per scene (one core): median {:.2} ms, p90 {:.2} ms, max {:.2} ms", q(0.5), q(0.9), q(1.0))?;
     }
     let missed: Vec<String> = rows.iter().filter(|r| r.fast_cost.is_none() && r.exact_cost.is_some()).map(|r| r.scene.to_string()).collect();

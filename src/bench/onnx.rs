@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::dynamics::{Control, N_VEH};
+use crate::metrics::stats;
 use crate::model::onnx::{OnnxError, OnnxSettings, OnnxSocialModel};
 use crate::model::SocialModel;
 use crate::scene::{Scene, TH};
@@ -110,7 +111,7 @@ pub fn run(opts: &OnnxBenchOptions) -> Result<OnnxBenchReport, OnnxError> {
             for _ in 0..10 {
                 model.predict(&scene, &plans).map_err(|e| OnnxError::Input(e.to_string()))?;
             }
-            let mut times: Vec<f64> = (0..opts.iters.max(1))
+            let times: Vec<f64> = (0..opts.iters.max(1))
                 .map(|_| {
                     let t = Instant::now();
                     let out = model.predict(&scene, &plans);
@@ -119,8 +120,8 @@ pub fn run(opts: &OnnxBenchOptions) -> Result<OnnxBenchReport, OnnxError> {
                 })
                 .collect::<Result<_, _>>()
                 .map_err(|e| OnnxError::Input(e.to_string()))?;
-            times.sort_by(f64::total_cmp);
-            let ms = times[times.len() / 2];
+            // The nearest-rank median: the upper middle value of an even number of calls.
+            let ms = stats::quantile(&times, 0.5);
             let horizon_s = n as f64 * crate::scene::MODEL_STEP_S;
             let paper_ms = PAPER_ENCODER_DECODER_MS.iter().find(|(h, _)| (h - horizon_s).abs() < 1e-9).map(|p| p.1);
             rows.push(OnnxBenchRow { horizon_steps: n, batch: b, ms_per_call: ms, ms_per_plan: ms / b as f64, paper_ms });

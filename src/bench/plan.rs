@@ -15,6 +15,7 @@
 use std::io::Write;
 
 use crate::dynamics::{bicycle, State, N_VEH, S, V};
+use crate::metrics::stats;
 use crate::model::SocialModel;
 use crate::mpc::MpcSettings;
 use crate::planner::{MpcFormerPlanner, Planner};
@@ -85,28 +86,6 @@ pub(crate) struct PlanLatencyRow {
 }
 
 use super::closed_loop::thread_cpu_ns;
-
-/// The `q` quantile (0..=1, nearest rank) of `v`; NaN when empty.
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    }
-}
 
 /// Advances the scene by one planning step: the ego applies `u` (eq. 5), neighbours keep speed.
 pub(crate) fn advance(scene: &Scene, u: &crate::dynamics::Control, dt: f64) -> Scene {
@@ -184,12 +163,12 @@ pub(crate) fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> 
         }
         rows.push(PlanLatencyRow {
             horizon_s: h,
-            p90_total_ms: quantile(&mut total, 0.9),
-            max_total_ms: quantile(&mut total, 1.0),
+            p90_total_ms: stats::quantile(&total, 0.9),
+            max_total_ms: stats::quantile(&total, 1.0),
             steps: total.len(),
-            model_ms: median(&mut model),
-            mpc_ms: median(&mut mpc),
-            total_ms: median(&mut total),
+            model_ms: stats::median(&model),
+            mpc_ms: stats::median(&mpc),
+            total_ms: stats::median(&total),
             fallbacks,
             cpu_single_thread_ms: cpu_mean,
             qp_counts: planner.qp_counts(),

@@ -9,6 +9,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use crate::bench::straight_road::{BuiltScenario, StraightRoad};
+use crate::metrics::stats;
 use crate::traci::constants::{domain, var};
 use crate::traci::{launch, LaunchOptions, StepResults, Value, VehicleVar};
 
@@ -85,11 +86,6 @@ const RUST_CONTEXT: &str = "Rust client, one junction context subscription of po
 const PY_STEP: &str = "Python traci, step only";
 const PY_SUBS: &str = "Python traci, subscriptions of position+speed";
 const LIBSUMO_SUBS: &str = "Python libsumo, subscriptions of position+speed";
-
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(|a, b| a.total_cmp(b));
-    xs[xs.len() / 2]
-}
 
 fn sumo_alone(scn: &BuiltScenario, seed: u64, end_s: f64) -> anyhow::Result<f64> {
     let bin = crate::tools::sumo_binary()?;
@@ -227,7 +223,8 @@ pub fn run(opts: &TraciBenchOptions, mut progress: impl FnMut(&str)) -> anyhow::
             cpus.push(t.cpu_s);
             records = t.records;
         }
-        rows.push(Row { variant, loop_s: median(times), records, client_cpu_s: median(cpus) });
+        // The nearest-rank median: the upper middle value of an even number of repeats.
+        rows.push(Row { variant, loop_s: stats::quantile(&times, 0.5), records, client_cpu_s: stats::quantile(&cpus, 0.5) });
         Ok(())
     };
     let wall_only = |wall_s| LoopTiming { wall_s, cpu_s: f64::NAN, records: 0 };

@@ -8,9 +8,8 @@ use std::process::ExitCode;
 use anyhow::{bail, Context as _};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::traffic::calibration::{
-    compare, compare_fields, csv, field_csv, field_rows, load_matrix, markdown, mean_field, mean_sd, write_atomic, Targets,
-};
+use crate::metrics::stats::mean_sd;
+use crate::traffic::calibration::{compare, compare_fields, csv, field_csv, field_rows, load_matrix, markdown, mean_field, Targets};
 use crate::traffic::field::{as_field, diagram_png};
 use crate::traffic::search::{search, search_dir, SearchSettings};
 use crate::traffic::sim::{run_seeds, RunRequest};
@@ -139,6 +138,8 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         template.flows.on_off,
         world.implied_capacity_vph()
     );
+    let write_atomic =
+        |file: &std::path::Path, bytes: &[u8]| crate::tools::write_atomic(file, bytes).with_context(|| format!("writing {}", file.display()));
     write_atomic(&args.out.join("calibration.csv"), csv(&rows).as_bytes())?;
     write_atomic(&args.out.join("speed_field.csv"), field_csv(&frows).as_bytes())?;
     let mut md = markdown(&rows, &runs, Some(&field_cmp), &frows, &header);

@@ -16,6 +16,8 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::tools::fnv1a64;
+
 /// A directory of warm states.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct WarmStates {
@@ -31,16 +33,6 @@ pub struct WarmKey {
     hash: u64,
 }
 
-/// 64-bit FNV-1a (file names and content fingerprints; collisions are caught by the full key).
-fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-
 impl WarmKey {
     /// The key of the state reached after `warmup_s` with SUMO `version` run with `args`
     /// (arguments naming a file stand for its contents).
@@ -50,12 +42,13 @@ impl WarmKey {
             let p = Path::new(a);
             if p.is_file() {
                 let bytes = std::fs::read(p)?;
-                text.push_str(&format!("file {:016x} {}\n", fnv1a(&bytes), bytes.len()));
+                text.push_str(&format!("file {:016x} {}\n", fnv1a64(&bytes), bytes.len()));
             } else {
                 text.push_str(&format!("arg {a}\n"));
             }
         }
-        let hash = fnv1a(text.as_bytes());
+        // FNV-1a: collisions are caught by the full key.
+        let hash = fnv1a64(text.as_bytes());
         Ok(Self { text, hash })
     }
 }
@@ -118,14 +111,13 @@ impl WarmStates {
         Ok(self.dir.join(unique.replace(['(', ')'], "")))
     }
 
-    /// Moves a saved `scratch` state into place under `key` (atomic renames: a reader sees the
-    /// old state, none, or the new one) and returns its path.
+    /// Moves a saved `scratch` state into place under `key`, then writes its key file (an atomic
+    /// rename each: a reader sees the old state, none, or the new one; a state is found only
+    /// through a key file written after it) and returns its path.
     pub fn commit(&self, key: &WarmKey, scratch: &Path) -> std::io::Result<PathBuf> {
         let state = self.state_file(key);
         std::fs::rename(scratch, &state)?;
-        let key_tmp = scratch.with_extension("key");
-        std::fs::write(&key_tmp, &key.text)?;
-        std::fs::rename(&key_tmp, self.key_file(key))?;
+        crate::tools::write_atomic(&self.key_file(key), key.text.as_bytes())?;
         Ok(state)
     }
 }

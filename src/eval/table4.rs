@@ -7,6 +7,7 @@
 use std::fmt::Write as _;
 
 use super::{Errors, PAPER_TABLE4};
+use crate::metrics::stats;
 
 /// Horizons of the table (s).
 pub const HORIZONS_S: [usize; 5] = [1, 2, 3, 4, 5];
@@ -36,13 +37,10 @@ pub struct DatasetResult {
     pub baselines: Vec<Errors>,
 }
 
-/// Mean and sample standard deviation (0 for one value) per column.
+/// Mean and sample standard deviation (0 for one value) per column ([`stats::mean_sd`]).
 pub fn mean_sd(rows: &[[f64; 6]]) -> ([f64; 6], [f64; 6]) {
-    let n = rows.len() as f64;
-    let mean: [f64; 6] = std::array::from_fn(|c| rows.iter().map(|r| r[c]).sum::<f64>() / n);
-    let sd =
-        std::array::from_fn(|c| if rows.len() < 2 { 0.0 } else { (rows.iter().map(|r| (r[c] - mean[c]).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() });
-    (mean, sd)
+    let columns: [(f64, f64); 6] = std::array::from_fn(|c| stats::mean_sd(&rows.iter().map(|r| r[c]).collect::<Vec<_>>()));
+    (columns.map(|(m, _)| m), columns.map(|(_, sd)| sd))
 }
 
 fn f3(x: f64) -> String {

@@ -25,13 +25,9 @@ pub struct CaseStats {
     pub speed_samples_mps: Vec<f64>,
 }
 
+/// The mean of the finite values; NaN when there are none.
 fn mean(xs: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = xs.filter(|x| x.is_finite()).fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    if n == 0 {
-        f64::NAN
-    } else {
-        s / n as f64
-    }
+    super::stats::mean(&xs.filter(|x| x.is_finite()).collect::<Vec<_>>())
 }
 
 impl CaseStats {

@@ -5,6 +5,8 @@
 use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
 
+use super::stats;
+
 /// Speeds below this (m/s) give no headway sample (the ratio is meaningless at standstill).
 pub(crate) const MIN_SPEED_FOR_HEADWAY: f64 = 0.5;
 
@@ -32,10 +34,9 @@ impl HeadwayStats {
     pub fn of(samples: &[Option<f64>], threshold_s: f64) -> Self {
         let defined: Vec<f64> = samples.iter().flatten().copied().collect();
         let below: Vec<f64> = defined.iter().copied().filter(|h| *h < threshold_s).collect();
-        let mean = |xs: &[f64]| if xs.is_empty() { f64::NAN } else { xs.iter().sum::<f64>() / xs.len() as f64 };
         Self {
-            mean_s: mean(&defined),
-            mean_below_threshold_s: mean(&below),
+            mean_s: stats::mean(&defined),
+            mean_below_threshold_s: stats::mean(&below),
             share_below_threshold: if defined.is_empty() { 0.0 } else { below.len() as f64 / defined.len() as f64 },
             min_s: defined.iter().copied().fold(f64::NAN, f64::min),
         }
@@ -70,7 +71,7 @@ impl HeadwaySpectrum {
             return None;
         }
         let n = series.len();
-        let mean = series.iter().sum::<f64>() / n as f64;
+        let mean = stats::mean(&series);
         let mut buf: Vec<Complex<f64>> = series.iter().map(|x| Complex::new(x - mean, 0.0)).collect();
         FftPlanner::new().plan_fft_forward(n).process(&mut buf);
         let half = n / 2 + 1;

@@ -1,6 +1,7 @@
 //! Per-episode and per-case measures of the paper's closed-loop evaluation (Section III.B.4):
 //! success / failure / collision, off-ramp duration, average speed, time headway and its
-//! spectrum, lane-change distance, speed distribution. Pure computation, no IO.
+//! spectrum, lane-change distance, speed distribution, and the crate's descriptive statistics
+//! ([`stats`]). Pure computation, no IO.
 
 pub mod case_stats;
 pub mod collision;
@@ -9,6 +10,7 @@ pub mod lane_change;
 pub mod outcome;
 pub mod recorder;
 pub mod significance;
+pub mod stats;
 
 pub use case_stats::CaseStats;
 pub use collision::{CollisionForensics, CollisionKind};

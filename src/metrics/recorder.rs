@@ -3,6 +3,7 @@
 use super::headway::{time_headway, HeadwaySpectrum, HeadwayStats};
 use super::lane_change::LaneChangeTracker;
 use super::outcome::Outcome;
+use super::stats;
 
 /// How samples are turned into metrics.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -82,10 +83,10 @@ impl PlannerStats {
 
     /// Sets the mean and the quantiles of the planning time from every decision's time (ms).
     pub fn set_times(&mut self, step_ms: &[f64]) {
-        let mut v = step_ms.to_vec();
-        v.sort_by(f64::total_cmp);
-        let q = |p: f64| if v.is_empty() { f64::NAN } else { v[((v.len() - 1) as f64 * p).round() as usize] };
-        self.ms_mean = if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
+        let v = stats::sorted(step_ms);
+        let q = |p: f64| stats::quantile_of_sorted(&v, p);
+        // Of the sorted times, as the rows have always been computed.
+        self.ms_mean = stats::mean(&v);
         (self.ms_p50, self.ms_p90, self.ms_p99, self.ms_max) = (q(0.5), q(0.9), q(0.99), q(1.0));
     }
 

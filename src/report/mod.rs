@@ -37,15 +37,11 @@ pub(crate) enum ReportError {
 }
 
 fn write_atomic(file: &Path, text: &str) -> Result<(), ReportError> {
-    let tmp = file.with_extension("partial");
-    std::fs::write(&tmp, text).map_err(|source| ReportError::Write { file: file.into(), source })?;
-    std::fs::rename(&tmp, file).map_err(|source| ReportError::Write { file: file.into(), source })
+    crate::tools::write_atomic(file, text.as_bytes()).map_err(|source| ReportError::Write { file: file.into(), source })
 }
 
 fn plot_atomic(file: &Path, draw: impl FnOnce(&Path) -> Result<(), PlotError>) -> Result<(), ReportError> {
-    let tmp = file.with_extension("partial.png");
-    draw(&tmp)?;
-    std::fs::rename(&tmp, file).map_err(|source| ReportError::Write { file: file.into(), source })
+    crate::tools::write_atomic_with(file, |tmp| draw(tmp).map_err(ReportError::from), |source| ReportError::Write { file: file.into(), source })
 }
 
 /// The latest rows of `dir/episodes.jsonl`, grouped, and a note for a cut last line (Markdown,

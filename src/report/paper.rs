@@ -11,6 +11,7 @@
 use std::fmt::Write as _;
 
 use super::tables::Group;
+use crate::metrics::stats;
 use crate::model::MPCFORMER;
 use crate::planner::ns::NS;
 use crate::planner::pas::PAS;
@@ -82,17 +83,9 @@ fn compare(groups: &[Group], other: &str, per_case: impl Fn(&Group, &Group) -> f
         .collect();
     (!values.is_empty()).then(|| Comparison {
         cases: values.len(),
-        mean: values.iter().sum::<f64>() / values.len() as f64,
+        mean: stats::mean(&values),
         max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
     })
-}
-
-fn mean(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v.iter().sum::<f64>() / v.len() as f64
-    }
 }
 
 /// Seconds of off-ramp duration MPCFormer saves over `other` (Fig. 12), per case.
@@ -107,7 +100,7 @@ fn speed_gain_pct(m: &Group, o: &Group) -> f64 {
 
 /// Percent of `other`'s mean lane-change distance that MPCFormer saves (Fig. 16), per case.
 fn lane_change_saving_pct(m: &Group, o: &Group) -> f64 {
-    100.0 * (1.0 - mean(&m.stats.lane_change_distances_m) / mean(&o.stats.lane_change_distances_m))
+    100.0 * (1.0 - stats::mean(&m.stats.lane_change_distances_m) / stats::mean(&o.stats.lane_change_distances_m))
 }
 
 /// 1 where MPCFormer's headway power at or above 1 Hz is below `other`'s (Fig. 15), else 0.

@@ -10,6 +10,7 @@ use plotters::style::{register_font, FontStyle};
 
 use super::tables::Group;
 use crate::metrics::recorder::HEADWAY_BANDS_HZ;
+use crate::metrics::stats;
 
 /// Where the font is looked for (override with MPCFORMER_FONT).
 const FONT_CANDIDATES: [&str; 3] =
@@ -194,8 +195,8 @@ pub(crate) fn boxes(file: &Path, title: &str, y_label: &str, groups: &[Group], s
             if v.is_empty() {
                 continue;
             }
-            v.sort_by(|a, b| a.total_cmp(b));
-            let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
+            v.sort_by(f64::total_cmp);
+            let q = |f: f64| stats::quantile_of_sorted(&v, f);
             let (lo, q1, q2, q3, hi) = (v[0], q(0.25), q(0.5), q(0.75), v[v.len() - 1]);
             let x0 = ci as f64 - 0.4 + 0.8 * pi as f64 / n_p;
             let x1 = x0 + 0.8 / n_p * 0.8;
@@ -230,11 +231,7 @@ pub(crate) fn spectrum(file: &Path, groups: &[Group]) -> Result<(), PlotError> {
     let panels = root.split_evenly((rows, cols));
     let band_mean = |g: &Group, b: usize| {
         let v: Vec<f64> = g.episodes.iter().map(|e| e.headway_band_power[b]).filter(|x| x.is_finite()).collect();
-        if v.is_empty() {
-            f64::NAN
-        } else {
-            v.iter().sum::<f64>() / v.len() as f64
-        }
+        stats::mean(&v)
     };
     for (ci, case) in cases.iter().enumerate() {
         let area = &panels[ci];

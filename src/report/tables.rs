@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use crate::metrics::significance::{mcnemar_exact, wilson, RateInterval, Z95};
-use crate::metrics::{CaseStats, EpisodeMetrics, Outcome};
+use crate::metrics::{stats, CaseStats, EpisodeMetrics, Outcome};
 use crate::sweep::EpisodeRow;
 
 /// The episodes of one (case, planner, configuration).
@@ -82,7 +82,7 @@ pub fn group(rows: &[EpisodeRow]) -> Vec<Group> {
                 errors: rs.iter().filter(|r| !r.is_ok()).count(),
                 fallbacks: ran().filter_map(|r| r.planner_fallbacks).map(u64::from).sum(),
                 plans: ran().filter_map(|r| r.planner_plans).map(u64::from).sum(),
-                planner_ms_mean: if ms.is_empty() { f64::NAN } else { ms.iter().sum::<f64>() / ms.len() as f64 },
+                planner_ms_mean: stats::mean(&ms),
                 planner_ms_p50: median(&rs.iter().filter_map(|r| r.planner_ms_p50).collect::<Vec<_>>()),
                 planner_ms_p99: rs.iter().filter_map(|r| r.planner_ms_p99).fold(f64::NAN, f64::max),
                 planner_ms_max: rs.iter().filter_map(|r| r.planner_ms_max).fold(f64::NAN, f64::max),
@@ -299,7 +299,7 @@ pub(crate) fn pooled_md(groups: &[Group]) -> String {
         let paper = paper.map_or_else(
             || "-".to_string(),
             |p| {
-                let mean = |f: fn(&(u32, u32, u32)) -> u32| p.iter().map(|t| f64::from(f(t))).sum::<f64>() / p.len() as f64;
+                let mean = |f: fn(&(u32, u32, u32)) -> u32| stats::mean(&p.iter().map(|t| f64::from(f(t))).collect::<Vec<_>>());
                 format!("{:.1} / {:.1} / {:.1}", mean(|t| t.0), mean(|t| t.1), mean(|t| t.2))
             },
         );
@@ -315,18 +315,9 @@ pub(crate) fn pooled_md(groups: &[Group]) -> String {
     s
 }
 
+/// The [`stats::median`] of the finite values; NaN when there are none.
 fn median(xs: &[f64]) -> f64 {
-    let mut v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
+    stats::median(&xs.iter().copied().filter(|x| x.is_finite()).collect::<Vec<_>>())
 }
 
 const METRIC_COLUMNS: &str = "case,vc,style,planner,episodes,errors,mean_offramp_duration_s,mean_avg_speed_mps,mean_actual_safety_headway_s,mean_headway_power_above_1hz_s2,median_lane_change_distance_m,lane_changes,planner_fallbacks,planner_ms_mean";

@@ -14,14 +14,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-/// 64-bit FNV-1a of `bytes`, 16 hex digits.
+/// 64-bit FNV-1a of `bytes` ([`crate::tools::fnv1a64`]), 16 hex digits.
 pub(crate) fn fnv1a_hex(bytes: &[u8]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("{h:016x}")
+    format!("{:016x}", crate::tools::fnv1a64(bytes))
 }
 
 /// The hash of a file's bytes, or why it could not be read.
@@ -134,13 +129,11 @@ impl DirectoryRecord {
         }
     }
 
-    /// Writes `dir/sweep.json` (to a temporary name, then renamed).
+    /// Writes `dir/sweep.json` (to a temporary name, then renamed: [`crate::tools::write_atomic`]).
     pub fn save(&self, dir: &Path) -> Result<(), RecordError> {
         let path = Self::file(dir);
-        let tmp = dir.join("sweep.json.partial");
         let text = serde_json::to_string_pretty(self).expect("records serialise");
-        std::fs::write(&tmp, text).map_err(|source| RecordError::Io { path: path.clone(), source })?;
-        std::fs::rename(&tmp, &path).map_err(|source| RecordError::Io { path, source })
+        crate::tools::write_atomic(&path, text.as_bytes()).map_err(|source| RecordError::Io { path, source })
     }
 
     /// Adds configurations (by fingerprint).

@@ -100,15 +100,14 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeSummary, MergeError>
             }
         }
     }
-    let tmp = out.with_extension("jsonl.partial");
-    let _ = std::fs::remove_file(&tmp);
-    {
-        let mut w = ResultsWriter::open(&tmp)?;
-        for (row, _) in merged.values() {
-            w.append(row)?;
-        }
-    }
-    std::fs::rename(&tmp, out).map_err(|source| ResultsError::Io { path: out.into(), source })?;
+    crate::tools::write_atomic_with(
+        out,
+        |tmp| {
+            let mut w = ResultsWriter::open(tmp)?;
+            merged.values().try_for_each(|(row, _)| w.append(row))
+        },
+        |source| ResultsError::Io { path: out.into(), source },
+    )?;
     if !record.configs.is_empty() {
         record.save(&parent(out))?;
     }

@@ -1,5 +1,5 @@
 //! Calibration against NGSIM: the targets file (Table 7 of the paper), the comparison table
-//! (mean +- sd over seeds, error %), CSV/Markdown outputs written atomically, and the
+//! (mean +- sd over seeds, error %), its CSV/Markdown texts, and the
 //! comparison of the simulated space-time speed field with the NGSIM macro field.
 
 use std::fmt::Write as _;
@@ -9,6 +9,7 @@ use serde::Deserialize;
 
 use super::field::{as_field, field_measures, FieldMeasures};
 use super::sim::{RunMeasures, SpeedField, MACRO_ROWS};
+use crate::metrics::stats::{self, mean_sd};
 
 /// A calibration input could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -111,14 +112,6 @@ pub struct Row {
     pub error_pct: f64,
 }
 
-/// Mean and sample sd.
-pub(crate) fn mean_sd(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let sd = if xs.len() > 1 { (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
-    (mean, sd)
-}
-
 /// The comparison table over runs.
 pub fn compare(targets: &Targets, runs: &[RunMeasures]) -> Vec<Row> {
     targets
@@ -146,13 +139,6 @@ pub fn csv(rows: &[Row]) -> String {
         let _ = writeln!(s, "{},{},{:.3},{:.3},{:.3}", r.key, r.ngsim, r.sim_mean, r.sim_sd, r.error_pct);
     }
     s
-}
-
-/// Writes `text` to `file` through a temporary file and a rename (never half-written).
-pub(crate) fn write_atomic(file: &Path, bytes: &[u8]) -> Result<(), CalibrationError> {
-    let tmp = file.with_extension(format!("{}.tmp", file.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    std::fs::write(&tmp, bytes).map_err(|source| CalibrationError::Io { file: tmp.clone(), source })?;
-    std::fs::rename(&tmp, file).map_err(|source| CalibrationError::Io { file: file.to_path_buf(), source })
 }
 
 /// A whitespace-separated matrix (rows x columns), values times `scale`.
@@ -188,7 +174,7 @@ pub(crate) fn mean_field(fields: &[&SpeedField]) -> Vec<Vec<Option<f64>>> {
             (0..cols)
                 .map(|c| {
                     let v: Vec<f64> = fields.iter().filter_map(|f| f.mean(r, c)).collect();
-                    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+                    (!v.is_empty()).then(|| stats::mean(&v))
                 })
                 .collect()
         })

@@ -10,6 +10,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::sim::{MACRO_CELL_M, MACRO_CELL_S};
+use crate::metrics::stats;
 
 /// A cell slower than this is congested (km/h).
 pub(crate) const CONGESTED_BELOW_KMH: f64 = 40.0;
@@ -80,11 +81,11 @@ fn band_series(field: &Field, rows: std::ops::Range<usize>, cols: usize) -> Vec<
     let raw: Vec<Option<f64>> = (0..cols)
         .map(|c| {
             let v: Vec<f64> = rows.clone().filter_map(|r| field.get(r).and_then(|row| row.get(c)).copied().flatten()).collect();
-            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+            (!v.is_empty()).then(|| stats::mean(&v))
         })
         .collect();
     let known: Vec<f64> = raw.iter().flatten().copied().collect();
-    let fill = if known.is_empty() { 0.0 } else { known.iter().sum::<f64>() / known.len() as f64 };
+    let fill = if known.is_empty() { 0.0 } else { stats::mean(&known) };
     raw.into_iter().map(|v| v.unwrap_or(fill)).collect()
 }
 
@@ -94,7 +95,7 @@ fn detrend(x: &[f64], w: usize) -> Vec<f64> {
     (0..x.len())
         .map(|i| {
             let (a, b) = (i.saturating_sub(h), (i + w - h).min(x.len()));
-            x[i] - x[a..b].iter().sum::<f64>() / (b - a) as f64
+            x[i] - stats::mean(&x[a..b])
         })
         .collect()
 }
@@ -106,7 +107,7 @@ fn lagged_correlation(up: &[f64], down: &[f64], lag: usize) -> f64 {
         return f64::NAN;
     }
     let (a, b) = (&up[lag..n], &down[..n - lag]);
-    let (ma, mb) = (a.iter().sum::<f64>() / a.len() as f64, b.iter().sum::<f64>() / b.len() as f64);
+    let (ma, mb) = (stats::mean(a), stats::mean(b));
     let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
     for (x, y) in a.iter().zip(b) {
         sab += (x - ma) * (y - mb);
@@ -164,9 +165,8 @@ pub(crate) const DIAGRAM_MAX_KMH: f64 = 100.0;
 pub(crate) fn diagram_png(file: &Path, left: &Field, left_title: &str, right: &Field, right_title: &str, cols: usize) -> Result<(), String> {
     crate::report::plots::ensure_font().map_err(|e| e.to_string())?;
     let (w, h) = (1500u32, 620u32);
-    let tmp = file.with_extension("tmp.png");
-    {
-        let root = BitMapBackend::new(&tmp, (w, h)).into_drawing_area();
+    let draw = |tmp: &Path| -> Result<(), String> {
+        let root = BitMapBackend::new(tmp, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
         let (panels, bar) = root.split_horizontally(w - 130);
         let halves = panels.split_evenly((1, 2));
@@ -227,9 +227,9 @@ pub(crate) fn diagram_png(file: &Path, left: &Field, left_title: &str, right: &F
                 Rectangle::new([(0.0, a), (1.0, b)], colour(Some((a + b) / 2.0), DIAGRAM_MAX_KMH).filled())
             }))
             .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())?;
-    }
-    std::fs::rename(&tmp, file).map_err(|e| format!("renaming {} to {}: {e}", tmp.display(), file.display()))
+        root.present().map_err(|e| e.to_string())
+    };
+    crate::tools::write_atomic_with(file, draw, |e| format!("renaming the drawing to {}: {e}", file.display()))
 }
 
 #[cfg(test)]

@@ -20,13 +20,10 @@ pub fn splitmix64(state: u64) -> u64 {
 pub struct Rng(u64);
 
 impl Rng {
-    /// A generator for `seed` and a stream label (so demand and styles draw independently).
+    /// A generator for `seed` and a stream label (so demand and styles draw independently): the
+    /// seed mixed with the label's 64-bit FNV-1a.
     pub fn new(seed: u64, stream: &str) -> Self {
-        let mut h = 0xcbf29ce484222325u64;
-        for b in stream.bytes() {
-            h = (h ^ b as u64).wrapping_mul(0x100000001b3);
-        }
-        Rng(seed ^ h.rotate_left(17))
+        Rng(seed ^ crate::tools::fnv1a64(stream.as_bytes()).rotate_left(17))
     }
 
     /// A generator whose initial state is `seed` itself (no stream label).
@@ -183,7 +180,7 @@ mod tests {
         let mut r = Rng::new(1, "t");
         let xs: Vec<f64> = (0..20000).map(|_| r.truncated_normal(10.0, 2.0, 4.0, 16.0)).collect();
         assert!(xs.iter().all(|&x| (4.0..=16.0).contains(&x)));
-        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+        let mean = crate::metrics::stats::mean(&xs);
         assert!((mean - 10.0).abs() < 0.05, "{mean}");
     }
 }

@@ -19,9 +19,10 @@ use argmin::core::{CostFunction, Error as ArgminError, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 use serde::{Deserialize, Serialize};
 
-use super::calibration::{compare, field_rows, waves_coherent, write_atomic, FieldRow, Row, Targets};
+use super::calibration::{compare, field_rows, waves_coherent, FieldRow, Row, Targets};
 use super::scenario::{CalibratedSpec, OdFlows, SearchParam, World, WorldError};
 use super::sim::{run_seeds, RunRequest};
+use crate::metrics::stats;
 
 /// A search could not run.
 #[derive(Debug, thiserror::Error)]
@@ -206,7 +207,10 @@ pub(crate) fn objective(rows: &[Row], field: &[FieldRow]) -> f64 {
         };
         terms.push(if t.is_finite() { t } else { NO_WAVES_TERM });
     }
-    terms.iter().map(|t| t * t).sum::<f64>() / terms.len().max(1) as f64
+    if terms.is_empty() {
+        return 0.0;
+    }
+    stats::mean(&terms.iter().map(|t| t * t).collect::<Vec<_>>())
 }
 
 /// Runs (or resumes) the search and writes the best parameters to the world's calibrated file.
@@ -239,7 +243,7 @@ pub fn search(
         serde_json::from_str(&text).map_err(|e| SearchError::Log { file: start_file.clone(), message: e.to_string() })?
     } else {
         let x0 = spec.params.iter().map(|p| current_value(world, p)).collect::<Result<Vec<_>, _>>()?;
-        write_atomic(&start_file, serde_json::to_string(&x0).unwrap().as_bytes())
+        crate::tools::write_atomic(&start_file, serde_json::to_string(&x0).unwrap().as_bytes())
             .map_err(|e| SearchError::Log { file: start_file.clone(), message: e.to_string() })?;
         x0
     };
@@ -298,7 +302,7 @@ pub fn search(
         "# Calibrated parameters, written by `mpcformer calibrate --search` (do not edit by hand;\n# delete the file to fall back to the values in us101_world.toml).\n{}",
         toml::to_string(&cal).map_err(|e| SearchError::Optimiser(e.to_string()))?
     );
-    write_atomic(&world.calibrated_file, text.as_bytes())
+    crate::tools::write_atomic(&world.calibrated_file, text.as_bytes())
         .map_err(|e| SearchError::Log { file: world.calibrated_file.clone(), message: e.to_string() })?;
     Ok(SearchOutcome { best_theta, best_objective, evaluations, replayed, written: world.calibrated_file.clone() })
 }
