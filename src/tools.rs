@@ -18,8 +18,9 @@
 //! Nothing is found through the build-time crate path: a relocated binary finds the project from
 //! where it runs or from `MPCFORMER_ROOT`.
 //!
-//! Also the small utilities every layer may use: [`fnv1a64`] (the one hash) and [`write_atomic`]
-//! (the one write-temporary-then-rename).
+//! Also the small utilities every layer may use: [`fnv1a64`] (the one hash), [`write_atomic`]
+//! (the one write-temporary-then-rename) and [`Progress`] (what a pipeline reports to its caller's
+//! progress display).
 
 use std::path::{Path, PathBuf};
 
@@ -175,6 +176,18 @@ pub fn sumo_command(binary: &Path) -> Result<std::process::Command, ToolError> {
     let mut cmd = std::process::Command::new(binary);
     cmd.env("SUMO_HOME", sumo_home()?);
     Ok(cmd)
+}
+
+/// What a long pipeline (a recording, an evaluation, a calibration) tells whoever shows its
+/// progress, such as the binary's progress bars: the library only reports, the binary draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    /// A stage of `steps` steps begins.
+    Start { steps: u64 },
+    /// One step of the stage is done (from any thread).
+    Step,
+    /// The stage is over.
+    Done,
 }
 
 /// 64-bit FNV-1a (offset basis 0xcbf29ce484222325, prime 0x100000001b3) of `bytes`: the one

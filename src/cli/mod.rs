@@ -1,9 +1,14 @@
-//! Command-line interface (clap). Subcommands only; each calls into the library. Errors are
-//! printed once, with their cause chain, here at the top.
+//! Command-line interface (clap). Subcommands only: each parses its arguments into the request
+//! of one library function, calls it and prints its result. Errors are printed once, with their
+//! cause chain, here at the top; progress bars are drawn here from the library's reports.
 
 use std::process::ExitCode;
+use std::sync::{Mutex, PoisonError};
 
 use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::tools::Progress;
 
 mod bench;
 pub mod calibrate;
@@ -64,6 +69,32 @@ pub fn main() -> ExitCode {
         Err(e) => {
             eprintln!("error: {}", describe(&e));
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// Draws a pipeline's [`Progress`] reports: a bar in `template` per stage, left on screen when
+/// the stage is done, or cleared with `clear`.
+fn progress_bars(template: &'static str, clear: bool) -> impl Fn(Progress) + Sync {
+    let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
+    move |p| {
+        let mut bar = bar.lock().unwrap_or_else(PoisonError::into_inner);
+        match p {
+            Progress::Start { steps } => {
+                let b = ProgressBar::new(steps);
+                b.set_style(ProgressStyle::with_template(template).expect("template"));
+                *bar = Some(b);
+            }
+            Progress::Step => {
+                if let Some(b) = bar.as_ref() {
+                    b.inc(1);
+                }
+            }
+            Progress::Done => match bar.take() {
+                Some(b) if clear => b.finish_and_clear(),
+                Some(b) => b.finish(),
+                None => {}
+            },
         }
     }
 }

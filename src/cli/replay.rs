@@ -1,12 +1,13 @@
 //! `mpcformer replay`: re-runs one episode of a sweep from its saved seed (same seed, same
-//! numbers), optionally in sumo-gui, optionally writing the ego's trace.
+//! numbers), optionally in sumo-gui, optionally writing the ego's trace ([`crate::episode::trace`]).
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context as _;
 use clap::Args;
 
+use crate::episode::trace::write_trace;
 use crate::episode::{EpisodeRunner, OffRampScenario};
 use crate::planner::{registry, PlannerOptions};
 use crate::sweep::results::{latest_by_key, read_rows, EpisodeRow};
@@ -104,34 +105,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         );
     }
     if let Some(path) = args.trace {
-        const SLOTS: [&str; 6] = ["fv", "rv", "lfv", "lrv", "rfv", "rrv"];
-        let mut s = String::from("time_s,s_m,v_mps,y_m,psi_rad,a_mps2,delta_rad,planner_status,plan_ms,fv,rv,lfv,lrv,rfv,rrv,norm_fv,norm_rv,norm_lfv,norm_lrv,norm_rfv,norm_rrv");
-        for slot in SLOTS {
-            let _ = write!(s, ",{slot}_s_m,{slot}_v_mps,{slot}_y_m,{slot}_psi_rad");
-        }
-        s.push('\n');
-        for t in &r.trace {
-            let _ = write!(
-                s,
-                "{:.2},{:.4},{:.4},{:.4},{:.5},{:.4},{:.5},{},{:.3}",
-                t.time_s, t.ego[0], t.ego[1], t.ego[2], t.ego[3], t.control[0], t.control[1], t.planner_status, t.plan_ms
-            );
-            for slot in &t.slots[1..] {
-                let _ = write!(s, ",{}", slot.as_deref().unwrap_or(""));
-            }
-            for n in &t.social_norm[1..] {
-                let _ = write!(s, ",{n:.4}");
-            }
-            for x in &t.neighbour_states[1..] {
-                match x {
-                    Some(x) => write!(s, ",{:.4},{:.4},{:.4},{:.5}", x[0], x[1], x[2], x[3]),
-                    None => write!(s, ",,,,"),
-                }
-                .expect("writing to a String");
-            }
-            s.push('\n');
-        }
-        std::fs::write(&path, s)?;
+        write_trace(&path, &r.trace).with_context(|| format!("writing the trace {}", path.display()))?;
         println!("trace: {} ({} steps)", path.display(), r.trace.len());
     }
     let same = row.outcome.as_deref() == Some(outcome) && row.duration_s.is_some_and(|d| (d - r.metrics.duration_s).abs() < 1e-9);

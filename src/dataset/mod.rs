@@ -8,9 +8,12 @@
 //! - [`windows`](mod@windows): 4 s history / N-step future windows, neighbour slots, control recovery.
 //! - [`store`]: write and read the dataset directory; [`npy`]: the `.npy` format.
 //! - [`split`]: the 70/10/20 split by track id, computed exactly as the Python side does.
+//! - [`record`]: `mpcformer record`'s pipeline, from the world's cases (or an NGSIM file) to a
+//!   dataset directory.
 
 pub mod ngsim;
 pub mod npy;
+pub mod record;
 pub mod split;
 pub mod store;
 pub mod sumo;

@@ -5,6 +5,7 @@ pub mod footprint;
 pub mod forensics;
 pub mod run;
 pub mod spec;
+pub mod trace;
 pub mod warm;
 
 pub use footprint::Footprint;

@@ -2,16 +2,87 @@
 //! time-averaged Frobenius norms of the social blocks per neighbour, and the counterfactual in
 //! which the ego's plan is replaced by [`counterfactual_plan`] (each vehicle's longitudinal,
 //! lateral and speed difference, modified minus original prediction, at the end of the horizon).
-//! `mpcformer explain` only reads the sample and writes these tables.
+//! [`explain_sample`] is `mpcformer explain`'s pipeline: one dataset sample explained, the
+//! tables written to OUT/explain_norms.csv, OUT/explain_counterfactual.csv and OUT/explain.md.
 
 use std::fmt::Write as _;
+use std::path::PathBuf;
 
+use crate::dataset::Dataset;
 use crate::dynamics::social::{NeighbourNorms, SocialNorms};
 use crate::dynamics::{Control, VehicleGeometry, N_VEH};
+use crate::model::onnx::{OnnxSettings, OnnxSocialModel};
 use crate::model::{ModelError, SocialModel};
 use crate::scene::{Scene, MODEL_STEP_S, SLOT_NAMES};
 
-use super::{counterfactual_plan, rollout_prediction, PAPER_TABLE5, PAPER_TABLE6};
+use super::prediction::{select, Split};
+use super::{counterfactual_plan, default_road, rollout_prediction, EvalError, PAPER_TABLE5, PAPER_TABLE6};
+
+/// What to explain (the arguments of `mpcformer explain`).
+#[derive(Debug, Clone)]
+pub struct ExplainRequest {
+    /// The ONNX model.
+    pub model: PathBuf,
+    /// The dataset directory.
+    pub data: PathBuf,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Sample index in the dataset (`None`: the first sample of the split with all six
+    /// neighbours present, else the one with the most).
+    pub sample: Option<usize>,
+    /// The split the default sample is taken from, and its seed.
+    pub split: Split,
+    pub seed: u64,
+    /// The counterfactual plan.
+    pub counterfactual: Counterfactual,
+}
+
+/// The tables written, as text.
+#[derive(Debug, Clone)]
+pub struct ExplainReport {
+    /// `explain_norms.csv`.
+    pub norms_csv: String,
+    /// `explain_counterfactual.csv`.
+    pub counterfactual_csv: String,
+}
+
+/// Explains one sample of `req.data` with `req.model` and writes the tables (see the module docs).
+pub fn explain_sample(req: &ExplainRequest) -> Result<ExplainReport, EvalError> {
+    let data = Dataset::read(&req.data).map_err(|source| EvalError::Read { dir: req.data.clone(), source })?;
+    let i = match req.sample {
+        Some(i) if i < data.num_samples => i,
+        Some(i) => return Err(EvalError::Request(format!("--sample {i}: the dataset has {} samples", data.num_samples))),
+        None => {
+            let idx = select(&data, &req.data, req.split, req.seed, None)?;
+            *idx.iter().max_by_key(|&&i| (data.mask_of(i).iter().filter(|m| **m).count(), std::cmp::Reverse(i))).expect("non-empty")
+        }
+    };
+    let model = OnnxSocialModel::load(&req.model, OnnxSettings::default())?;
+    let scene = data.scene(i, default_road(29.0));
+    let ex = explain(&model, &model.info().geometry, &scene, &data.ego_controls(i), req.counterfactual)?;
+    let (norms_csv, counterfactual_csv) = (ex.norms_csv(), ex.counterfactual_csv());
+    std::fs::create_dir_all(&req.out).map_err(|source| EvalError::Io { action: "creating", file: req.out.clone(), source })?;
+    let write = |name: &str, text: &str| {
+        let file = req.out.join(name);
+        std::fs::write(&file, text).map_err(|source| EvalError::Io { action: "writing", file, source })
+    };
+    write("explain_norms.csv", &norms_csv)?;
+    write("explain_counterfactual.csv", &counterfactual_csv)?;
+    let mut md = String::new();
+    let _ = writeln!(md, "# Explainability (paper Tables 5-6 analogue)\n");
+    let _ = writeln!(
+        md,
+        "Model `{}` (trained on: {}), dataset `{}`, sample {i} (track {}), present slots: {}.\n",
+        req.model.display(),
+        model.info().trained_on.as_deref().unwrap_or("nothing (untrained)"),
+        req.data.display(),
+        data.track_id[i],
+        (0..N_VEH).filter(|&j| ex.mask[j]).map(|j| SLOT_NAMES[j]).collect::<Vec<_>>().join(", ")
+    );
+    md.push_str(&ex.tables_markdown());
+    write("explain.md", &md)?;
+    Ok(ExplainReport { norms_csv, counterfactual_csv })
+}
 
 /// The counterfactual: extra acceleration (m/s^2) and a left lane change (m) over a duration (s).
 #[derive(Debug, Clone, Copy, PartialEq)]

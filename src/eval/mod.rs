@@ -16,12 +16,36 @@
 //! training script's baseline) and physics-IDM (the `mpcformer-physics` model: zero social blocks, IDM reactions, [`crate::model::PhysicsModel`]).
 
 pub mod explain;
+pub mod prediction;
 pub mod table4;
 
-use crate::dataset::Dataset;
+use std::path::PathBuf;
+
+use crate::dataset::{Dataset, DatasetError};
 use crate::dynamics::{rollout_linear, Control, SocialMatrices, StackedState, VehicleGeometry, N_NEIGHBOURS, N_VEH};
+use crate::model::onnx::OnnxError;
 use crate::model::{ModelError, SocialModel, SocialPrediction};
 use crate::scene::{RoadFacts, Scene, MODEL_STEP_S};
+
+/// An evaluation ([`prediction::evaluate_prediction`], [`explain::explain_sample`]) could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// A request field out of range (named by its command-line flag).
+    #[error("{0}")]
+    Request(String),
+    #[error("reading {dir}")]
+    Read { dir: PathBuf, source: DatasetError },
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    #[error("{}: the {split:?} split is empty", dir.display())]
+    EmptySplit { dir: PathBuf, split: prediction::Split },
+    #[error(transparent)]
+    Load(#[from] OnnxError),
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("{action} {}", file.display())]
+    Io { action: &'static str, file: PathBuf, source: std::io::Error },
+}
 
 /// A predictor under evaluation.
 pub enum Method<'m> {

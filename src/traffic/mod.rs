@@ -3,6 +3,7 @@
 //! measurement of SUMO runs, and calibration against NGSIM.
 
 pub mod calibration;
+pub mod calibration_report;
 pub mod demand;
 pub mod field;
 pub mod measure;
