@@ -18,6 +18,10 @@
 //!
 //! Nothing is found through the build-time crate path: a relocated binary finds the project from
 //! where it runs or from `MPCFORMER_ROOT`.
+//!
+//! Also the small utilities every layer may use: [`fnv1a64`] (the one hash), [`write_atomic`]
+//! (the one write-temporary-then-rename) and [`Progress`] (what a pipeline reports to its caller's
+//! progress display).
 
 use std::path::{Path, PathBuf};
 
@@ -175,6 +179,55 @@ pub fn sumo_command(binary: &Path) -> Result<std::process::Command, ToolError> {
     Ok(cmd)
 }
 
+/// What a long pipeline (a recording, an evaluation, a calibration) tells whoever shows its
+/// progress, such as the binary's progress bars: the library only reports, the binary draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    /// A stage of `steps` steps begins.
+    Start { steps: u64 },
+    /// One step of the stage is done (from any thread).
+    Step,
+    /// The stage is over.
+    Done,
+}
+
+/// 64-bit FNV-1a (offset basis 0xcbf29ce484222325, prime 0x100000001b3) of `bytes`: the one
+/// hash of the crate's content fingerprints, cache file names and RNG stream labels. An identity
+/// check, not a defence against forged inputs.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// Writes `bytes` to `file` so that a reader sees the old file or the whole new one, never a
+/// half-written file: through a temporary file in the same folder (see [`write_atomic_with`]).
+pub fn write_atomic(file: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_atomic_with(file, |tmp| std::fs::write(tmp, bytes), |e| e)
+}
+
+/// Makes `file` with `write`, which is given a fresh temporary path in the same folder (a unique
+/// name ending in `file`'s own name, so a writer that picks its format from the extension, such
+/// as a PNG backend, sees the same one), then renames it onto `file` (atomic on one file
+/// system). When `write` or the rename fails, the temporary file is removed and `file` is left
+/// as it was; `io_error` turns a failed rename into the caller's error type.
+pub fn write_atomic_with<E>(file: &Path, write: impl FnOnce(&Path) -> Result<(), E>, io_error: impl FnOnce(std::io::Error) -> E) -> Result<(), E> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    /// Tells apart the temporary files of one process (threads may write into one folder).
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let name = file.file_name().map_or_else(|| "file".into(), |n| n.to_string_lossy().into_owned());
+    let unique = format!(".{}-{}.partial.{name}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed));
+    let tmp = file.with_file_name(unique);
+    let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, file).map_err(io_error));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
 /// An error and its causes on one line, each cause once: most errors here already write their
 /// source into their own message, so a cause whose text is already there is not repeated.
 pub(crate) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
@@ -215,17 +268,6 @@ pub fn register_plot_font() -> Result<(), String> {
     .clone()
 }
 
-/// 64-bit FNV-1a of `bytes`: content fingerprints (models, result configurations, warm states).
-/// An identity check, not a defence against forged files.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= u64::from(*b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-
 /// [`fnv1a64`] of a file's bytes as 16 hex digits.
 pub fn file_fnv1a_hex(path: &Path) -> std::io::Result<String> {
     Ok(format!("{:016x}", fnv1a64(&std::fs::read(path)?)))
@@ -236,9 +278,47 @@ mod tests {
     use super::*;
 
     #[test]
-    fn fnv1a64_matches_the_reference_values() {
-        assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
+    fn fnv1a64_gives_the_published_test_vectors() {
+        // The FNV authors' reference values for 64-bit FNV-1a.
+        assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325, "the offset basis");
         assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a64(b"foobar"), 0x8594_4171_f739_67e8);
+    }
+
+    #[test]
+    fn write_atomic_replaces_the_file_and_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("table.md");
+        write_atomic(&file, b"old").unwrap();
+        write_atomic(&file, b"new").unwrap();
+        assert_eq!(std::fs::read(&file).unwrap(), b"new");
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names, ["table.md"]);
+    }
+
+    #[test]
+    fn a_failed_write_removes_its_temporary_and_keeps_the_old_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("plot.png");
+        std::fs::write(&file, b"old").unwrap();
+        let mut seen = None;
+        let r = write_atomic_with(
+            &file,
+            |tmp| {
+                seen = Some(tmp.to_path_buf());
+                std::fs::write(tmp, b"half")?;
+                Err(std::io::Error::other("drawing failed"))
+            },
+            |e| e,
+        );
+        assert_eq!(r.unwrap_err().to_string(), "drawing failed");
+        let tmp = seen.unwrap();
+        assert_eq!(tmp.parent(), Some(dir.path()), "the temporary file is in the same folder");
+        assert!(tmp.to_string_lossy().ends_with(".png"), "and keeps the extension: {}", tmp.display());
+        assert!(!tmp.exists());
+        assert_eq!(std::fs::read(&file).unwrap(), b"old");
+        // A folder that does not exist: an error, nothing left behind.
+        assert!(write_atomic(&dir.path().join("missing/x.csv"), b"x").is_err());
     }
 
     #[test]
