@@ -549,10 +549,12 @@ fn the_deadline_cuts_a_long_search_within_the_planning_interval() {
         (out, t.elapsed().as_secs_f64() * 1e3)
     };
     let (full, _) = plan_with(0.0);
-    assert!(!full.stats.deadline_cut && full.stats.enumerated, "{:?}", full.stats);
+    let full_search = full.stats.search.unwrap();
+    assert!(!full.stats.deadline_cut && full_search.enumerated, "{:?}", full.stats);
     let (cut, ms) = plan_with(20.0);
+    let cut_search = cut.stats.search.unwrap();
     assert!(cut.stats.deadline_cut, "{:?}", cut.stats);
-    assert!(cut.stats.nodes < full.stats.nodes, "the cut search did less: {:?} vs {:?}", cut.stats, full.stats);
+    assert!(cut_search.nodes < full_search.nodes, "the cut search did less: {:?} vs {:?}", cut.stats, full.stats);
     assert!(ms < 200.0, "the step took {ms:.1} ms, over the 200 ms planning interval");
     assert_eq!(cut.is_fallback(), full.is_fallback(), "{:?} vs {:?}", cut.status, full.status);
 }

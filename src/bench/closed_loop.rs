@@ -115,14 +115,15 @@ pub(crate) fn measured_episode(
             _ => f64::NAN,
         };
         let st = &plan.stats;
+        let search = st.search.unwrap_or_default();
         samples.push(StepSample {
             total_ms,
             cpu_ms,
             model_ms: st.model_ms,
-            mpc_ms: st.mpc_ms,
-            nodes: st.nodes,
-            candidates: st.candidates,
-            enumerated: st.enumerated,
+            mpc_ms: st.solve_ms,
+            nodes: search.nodes,
+            candidates: search.candidates,
+            enumerated: search.enumerated,
             deadline_cut: st.deadline_cut,
             fallback: plan.is_fallback(),
             minimal_risk: plan.is_minimal_risk(),

@@ -156,7 +156,7 @@ pub(crate) fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> 
                 let out = planner.plan(&scene);
                 total.push(t.elapsed().as_secs_f64() * 1e3);
                 model.push(out.stats.model_ms);
-                mpc.push(out.stats.mpc_ms);
+                mpc.push(out.stats.solve_ms);
                 fallbacks += usize::from(out.is_fallback());
                 scene = advance(&scene, &out.control, settings.dt);
             }

@@ -22,7 +22,6 @@ pub use pas::PasPlanner;
 pub use registry::planner_names;
 
 use crate::dynamics::{Control, SocialNorms, State};
-use crate::mpc::FastStats;
 use crate::scene::Scene;
 
 /// The MPCFormer planners are named after their social model ([`SocialModel::planner_name`](crate::model::SocialModel::planner_name)).
@@ -80,8 +79,38 @@ pub struct PlanOutcome {
     pub planned_ego: Vec<State>,
     /// Time-averaged Frobenius norms of the social blocks per neighbour (the explanation).
     pub social_norms: SocialNorms,
-    /// Timings and solver counts of this step.
-    pub stats: FastStats,
+    /// Timings and counts of this step.
+    pub stats: PlanStats,
+}
+
+/// Timings and counts of one planning step, for any planner.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PlanStats {
+    /// Time in learned-model or policy queries (ms).
+    pub model_ms: f64,
+    /// Time in the planner's own computation: optimisation, rules (ms).
+    pub solve_ms: f64,
+    /// The planner's per-step deadline cut its search short.
+    pub deadline_cut: bool,
+    /// What a searching planner (the MPC's branch and bound and candidates) searched; `None`
+    /// for a planner that does not search.
+    pub search: Option<SearchStats>,
+}
+
+/// The search of one planning step of a searching planner.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SearchStats {
+    /// Branch-and-bound nodes (first search and polish).
+    pub nodes: usize,
+    /// Candidate plans of the first round (enumerated manoeuvres, timing-search probes,
+    /// branch-and-bound plans).
+    pub candidates: usize,
+    /// Candidate plans solved over all rounds.
+    pub candidate_solves: usize,
+    /// Model query rounds.
+    pub rounds: usize,
+    /// The first exact search did not prove an optimum: the candidates were enumerated.
+    pub enumerated: bool,
 }
 
 impl PlanOutcome {

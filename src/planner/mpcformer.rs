@@ -12,6 +12,8 @@ use super::fallback::mpc_brake_in_lane;
 use crate::dynamics::{Control, SocialNorms, EGO};
 use crate::model::{PhysicsModel, SocialModel};
 use crate::mpc::{plan_fast, FastSolver, FastStats, MpcSettings, SettingsError};
+
+use super::{PlanStats, SearchStats};
 use crate::scene::Scene;
 
 use super::{FallbackReason, PlanOutcome, PlanStatus, Planner, PlannerContext, PlannerError, PlannerOptions, MPCFORMER, MPCFORMER_PHYSICS};
@@ -49,6 +51,22 @@ pub(crate) fn build_learned(ctx: &PlannerContext, opts: &PlannerOptions) -> Resu
     // The MPC must integrate with the axle distances the model was trained with.
     let mpc = MpcSettings { geom: model.info().geometry, ..mpc };
     Ok(Box::new(MpcFormerPlanner::new(model, mpc).map_err(|source| PlannerError::Settings { name: name.into(), source })?))
+}
+
+/// The fast solver's timings and counts as the planner-generic [`PlanStats`].
+fn plan_stats(s: &FastStats) -> PlanStats {
+    PlanStats {
+        model_ms: s.model_ms,
+        solve_ms: s.mpc_ms,
+        deadline_cut: s.deadline_cut,
+        search: Some(SearchStats {
+            nodes: s.nodes,
+            candidates: s.candidates,
+            candidate_solves: s.candidate_solves,
+            rounds: s.rounds,
+            enumerated: s.enumerated,
+        }),
+    }
 }
 
 #[derive(Debug)]
@@ -135,7 +153,7 @@ impl<M: SocialModel> MpcFormerPlanner<M> {
             planned_controls: Vec::new(),
             planned_ego: Vec::new(),
             social_norms: SocialNorms::default(),
-            stats,
+            stats: plan_stats(&stats),
         }
     }
 }
@@ -224,7 +242,7 @@ impl<M: SocialModel> MpcFormerPlanner<M> {
             planned_controls: controls,
             planned_ego,
             social_norms: social.norms(&scene.mask()),
-            stats,
+            stats: plan_stats(&stats),
         }
     }
 }

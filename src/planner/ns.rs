@@ -14,10 +14,9 @@
 
 use super::fallback::brake_in_lane;
 use super::lateral::LateralController;
-use super::{FallbackReason, PlanOutcome, PlanStatus, Planner, PlannerContext, PlannerError, PlannerOptions};
+use super::{FallbackReason, PlanOutcome, PlanStats, PlanStatus, Planner, PlannerContext, PlannerError, PlannerOptions};
 use crate::dynamics::{Control, SocialNorms};
 use crate::model::policy::{OnnxPolicy, PolicyObservation, ACTION_LEN, A_MAX_MPS2, A_MIN_MPS2, OBS_LEN};
-use crate::mpc::FastStats;
 use crate::scene::{slot, Scene, MODEL_STEP_S};
 
 /// Name of the planner.
@@ -136,7 +135,7 @@ fn outcome(control: Control, status: PlanStatus) -> PlanOutcome {
         planned_controls: Vec::new(),
         planned_ego: Vec::new(),
         social_norms: SocialNorms::default(),
-        stats: FastStats::default(),
+        stats: PlanStats::default(),
     }
 }
 

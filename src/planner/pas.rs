@@ -11,10 +11,9 @@
 use super::lateral::LateralController;
 use crate::dynamics::{Control, SocialNorms};
 use crate::model::physics::IdmParams;
-use crate::mpc::FastStats;
 use crate::scene::{slot, Scene, SceneVehicle};
 
-use super::{PlanOutcome, PlanStatus, Planner, PlannerContext, PlannerError, PlannerOptions};
+use super::{PlanOutcome, PlanStats, PlanStatus, Planner, PlannerContext, PlannerError, PlannerOptions};
 
 /// Name of the planner.
 pub const PAS: &str = "pas";
@@ -177,7 +176,7 @@ impl Planner for PasPlanner {
             planned_controls: Vec::new(),
             planned_ego: Vec::new(),
             social_norms: SocialNorms::default(),
-            stats: FastStats::default(),
+            stats: PlanStats::default(),
         }
     }
 }
