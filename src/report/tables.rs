@@ -320,62 +320,69 @@ fn median(xs: &[f64]) -> f64 {
     stats::median(&xs.iter().copied().filter(|x| x.is_finite()).collect::<Vec<_>>())
 }
 
-const METRIC_COLUMNS: &str = "case,vc,style,planner,episodes,errors,mean_offramp_duration_s,mean_avg_speed_mps,mean_actual_safety_headway_s,mean_headway_power_above_1hz_s2,median_lane_change_distance_m,lane_changes,planner_fallbacks,planner_ms_mean";
+/// One column of a metrics table: its name (the CSV column, or the Markdown heading with its
+/// unit) and its cell of a group. A new metric is one line in each table it belongs to.
+type Column = (&'static str, fn(&Group) -> String);
 
-/// `metrics.csv`: efficiency (Figs. 12-13), safety (Figs. 14-15), flexibility (Fig. 16).
+/// The columns of `metrics.csv`: efficiency (Figs. 12-13), safety (Figs. 14-15), flexibility
+/// (Fig. 16), the planner's health.
+const METRICS_CSV: [Column; 14] = [
+    ("case", |g| g.case.clone()),
+    ("vc", |g| g.vc.to_string()),
+    ("style", |g| g.style.clone()),
+    ("planner", |g| g.planner.clone()),
+    ("episodes", |g| g.stats.episodes.to_string()),
+    ("errors", |g| g.errors.to_string()),
+    ("mean_offramp_duration_s", |g| num(g.stats.mean_offramp_duration_s, 3)),
+    ("mean_avg_speed_mps", |g| num(g.stats.mean_avg_speed_mps, 3)),
+    ("mean_actual_safety_headway_s", |g| num(g.stats.mean_actual_safety_headway_s, 3)),
+    ("mean_headway_power_above_1hz_s2", |g| num(g.stats.mean_headway_power_above_cutoff, 5)),
+    ("median_lane_change_distance_m", |g| num(median(&g.stats.lane_change_distances_m), 2)),
+    ("lane_changes", |g| g.stats.lane_change_distances_m.len().to_string()),
+    ("planner_fallbacks", |g| g.fallbacks.to_string()),
+    ("planner_ms_mean", |g| num(g.planner_ms_mean, 3)),
+];
+
+/// The columns of `metrics.md` (rounded for reading; the CSV keeps more digits).
+const METRICS_MD: [Column; 15] = [
+    ("case", |g| g.case.clone()),
+    ("planner", |g| g.planner.clone()),
+    ("episodes", |g| g.stats.episodes.to_string()),
+    ("off-ramp duration (s)", |g| num(g.stats.mean_offramp_duration_s, 1)),
+    ("avg speed (m/s)", |g| num(g.stats.mean_avg_speed_mps, 2)),
+    ("headway < 1 s (s)", |g| num(g.stats.mean_actual_safety_headway_s, 2)),
+    ("headway power >= 1 Hz (s^2)", |g| num(g.stats.mean_headway_power_above_cutoff, 4)),
+    ("median lane-change distance (m)", |g| num(median(&g.stats.lane_change_distances_m), 1)),
+    ("fallbacks", |g| g.fallbacks.to_string()),
+    ("fallback share (%)", |g| num(100.0 * g.fallback_share(), 2)),
+    ("plan time mean (ms)", |g| num(g.planner_ms_mean, 2)),
+    ("p50 (ms)", |g| num(g.planner_ms_p50, 2)),
+    ("p99 (ms)", |g| num(g.planner_ms_p99, 1)),
+    ("max (ms)", |g| num(g.planner_ms_max, 1)),
+    ("deadline cuts", |g| g.deadline_cuts.to_string()),
+];
+
+/// `metrics.csv` ([`METRICS_CSV`]).
 pub(crate) fn metrics_csv(groups: &[Group]) -> String {
-    let mut s = format!("{METRIC_COLUMNS}\n");
+    let header: Vec<&str> = METRICS_CSV.iter().map(|(name, _)| *name).collect();
+    let mut s = format!("{}\n", header.join(","));
     for g in groups {
-        let st = &g.stats;
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            g.case,
-            g.vc,
-            g.style,
-            g.planner,
-            st.episodes,
-            g.errors,
-            num(st.mean_offramp_duration_s, 3),
-            num(st.mean_avg_speed_mps, 3),
-            num(st.mean_actual_safety_headway_s, 3),
-            num(st.mean_headway_power_above_cutoff, 5),
-            num(median(&st.lane_change_distances_m), 2),
-            st.lane_change_distances_m.len(),
-            g.fallbacks,
-            num(g.planner_ms_mean, 3)
-        );
+        let cells: Vec<String> = METRICS_CSV.iter().map(|(_, cell)| cell(g)).collect();
+        let _ = writeln!(s, "{}", cells.join(","));
     }
     s
 }
 
-/// `metrics.md`: the same as a Markdown table with units.
+/// `metrics.md`: the same as a Markdown table with units ([`METRICS_MD`]).
 pub(crate) fn metrics_md(groups: &[Group]) -> String {
     let mut s = String::from("# Closed-loop metrics by case and planner\n\n");
     s.push_str("Off-ramp duration: successes only. Actual safety: mean time headway below 1 s, collision-free episodes (paper Fig. 14). Perceived safety: headway oscillation power at or above 1 Hz (Fig. 15). Lane-change distance: s covered per lane change (Fig. 16).\n\n");
     s.push_str("Plan time: mean over the episodes' decisions; p50 the median of the episodes' medians; p99 the worst episode's 99th percentile; max the slowest decision. Deadline cuts: decisions whose search the per-step deadline stopped early.\n\n");
-    s.push_str("| case | planner | episodes | off-ramp duration (s) | avg speed (m/s) | headway < 1 s (s) | headway power >= 1 Hz (s^2) | median lane-change distance (m) | fallbacks | fallback share (%) | plan time mean (ms) | p50 (ms) | p99 (ms) | max (ms) | deadline cuts |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let headings: Vec<&str> = METRICS_MD.iter().map(|(name, _)| *name).collect();
+    let _ = writeln!(s, "| {} |\n|{}", headings.join(" | "), "---|".repeat(headings.len()));
     for g in groups {
-        let st = &g.stats;
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-            g.case,
-            g.planner,
-            st.episodes,
-            num(st.mean_offramp_duration_s, 1),
-            num(st.mean_avg_speed_mps, 2),
-            num(st.mean_actual_safety_headway_s, 2),
-            num(st.mean_headway_power_above_cutoff, 4),
-            num(median(&st.lane_change_distances_m), 1),
-            g.fallbacks,
-            num(100.0 * g.fallback_share(), 2),
-            num(g.planner_ms_mean, 2),
-            num(g.planner_ms_p50, 2),
-            num(g.planner_ms_p99, 1),
-            num(g.planner_ms_max, 1),
-            g.deadline_cuts
-        );
+        let cells: Vec<String> = METRICS_MD.iter().map(|(_, cell)| cell(g)).collect();
+        let _ = writeln!(s, "| {} |", cells.join(" | "));
     }
     s
 }
@@ -519,7 +526,7 @@ mod tests {
         assert!(md.contains("| pas (2) | 50.0 [9.5, 90.5] | 0.0 | 50.0 [9.5, 90.5] | 25.0 | 39 / 44 / 17 |"), "{md}");
         assert!(!md.contains("All cases pooled"), "one case each: nothing to pool: {md}");
         let m = metrics_csv(&g);
-        assert!(m.starts_with(METRIC_COLUMNS));
+        assert!(m.starts_with("case,vc,style,planner,episodes,errors,mean_offramp_duration_s,mean_avg_speed_mps,mean_actual_safety_headway_s,mean_headway_power_above_1hz_s2,median_lane_change_distance_m,lane_changes,planner_fallbacks,planner_ms_mean\n"));
         assert!(m.lines().nth(2).unwrap().contains(",2,0,3.000,10.000,0.800,"), "{m}");
     }
 }
