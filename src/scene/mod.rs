@@ -30,7 +30,8 @@ pub const SLOT_NAMES: [&str; N_VEH] = ["EAV", "FV", "RV", "LFV", "LRV", "RFV", "
 /// the ego, its leader and follower in its lane, and the leaders and followers in the lanes to
 /// its left and right (paper Fig. 3).
 pub mod slot {
-    pub const EGO: usize = 0;
+    /// The ego's slot: its index in the stacked state of the dynamics.
+    pub const EGO: usize = crate::dynamics::EGO;
     pub const FV: usize = 1;
     pub const RV: usize = 2;
     pub const LFV: usize = 3;
