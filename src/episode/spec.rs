@@ -25,7 +25,7 @@ pub struct OffRampSpec {
 }
 
 /// How one episode runs.
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EpisodeSpec {
     /// Simulated time before the ego is inserted (s): traffic reaches steady state.

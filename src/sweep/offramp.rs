@@ -142,7 +142,7 @@ pub(crate) fn run_config(
     parts.insert("world".to_string(), world_hashes.join("+"));
     let spec = world.case(case).map_err(|e| SweepError::UnknownCase { case: case.into(), file: e.to_string(), known: scenario.cases.join(", ") })?;
     let styles: BTreeMap<&String, _> = spec.mix.keys().filter_map(|s| world.spec.styles.get(s).map(|st| (s, st))).collect();
-    let case_json = serde_json::json!({"vc": spec.vc, "mix": spec.mix, "styles": styles, "episode": format!("{:?}", scenario.spec.episode)});
+    let case_json = serde_json::json!({"vc": spec.vc, "mix": spec.mix, "styles": styles, "episode": scenario.spec.episode});
     parts.insert("case".to_string(), case_json.to_string());
     parts.insert("planner".to_string(), serde_json::json!({ "name": planner, "config": planner_config }).to_string());
     parts.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
