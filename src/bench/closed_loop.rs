@@ -16,9 +16,9 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use crate::episode::{Decision, EpisodeError, EpisodeRunner, OffRampScenario, WarmStates};
+use crate::metrics::stats;
 use crate::planner::registry::build;
-use crate::planner::{Planner, MPCFORMER};
-use crate::planner::{PlannerError, PlannerOptions};
+use crate::planner::{Planner, PlannerError, PlannerOptions, MPCFORMER};
 use crate::scene::Scene;
 use crate::sweep::job::episode_seed;
 
@@ -231,23 +231,9 @@ pub(crate) fn episode_scenes(scenario: &OffRampScenario, case: &str, max: usize)
     Ok((0..max).map(|i| scenes[i * n / max].clone()).collect())
 }
 
-/// The `q` quantile (0..=1, nearest rank); NaN when empty.
-fn quantile(v: &[f64], q: f64) -> f64 {
-    let mut v = v.to_vec();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
-}
-
+/// The mean of `v` ([`stats::mean`]).
 fn mean(v: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    if n == 0 {
-        f64::NAN
-    } else {
-        s / n as f64
-    }
+    stats::mean(&v.collect::<Vec<_>>())
 }
 
 /// Writes the rows, the breakdown and the last line (see the module docs); `interval_ms` is
@@ -263,9 +249,9 @@ pub(crate) fn write_report(rows: &[CaseSamples], interval_ms: f64, workers: usiz
             r.case,
             t.len(),
             mean(t.iter().copied()),
-            quantile(&t, 0.5),
-            quantile(&t, 0.99),
-            quantile(&t, 1.0)
+            stats::quantile(&t, 0.5),
+            stats::quantile(&t, 0.99),
+            stats::quantile(&t, 1.0)
         )?;
     }
     writeln!(out, "# {workers} workers; wall time of Planner::plan per planning step; cpu = CPU time of the planning thread (load-independent)")?;
@@ -285,7 +271,7 @@ pub(crate) fn write_report(rows: &[CaseSamples], interval_ms: f64, workers: usiz
             mean(s.iter().map(|x| x.mpc_ms)),
             mean(s.iter().map(|x| x.cpu_ms)),
             mean(nodes.iter().copied()),
-            quantile(&nodes, 0.99),
+            stats::quantile(&nodes, 0.99),
             mean(s.iter().map(|x| x.candidates as f64)),
             100.0 * s.iter().filter(|x| x.enumerated).count() as f64 / n,
             s.iter().filter(|x| x.deadline_cut).count(),
@@ -310,7 +296,7 @@ pub(crate) fn write_report(rows: &[CaseSamples], interval_ms: f64, workers: usiz
         out,
         "closed_loop_mean_ms={:.3} closed_loop_p99_ms={:.3} over_interval={}",
         mean(t.iter().copied()),
-        quantile(&t, 0.99),
+        stats::quantile(&t, 0.99),
         t.iter().filter(|x| **x > interval_ms).count()
     )
 }

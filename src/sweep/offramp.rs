@@ -17,8 +17,7 @@ use super::results::{latest_by_key, read_rows, ResultsError};
 use super::runner::{run_sweep, CaseInfo, EpisodeReport, EpisodeWorker, RunSettings, SweepSummary, WorkerError};
 use crate::episode::{EpisodeRunner, OffRampScenario, WarmStates};
 use crate::planner::registry::{build, check_names};
-use crate::planner::Planner;
-use crate::planner::{PlannerError, PlannerOptions};
+use crate::planner::{Planner, PlannerError, PlannerOptions};
 
 /// What to run.
 #[derive(Debug, Clone)]
