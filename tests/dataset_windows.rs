@@ -134,7 +134,7 @@ fn written_dataset_passes_the_python_loader_and_reads_back() {
     assert_eq!(d.horizon_steps, 25);
     assert_eq!(d.x_future[..28], samples[0].x_future[..28]);
     assert_eq!(d.track_id[3], samples[3].track_id);
-    let sc = d.scene(0, mpcformer::eval::default_road(29.0));
+    let sc = d.scene(0, mpcformer::eval::dataset_road(&Corridor::load(&us101_corridor_file()).unwrap(), 29.0));
     sc.validate().unwrap();
     assert_eq!(sc.mask(), samples[0].mask);
     // A broken array is named by file.

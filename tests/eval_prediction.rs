@@ -7,7 +7,7 @@ use std::path::Path;
 use mpcformer::cli::eval_prediction::{self, EvalPredictionArgs, SplitArg};
 use mpcformer::cli::explain::{self, ExplainArgs};
 use mpcformer::dataset::{windows, write_dataset, Dataset, Frame, Recording, WindowSettings};
-use mpcformer::eval::{counterfactual_plan, default_road, evaluate, predict_states, Method};
+use mpcformer::eval::{counterfactual_plan, dataset_road, evaluate, predict_states, Method};
 use mpcformer::road::{us101_corridor_file, Corridor};
 use mpcformer::scene::builder::Observation;
 
@@ -48,7 +48,7 @@ fn ade_and_fde_follow_the_closed_form_truth() {
     let d = dataset(dir.path());
     // At t = 4 s every present acceleration is 0: the decaying-acceleration baseline is constant velocity.
     let methods = [Method::ConstantVelocity, Method::DecayingAcceleration { tau_s: 0.3 }, Method::PhysicsOnly];
-    let errs = evaluate(&d, &[0], &methods, default_road(29.0), &|| {});
+    let errs = evaluate(&d, &[0], &methods, dataset_road(&Corridor::load(&us101_corridor_file()).unwrap(), 29.0), &|| {});
     for e in &errs {
         assert_eq!(e.points(), 3 * 25, "{}", e.method);
         // Only the RV deviates: 0.5 * 1 * t^2 at t = 0.2 (k + 1); three neighbours per step.
@@ -181,7 +181,7 @@ fn eval_prediction_puts_several_models_and_datasets_side_by_side() {
 fn decaying_acceleration_follows_its_closed_form() {
     let dir = tempfile::tempdir().unwrap();
     let d = dataset(dir.path());
-    let mut scene = d.scene(0, default_road(29.0));
+    let mut scene = d.scene(0, dataset_road(&Corridor::load(&us101_corridor_file()).unwrap(), 29.0));
     let plan = d.ego_controls(0);
     let (rv, tau, a0) = (2, 0.3, 2.0);
     assert!(scene.vehicles[rv].is_some(), "slot 2 (RV) is present");
@@ -208,7 +208,7 @@ fn decaying_acceleration_follows_its_closed_form() {
 fn counterfactual_plan_is_an_accelerating_left_lane_change() {
     let dir = tempfile::tempdir().unwrap();
     let d = dataset(dir.path());
-    let scene = d.scene(0, default_road(29.0));
+    let scene = d.scene(0, dataset_road(&Corridor::load(&us101_corridor_file()).unwrap(), 29.0));
     let plan = d.ego_controls(0);
     let v = scene.ego().state[1];
     let cf = counterfactual_plan(&plan, v, 2.8, 0.5, 3.66, 20);

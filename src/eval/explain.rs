@@ -13,10 +13,11 @@ use crate::dynamics::social::{NeighbourNorms, SocialNorms};
 use crate::dynamics::{Control, VehicleGeometry, N_VEH};
 use crate::model::onnx::{OnnxSettings, OnnxSocialModel};
 use crate::model::{ModelError, SocialModel};
+use crate::road::{us101_corridor_file, Corridor};
 use crate::scene::{Scene, MODEL_STEP_S, SLOT_NAMES};
 
 use super::prediction::{select, Split};
-use super::{counterfactual_plan, default_road, rollout_prediction, EvalError, PAPER_TABLE5, PAPER_TABLE6};
+use super::{counterfactual_plan, dataset_road, rollout_prediction, EvalError, PAPER_TABLE5, PAPER_TABLE6};
 
 /// What to explain (the arguments of `mpcformer explain`).
 #[derive(Debug, Clone)]
@@ -58,7 +59,8 @@ pub fn explain_sample(req: &ExplainRequest) -> Result<ExplainReport, EvalError> 
         }
     };
     let model = OnnxSocialModel::load(&req.model, OnnxSettings::default())?;
-    let scene = data.scene(i, default_road(29.0));
+    let corridor = Corridor::load(&us101_corridor_file())?;
+    let scene = data.scene(i, dataset_road(&corridor, 29.0));
     let ex = explain(&model, &model.info().geometry, &scene, &data.ego_controls(i), req.counterfactual)?;
     let (norms_csv, counterfactual_csv) = (ex.norms_csv(), ex.counterfactual_csv());
     std::fs::create_dir_all(&req.out).map_err(|source| EvalError::Io { action: "creating", file: req.out.clone(), source })?;

@@ -25,6 +25,8 @@ use crate::dataset::{Dataset, DatasetError};
 use crate::dynamics::{rollout_linear, Control, SocialMatrices, StackedState, VehicleGeometry, N_NEIGHBOURS, N_VEH};
 use crate::model::onnx::OnnxError;
 use crate::model::{ModelError, SocialModel, SocialPrediction};
+use crate::road::{Corridor, CorridorLane, RoadError};
+use crate::scene::builder::road_facts;
 use crate::scene::{RoadFacts, Scene, MODEL_STEP_S};
 
 /// An evaluation ([`prediction::evaluate_prediction`], [`explain::explain_sample`]) could not be made.
@@ -45,6 +47,9 @@ pub enum EvalError {
     Model(#[from] ModelError),
     #[error("{action} {}", file.display())]
     Io { action: &'static str, file: PathBuf, source: std::io::Error },
+    /// The corridor whose cross-section dataset scenes are set on.
+    #[error("loading the corridor for dataset scenes")]
+    Corridor(#[from] RoadError),
 }
 
 /// A predictor under evaluation.
@@ -180,17 +185,15 @@ impl Errors {
     }
 }
 
-/// Road facts for dataset scenes: the US-101 main carriageway (no prediction reads the speed
-/// limit; the physics-IDM reactions keep each neighbour's own speed, see `model::physics`).
-pub fn default_road(speed_limit_mps: f64) -> RoadFacts {
-    RoadFacts {
-        y_right_edge_m: -3.66,
-        y_left_edge_m: 18.3,
-        speed_limit_mps,
-        route_lane_y_m: 1.83,
-        lane_width_m: 3.66,
-        lanes: crate::scene::Lanes::uniform(-3.66, 3.66, 6),
-    }
+/// Road facts for dataset scenes: `corridor`'s cross-section in the middle of its study
+/// section (the weaving section: the auxiliary lane and every main lane), with the speed limit
+/// `speed_limit_mps` (no prediction reads it; the physics-IDM reactions keep each neighbour's own
+/// speed, see `model::physics`). The route lane is main lane 0.
+pub fn dataset_road(corridor: &Corridor, speed_limit_mps: f64) -> RoadFacts {
+    let (s0, s1) = corridor.study_section();
+    let s = 0.5 * (s0 + s1);
+    let route_y = corridor.lane_centre_y(CorridorLane::Main(0), s).unwrap_or(0.5 * corridor.lane_width_m());
+    RoadFacts { speed_limit_mps, ..road_facts(corridor, s, route_y, route_y) }
 }
 
 /// Samples per chunk of [`evaluate`]: chunks are evaluated in parallel and merged in their order,

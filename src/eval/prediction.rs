@@ -8,11 +8,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::table4::{self, DatasetResult};
-use super::{default_road, evaluate, Errors, EvalError, Method, PAPER_TABLE4};
+use super::{dataset_road, evaluate, Errors, EvalError, Method, PAPER_TABLE4};
 use crate::dataset::split::{split_indices, Part};
 use crate::dataset::Dataset;
 use crate::model::onnx::{OnnxSettings, OnnxSocialModel};
 use crate::model::PhysicsModel;
+use crate::road::{us101_corridor_file, Corridor};
 use crate::tools::Progress;
 
 /// Which samples of a dataset are evaluated.
@@ -134,6 +135,7 @@ pub fn evaluate_prediction(req: &PredictionRequest, progress: &(dyn Fn(Progress)
     if let Some(bad) = req.accel_tau.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
         return Err(EvalError::Request(format!("--accel-tau {bad}: each time constant must be a positive number of seconds")));
     }
+    let corridor = Corridor::load(&us101_corridor_file())?;
     let mut labels: Vec<String> = req.data.iter().map(|d| label(d)).collect();
     for i in 0..labels.len() {
         if labels[..i].contains(&labels[i]) {
@@ -170,7 +172,7 @@ pub fn evaluate_prediction(req: &PredictionRequest, progress: &(dyn Fn(Progress)
         methods.push(Method::PhysicsOnly);
         methods.push(Method::Social { name: "physics-idm".into(), model: &physics, geometry: physics.geom });
         progress(Progress::Start { steps: idx.len() as u64 });
-        let mut errors = evaluate(&data, &idx, &methods, default_road(req.speed_limit_mps), &|| progress(Progress::Step));
+        let mut errors = evaluate(&data, &idx, &methods, dataset_road(&corridor, req.speed_limit_mps), &|| progress(Progress::Step));
         progress(Progress::Done);
         let out = if req.data.len() == 1 { req.out.clone() } else { req.out.join(&labels[d]) };
         create_dir(&out)?;

@@ -487,7 +487,7 @@ impl Corridor {
     }
 
     /// The study section's s range (m): (0, study_length_m).
-    pub(crate) fn study_section(&self) -> (f64, f64) {
+    pub fn study_section(&self) -> (f64, f64) {
         (0.0, self.spec.study_length_m)
     }
 
