@@ -1,0 +1,188 @@
+//! The crate's layers (ARCHITECTURE.md, "Layers"), checked from the source: a module imports only
+//! modules of lower layers (never its own layer, never a higher one), and the files of one
+//! module import each other without a cycle. Reading the `crate::` and `super::` paths of the
+//! code is enough (comments and `#[cfg(test)]` modules are left out: a test may borrow any
+//! fixture).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+/// Every top-level module of `src/` and its layer, lowest first. A new module gets a line here.
+const LAYERS: [(&str, u8); 20] = [
+    ("tools", 0),
+    ("dynamics", 0),
+    ("metrics", 0),
+    ("cleanup", 0),
+    ("rng", 1),
+    ("traci", 1),
+    ("road", 1),
+    ("traffic", 2),
+    ("scene", 2),
+    ("model", 3),
+    ("mpc", 4),
+    ("planner", 5),
+    ("episode", 6),
+    ("dataset", 6),
+    ("eval", 7),
+    ("sweep", 7),
+    ("report", 8),
+    ("bench", 9),
+    ("cli", 10),
+    // The binary's entry point and the crate root see everything.
+    ("main", 11),
+];
+
+/// One source file: its module path (`["mpc", "fast"]`; `mod.rs` is its folder's module) and
+/// its code without comments and test modules.
+struct Source {
+    module: Vec<String>,
+    file: PathBuf,
+    code: String,
+}
+
+fn sources(dir: &Path, out: &mut Vec<Source>) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            sources(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            let rel = path.strip_prefix(src()).unwrap().with_extension("");
+            let mut module: Vec<String> = rel.iter().map(|c| c.to_string_lossy().into_owned()).collect();
+            if module.last().is_some_and(|m| m == "mod") {
+                module.pop();
+            }
+            if module == ["lib"] {
+                continue;
+            }
+            out.push(Source { module, code: code_of(&std::fs::read_to_string(&path).unwrap()), file: path });
+        }
+    }
+}
+
+fn src() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("src")
+}
+
+/// The text without line comments and without the `#[cfg(test)] mod ...` block (by this
+/// project's convention the last item of a file).
+fn code_of(text: &str) -> String {
+    let mut out = String::new();
+    let mut lines = text.lines().peekable();
+    while let Some(line) = lines.next() {
+        let t = line.trim_start();
+        if t.starts_with("#[cfg(test)]") && lines.peek().is_some_and(|next| next.trim_start().starts_with("mod ")) {
+            break;
+        }
+        let code = match t.find("//") {
+            Some(i) => &t[..i],
+            None => t,
+        };
+        out.push_str(code);
+        out.push('\n');
+    }
+    out
+}
+
+/// The identifiers that follow `prefix` (`crate::` -> `mpc`, `traffic`, ...).
+fn after<'a>(code: &'a str, prefix: &'a str) -> impl Iterator<Item = &'a str> + 'a {
+    code.match_indices(prefix).filter_map(move |(i, _)| {
+        // `super::` must not be the end of a longer word (`foo_super::`).
+        if i > 0 && code[..i].chars().next_back().is_some_and(|c| c.is_alphanumeric() || c == '_') {
+            return None;
+        }
+        let rest = &code[i + prefix.len()..];
+        let end = rest.find(|c: char| !(c.is_alphanumeric() || c == '_')).unwrap_or(rest.len());
+        (end > 0).then(|| &rest[..end])
+    })
+}
+
+#[test]
+fn modules_import_only_lower_layers() {
+    let mut all = Vec::new();
+    sources(&src(), &mut all);
+    let layer: BTreeMap<&str, u8> = LAYERS.into_iter().collect();
+    let mut problems = Vec::new();
+    for s in &all {
+        let top = s.module[0].as_str();
+        let Some(&own) = layer.get(top) else {
+            problems.push(format!("{}: module `{top}` has no layer in tests/module_layers.rs (and ARCHITECTURE.md)", s.file.display()));
+            continue;
+        };
+        let used: BTreeSet<&str> = after(&s.code, "crate::").filter(|m| *m != top).collect();
+        for m in used {
+            match layer.get(m) {
+                Some(&l) if l < own => {}
+                Some(&l) => problems.push(format!("{}: `{top}` (layer {own}) imports `{m}` (layer {l})", s.file.display())),
+                None => problems.push(format!("{}: `{top}` imports `{m}`, which has no layer", s.file.display())),
+            }
+        }
+        if after(&s.code, "super::").any(|m| m == "super") {
+            problems.push(format!("{}: `super::super::` (name the module by its `crate::` path)", s.file.display()));
+        }
+    }
+    assert!(problems.is_empty(), "layer violations:\n  {}", problems.join("\n  "));
+}
+
+#[test]
+fn the_files_of_a_module_import_each_other_without_a_cycle() {
+    let mut all = Vec::new();
+    sources(&src(), &mut all);
+    let names: BTreeSet<Vec<String>> = all.iter().map(|s| s.module.clone()).collect();
+    // Edges between the files of one top-level module (a file's module -> a sibling's).
+    let mut edges: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for s in all.iter().filter(|s| s.module.len() == 2) {
+        let top = &s.module[0];
+        let sibling = |name: &str| {
+            let m = vec![top.clone(), name.to_string()];
+            (names.contains(&m) && m != s.module).then(|| m.join("/"))
+        };
+        let crate_prefix = format!("crate::{top}::");
+        let targets: BTreeSet<String> = after(&s.code, "super::").chain(after(&s.code, &crate_prefix)).filter_map(sibling).collect();
+        edges.insert(s.module.join("/"), targets);
+    }
+    // Depth-first search for a back edge; each cycle reported once, as its path.
+    fn visit(
+        node: &str,
+        edges: &BTreeMap<String, BTreeSet<String>>,
+        state: &mut BTreeMap<String, u8>,
+        path: &mut Vec<String>,
+        cycles: &mut Vec<String>,
+    ) {
+        state.insert(node.to_string(), 1);
+        path.push(node.to_string());
+        for next in edges.get(node).into_iter().flatten() {
+            match state.get(next.as_str()) {
+                Some(1) => {
+                    let from = path.iter().position(|p| p == next).unwrap();
+                    cycles.push(format!("{} -> {next}", path[from..].join(" -> ")));
+                }
+                Some(_) => {}
+                None => visit(next, edges, state, path, cycles),
+            }
+        }
+        path.pop();
+        state.insert(node.to_string(), 2);
+    }
+    let (mut state, mut cycles) = (BTreeMap::new(), Vec::new());
+    for node in edges.keys() {
+        if !state.contains_key(node.as_str()) {
+            visit(node, &edges, &mut state, &mut Vec::new(), &mut cycles);
+        }
+    }
+    assert!(cycles.is_empty(), "import cycles between the files of a module:\n  {}", cycles.join("\n  "));
+}
+
+/// The checks see what they must: a known import and a known sibling edge are found, and a
+/// comment or a test module is not read as code.
+#[test]
+fn the_reader_finds_imports_and_skips_comments_and_tests() {
+    let code = code_of("use crate::mpc::fast; // crate::cli\nfn f() { super::qp::solve(); }\n#[cfg(test)]\nmod tests {\n    use crate::cli;\n}\n");
+    assert_eq!(after(&code, "crate::").collect::<Vec<_>>(), ["mpc"]);
+    assert_eq!(after(&code, "super::").collect::<Vec<_>>(), ["qp"]);
+    assert!(after("my_super::x", "super::").next().is_none());
+    let mut all = Vec::new();
+    sources(&src(), &mut all);
+    let planner = all.iter().find(|s| s.module == ["planner", "registry"]).expect("src/planner/registry.rs");
+    assert!(after(&planner.code, "super::").any(|m| m == "pas"), "the registry names its planners' files");
+    assert!(all.iter().any(|s| s.module == ["traffic"]), "mod.rs is its folder's module");
+}
