@@ -186,3 +186,113 @@ fn the_reader_finds_imports_and_skips_comments_and_tests() {
     assert!(after(&planner.code, "super::").any(|m| m == "pas"), "the registry names its planners' files");
     assert!(all.iter().any(|s| s.module == ["traffic"]), "mod.rs is its folder's module");
 }
+
+// Invariants of ARCHITECTURE.md ("Invariants") that the source shows.
+
+fn all_sources() -> Vec<Source> {
+    let mut all = Vec::new();
+    sources(&src(), &mut all);
+    all
+}
+
+/// Whether `s` is one of `modules`: a top-level module (`bench`) or a file (`traffic/world_run`).
+fn within(s: &Source, modules: &[&str]) -> bool {
+    let path = s.module.join("/");
+    modules.iter().any(|m| path == *m || path.starts_with(&format!("{m}/")))
+}
+
+/// "file: names `x`" for each file `pick` selects whose code names one of `names`.
+fn naming(all: &[Source], pick: impl Fn(&Source) -> bool, names: &[&str]) -> Vec<String> {
+    let mut found = Vec::new();
+    for s in all.iter().filter(|s| pick(s)) {
+        found.extend(names.iter().filter(|n| s.code.contains(*n)).map(|n| format!("{}: names `{n}`", s.file.display())));
+    }
+    found
+}
+
+fn source<'a>(all: &'a [Source], module: &str) -> &'a Source {
+    all.iter().find(|s| s.module.join("/") == module).unwrap_or_else(|| panic!("no src/{module}"))
+}
+
+/// Only `traci` knows TraCI's bytes: no other module opens a socket, encodes or decodes
+/// big-endian values, or reaches into the client's codec, framing or connection.
+#[test]
+fn only_traci_knows_the_wire_format() {
+    let all = all_sources();
+    let wire =
+        ["std::net", "TcpStream", "TcpListener", "UdpSocket", "to_be_bytes", "from_be_bytes", "traci::codec", "traci::message", "traci::connection"];
+    let found = naming(&all, |s| !within(s, &["traci"]), &wire);
+    assert!(found.is_empty(), "TraCI's wire format outside traci:\n  {}", found.join("\n  "));
+    assert!(source(&all, "traci/connection").code.contains("TcpStream"), "the check sees the socket where it is");
+}
+
+/// SUMO runs under TraCI only in `episode` and the benchmarks (the only users of `traci`
+/// outside it), and the SUMO binaries are named only where a process is started: the TraCI
+/// launcher, the world-run builder (plain runs of the world), netconvert's `road::build`, the
+/// benchmarks, and `episode::run`, which picks `sumo` or `sumo-gui` for the launcher.
+#[test]
+fn sumo_is_driven_and_started_only_in_known_places() {
+    let all = all_sources();
+    let mut found = naming(&all, |s| !within(s, &["traci", "episode", "bench"]), &["crate::traci"]);
+    let starters = ["tools", "traci/launcher", "traffic/world_run", "road/build", "episode/run", "bench"];
+    found.extend(naming(&all, |s| !within(s, &starters), &["sumo_binary", "sumo_command", "netconvert_binary"]));
+    assert!(found.is_empty(), "SUMO driven or started elsewhere:\n  {}", found.join("\n  "));
+    assert!(source(&all, "traffic/world_run").code.contains("sumo_command"), "the check sees the world-run builder start SUMO");
+}
+
+/// `dynamics`, `mpc` and `metrics` do no IO, and `model` only to load a file: none of them
+/// names the file system, processes, the environment, the network or the console, and of
+/// `tools` they use only the pure hash, `model` also the ONNX Runtime library's path and a
+/// file's content hash.
+#[test]
+fn dynamics_mpc_and_metrics_do_no_io_and_model_only_loads() {
+    let all = all_sources();
+    let pure = ["dynamics", "mpc", "metrics"];
+    let io = ["std::fs", "std::io", "std::net", "std::process", "std::env", "print!", "println!", "dbg!", "tools::{"];
+    let mut found = naming(&all, |s| within(s, &pure) || within(s, &["model"]), &io);
+    for s in all.iter().filter(|s| within(s, &pure) || within(s, &["model"])) {
+        let allowed: &[&str] = if within(s, &["model"]) { &["fnv1a64", "onnxruntime_library", "file_fnv1a_hex"] } else { &["fnv1a64"] };
+        found.extend(after(&s.code, "tools::").filter(|t| !allowed.contains(t)).map(|t| format!("{}: uses `tools::{t}`", s.file.display())));
+    }
+    assert!(found.is_empty(), "IO in a module that does none:\n  {}", found.join("\n  "));
+    assert!(after(&source(&all, "model/onnx").code, "tools::").any(|t| t == "file_fnv1a_hex"), "the check sees the model's load");
+}
+
+/// Shipped files are found from the project root, never through the build-time crate path:
+/// no code of `src/` outside its test modules names `CARGO_MANIFEST_DIR`.
+#[test]
+fn no_code_finds_files_through_the_build_time_crate_path() {
+    let found = naming(&all_sources(), |_| true, &["CARGO_MANIFEST_DIR"]);
+    assert!(found.is_empty(), "the build-time crate path in shipped code:\n  {}", found.join("\n  "));
+}
+
+/// The MPC takes the ego's and its neighbours' lanes from the scene's lane table, never from a
+/// lane width.
+#[test]
+fn the_mpc_takes_lanes_from_the_lane_table() {
+    let all = all_sources();
+    let found = naming(&all, |s| within(s, &["mpc"]), &["lane_width", "3.66"]);
+    assert!(found.is_empty(), "lanes from a width in the MPC:\n  {}", found.join("\n  "));
+    assert!(source(&all, "mpc/problem").code.contains("lanes.index_of"), "the check sees the lane table's use");
+}
+
+/// One hash and one random source: FNV-1a's offset basis appears only in `tools`, SplitMix64's
+/// increment only in `rng`, and no random-number crate is a dependency.
+#[test]
+fn one_hash_and_one_random_source() {
+    let all = all_sources();
+    let mut found = Vec::new();
+    for (constant, home) in [("cbf29ce484222325", "tools"), ("9e3779b97f4a7c15", "rng")] {
+        let with: Vec<String> =
+            all.iter().filter(|s| s.code.to_lowercase().replace('_', "").contains(constant)).map(|s| s.module.join("/")).collect();
+        if with != [home] {
+            found.push(format!("0x{constant} in {with:?}, not only in {home}"));
+        }
+    }
+    let manifest = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml")).unwrap();
+    let deps = manifest.split("\n[dependencies]\n").nth(1).expect("Cargo.toml has [dependencies]").split("\n[").next().unwrap();
+    found.extend(
+        deps.lines().filter_map(|l| l.split('=').next()).map(str::trim).filter(|name| name.contains("rand")).map(|n| format!("dependency `{n}`")),
+    );
+    assert!(found.is_empty(), "a second hash or random source:\n  {}", found.join("\n  "));
+}
