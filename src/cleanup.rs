@@ -5,8 +5,9 @@
 //! (success, error, panic). A signal (SIGINT, SIGTERM, SIGHUP) ends the process without running
 //! destructors, so each such folder and child is also registered here while it lives, and the
 //! binary's signal thread (`cli::signals`) calls [`on_interrupt`] before it exits. SIGKILL
-//! cannot be handled: on Linux every SUMO child is started with `PR_SET_PDEATHSIG` (see
-//! `traci::launcher`), so the kernel kills it with its parent, and a sweep's `OUT/.work` is
+//! cannot be handled: on Linux every SUMO child is started with `PR_SET_PDEATHSIG`
+//! ([`spawn_bound_to_process`], for TraCI's SUMO and the plain runs of calibration and
+//! recording alike), so the kernel kills it with its parent, and a sweep's `OUT/.work` is
 //! cleared at its next start.
 //!
 //! Other threads keep working while the interrupt is handled (a sweep worker whose SUMO was just
@@ -182,6 +183,60 @@ pub(crate) fn register_dir(path: &Path) -> Registered {
 /// Registers a child process, to be killed on an interrupt.
 pub(crate) fn register_child(pid: u32) -> Registered {
     register(Entry::Child(pid))
+}
+
+/// Spawns `cmd` so that, on Linux, the child gets SIGKILL when this process dies, however it
+/// dies (SIGKILL included): a SUMO started but not yet connected would otherwise wait for its
+/// TraCI client forever. `PR_SET_PDEATHSIG` fires when the *thread* that forked exits, so every
+/// spawn happens on one thread that lives as long as the process (`spawner`), never on a
+/// worker thread that may end while its SUMO is meant to live on.
+pub(crate) fn spawn_bound_to_process(cmd: std::process::Command) -> std::io::Result<std::process::Child> {
+    #[cfg(target_os = "linux")]
+    {
+        use std::sync::mpsc;
+        type Request = (std::process::Command, mpsc::Sender<std::io::Result<std::process::Child>>);
+        // The spawner and the process it belongs to: a process forked from this one (Python's
+        // multiprocessing, for one) inherits the sender but not the thread, so it starts its own.
+        static SPAWNER: Mutex<Option<(u32, mpsc::Sender<Request>)>> = Mutex::new(None);
+        let mut guard = SPAWNER.lock().unwrap_or_else(|p| p.into_inner());
+        if guard.as_ref().is_none_or(|(pid, _)| *pid != std::process::id()) {
+            let (tx, rx) = mpsc::channel::<Request>();
+            std::thread::Builder::new().name("sumo-spawner".into()).spawn(move || {
+                let parent = std::process::id();
+                for (mut cmd, reply) in rx {
+                    use std::os::unix::process::CommandExt;
+                    // SAFETY: prctl and getppid are async-signal-safe; they only set and check
+                    // this child's death signal.
+                    unsafe {
+                        cmd.pre_exec(move || {
+                            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                                return Err(std::io::Error::last_os_error());
+                            }
+                            // The parent died before the death signal was armed.
+                            if libc::getppid() as u32 != parent {
+                                return Err(std::io::Error::other("the parent process ended while SUMO was being started"));
+                            }
+                            Ok(())
+                        });
+                    }
+                    let _ = reply.send(cmd.spawn());
+                }
+            })?;
+            *guard = Some((std::process::id(), tx));
+        }
+        let (reply_tx, reply_rx) = mpsc::channel();
+        let sent = guard.as_ref().map(|(_, tx)| tx.send((cmd, reply_tx)));
+        drop(guard);
+        match sent {
+            Some(Ok(())) => reply_rx.recv().unwrap_or_else(|_| Err(std::io::Error::other("the SUMO spawner thread ended"))),
+            _ => Err(std::io::Error::other("the SUMO spawner thread ended")),
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let mut cmd = cmd;
+        cmd.spawn()
+    }
 }
 
 /// A temporary folder removed when dropped and on an interrupt.

@@ -159,60 +159,6 @@ fn free_port() -> std::io::Result<u16> {
     Ok(l.local_addr()?.port())
 }
 
-/// Spawns `cmd` so that, on Linux, the child gets SIGKILL when this process dies, however it
-/// dies (SIGKILL included): a SUMO started but not yet connected would otherwise wait for its
-/// TraCI client forever. `PR_SET_PDEATHSIG` fires when the *thread* that forked exits, so every
-/// spawn happens on one thread that lives as long as the process (`spawner`), never on a
-/// worker thread that may end while its SUMO is meant to live on.
-fn spawn_bound_to_process(cmd: Command) -> std::io::Result<Child> {
-    #[cfg(target_os = "linux")]
-    {
-        use std::sync::mpsc;
-        type Request = (Command, mpsc::Sender<std::io::Result<Child>>);
-        // The spawner and the process it belongs to: a process forked from this one (Python's
-        // multiprocessing, for one) inherits the sender but not the thread, so it starts its own.
-        static SPAWNER: Mutex<Option<(u32, mpsc::Sender<Request>)>> = Mutex::new(None);
-        let mut guard = SPAWNER.lock().unwrap_or_else(|p| p.into_inner());
-        if guard.as_ref().is_none_or(|(pid, _)| *pid != std::process::id()) {
-            let (tx, rx) = mpsc::channel::<Request>();
-            std::thread::Builder::new().name("sumo-spawner".into()).spawn(move || {
-                let parent = std::process::id();
-                for (mut cmd, reply) in rx {
-                    use std::os::unix::process::CommandExt;
-                    // SAFETY: prctl and getppid are async-signal-safe; they only set and check
-                    // this child's death signal.
-                    unsafe {
-                        cmd.pre_exec(move || {
-                            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
-                                return Err(std::io::Error::last_os_error());
-                            }
-                            // The parent died before the death signal was armed.
-                            if libc::getppid() as u32 != parent {
-                                return Err(std::io::Error::other("the parent process ended while SUMO was being started"));
-                            }
-                            Ok(())
-                        });
-                    }
-                    let _ = reply.send(cmd.spawn());
-                }
-            })?;
-            *guard = Some((std::process::id(), tx));
-        }
-        let (reply_tx, reply_rx) = mpsc::channel();
-        let sent = guard.as_ref().map(|(_, tx)| tx.send((cmd, reply_tx)));
-        drop(guard);
-        match sent {
-            Some(Ok(())) => reply_rx.recv().unwrap_or_else(|_| Err(std::io::Error::other("the SUMO spawner thread ended"))),
-            _ => Err(std::io::Error::other("the SUMO spawner thread ended")),
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    {
-        let mut cmd = cmd;
-        cmd.spawn()
-    }
-}
-
 fn spawn(opts: &LaunchOptions, port: u16) -> Result<SumoProcess> {
     let mut cmd = Command::new(&opts.binary);
     if let Ok(home) = crate::tools::sumo_home() {
@@ -222,7 +168,7 @@ fn spawn(opts: &LaunchOptions, port: u16) -> Result<SumoProcess> {
     if let Some(dir) = &opts.working_dir {
         cmd.current_dir(dir);
     }
-    let mut child = spawn_bound_to_process(cmd).map_err(|e| TraciError::Launch {
+    let mut child = crate::cleanup::spawn_bound_to_process(cmd).map_err(|e| TraciError::Launch {
         binary: opts.binary.display().to_string(),
         reason: e.to_string(),
         stderr_tail: Vec::new(),

@@ -203,14 +203,19 @@ impl PreparedRun {
     }
 
     /// Runs SUMO as a plain process in the run's folder until it ends (calibration and
-    /// recordings); SUMO's standard error is written to `sumo.log` there and returned.
+    /// recordings); SUMO's standard error is written to `sumo.log` there and returned. The
+    /// process is bound to this one: killed on an interrupt (registered with `cleanup`) and by
+    /// the kernel when this process dies.
     pub(crate) fn run_process(&self) -> Result<String, WorldRunError> {
         let sumo = tools::sumo_binary()?;
-        let output = tools::sumo_command(&sumo)?
-            .current_dir(&self.dir)
-            .args(self.args())
-            .output()
-            .map_err(|source| WorldRunError::Io { file: sumo.clone(), source })?;
+        let mut cmd = tools::sumo_command(&sumo)?;
+        cmd.current_dir(&self.dir).args(self.args()).stdin(std::process::Stdio::null());
+        cmd.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped());
+        let io = |source| WorldRunError::Io { file: sumo.clone(), source };
+        let child = crate::cleanup::spawn_bound_to_process(cmd).map_err(io)?;
+        let registered = crate::cleanup::register_child(child.id());
+        let output = child.wait_with_output().map_err(io)?;
+        drop(registered);
         let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
         let _ = std::fs::write(self.dir.join("sumo.log"), &stderr);
         if !output.status.success() {
