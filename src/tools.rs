@@ -7,7 +7,7 @@
 //!
 //! | what | override | default |
 //! |---|---|---|
-//! | the environment | `MPCFORMER_VENV` | `.venv` in the working directory or any parent, else in the crate root |
+//! | the environment | `MPCFORMER_VENV` | `.venv` in the working directory or any parent, else in the project root |
 //! | `sumo` | `MPCFORMER_SUMO` | `<site-packages>/sumo/bin/sumo` (the real binary, not the pip wrapper) |
 //! | `netconvert` | `MPCFORMER_NETCONVERT` | `<site-packages>/sumo/bin/netconvert` |
 //! | SUMO_HOME | `SUMO_HOME` | `<site-packages>/sumo` |

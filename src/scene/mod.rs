@@ -1,6 +1,6 @@
 //! The observation planners and social models see at one planning instant: the ego and its six
 //! neighbour slots in the corridor Frenet frame, their histories, local maps, and the road facts
-//! the MPC needs. A plain data type: the road module's scene builder fills it (live from TraCI or
+//! the MPC needs. A plain data type: [`builder`] fills it (live from TraCI or
 //! from recorded trajectories), planners and models only read it.
 //!
 //! Conventions (project-wide): slot order 0 ego, 1 FV, 2 RV, 3 LFV, 4 LRV, 5 RFV, 6 RRV; an
