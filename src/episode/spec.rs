@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::traffic::{World, WorldError};
+use crate::traffic::{Grid, GridCell, World, WorldError};
 
 /// The file as written.
 #[derive(Debug, Clone, Deserialize)]
@@ -63,6 +63,8 @@ pub enum ScenarioError {
     UnknownCase { file: PathBuf, case: String, world: PathBuf, known: String },
     #[error(transparent)]
     World(#[from] WorldError),
+    #[error("grid cell `{cell}`: {message}")]
+    GridCell { cell: String, message: String },
 }
 
 /// A resolved scenario.
@@ -73,6 +75,9 @@ pub struct OffRampScenario {
     pub world: World,
     /// The cases to run, in order.
     pub cases: Vec<String>,
+    /// The cells of the cases generated from a grid ([`OffRampScenario::with_grid`]); empty
+    /// for a scenario as loaded.
+    pub grid_cells: Vec<GridCell>,
 }
 
 /// `<repo>/scenarios/offramp.toml`.
@@ -154,7 +159,42 @@ impl OffRampScenario {
                 return Err(ScenarioError::UnknownCase { file: file.into(), case: c.clone(), world: world_file.clone(), known: known.join(", ") });
             }
         }
-        Ok(Self { file: file.into(), spec, world, cases })
+        Ok(Self { file: file.into(), spec, world, cases, grid_cells: Vec::new() })
+    }
+
+    /// This scenario with the cells of `grid` as its cases: each cell's case
+    /// ([`GridCell::case_spec`]) is appended to the world's cases, so everything that looks a
+    /// case up by name (`World::case`, [`Self::describe`], episodes, warm states, replay) finds
+    /// it, and the cases to run become the cells, in the grid's order (instead of the
+    /// scenario's). Fails when a cell needs a style the world lacks or has the name of a case
+    /// the world already has.
+    pub fn with_grid(mut self, grid: &Grid) -> Result<Self, ScenarioError> {
+        let cells = grid.cells();
+        self.cases.clear();
+        for cell in cells {
+            let spec = cell.case_spec();
+            let err = |message: String| ScenarioError::GridCell { cell: spec.name.clone(), message };
+            if let Some(style) = spec.mix.keys().find(|s| !self.world.spec.styles.contains_key(*s)) {
+                let known: Vec<&str> = self.world.spec.styles.keys().map(String::as_str).collect();
+                return Err(err(format!(
+                    "its mix needs style `{style}`, which the world {} lacks (it has: {}); a grid's aggressive share a is the mix {{aggressive: a, normal: 1 - a}}",
+                    self.world.file.display(),
+                    known.join(", ")
+                )));
+            }
+            if self.world.spec.cases.iter().any(|c| c.name == spec.name) {
+                return Err(err(format!("the world {} already has a case of that name", self.world.file.display())));
+            }
+            self.cases.push(spec.name.clone());
+            self.world.spec.cases.push(spec);
+            self.grid_cells.push(cell);
+        }
+        Ok(self)
+    }
+
+    /// The grid cell a case was generated from (`None` for the world's named cases).
+    pub fn grid_cell(&self, case: &str) -> Option<&GridCell> {
+        self.grid_cells.iter().find(|c| c.name() == case)
     }
 
     /// What the NS policy's observation needs from this scenario: the off-ramp's start (s, m;
@@ -197,6 +237,32 @@ mod tests {
         assert_eq!(s.cases, vec!["case1", "case2", "case3", "case4", "case5", "case6"]);
         assert_eq!(s.describe("case2"), (0.6, "aggressive".to_string()));
         assert_eq!(s.describe("case4"), (0.4, "normal".to_string()));
+    }
+
+    /// Issue 29: grid cells are cases like the world's own: found by name, described, and at
+    /// Table 8's points the same v/c and mix as the named case.
+    #[test]
+    fn grid_cells_become_the_cases_of_the_scenario() {
+        let s = OffRampScenario::load(&offramp_scenario_file()).unwrap();
+        let grid = Grid::parse("0.6,0.4", "0.5,1").unwrap();
+        let g = s.clone().with_grid(&grid).unwrap();
+        assert_eq!(g.cases, vec!["vc0.40_agg0.50", "vc0.40_agg1.00", "vc0.60_agg0.50", "vc0.60_agg1.00"]);
+        assert_eq!(g.world.spec.cases.len(), s.world.spec.cases.len() + 4, "appended to the world's cases");
+        assert_eq!(g.describe("vc0.40_agg0.50"), (0.4, "mixed".to_string()));
+        assert_eq!(g.describe("vc0.60_agg1.00"), (0.6, "aggressive".to_string()));
+        let (cell, case2) = (g.world.case("vc0.60_agg1.00").unwrap(), g.world.case("case2").unwrap());
+        assert_eq!((cell.vc, &cell.mix), (case2.vc, &case2.mix), "Table 8's case2 is the cell (0.6, 1)");
+        assert_eq!(g.grid_cell("vc0.40_agg0.50").map(|c| c.aggressive_share), Some(0.5));
+        assert_eq!(g.grid_cell("case1"), None);
+        assert_eq!(s.grid_cell("vc0.40_agg0.50"), None);
+        // A world without the styles a cell needs.
+        let mut no_normal = s.clone();
+        no_normal.world.spec.styles.remove("normal");
+        let e = no_normal.clone().with_grid(&grid).unwrap_err().to_string();
+        assert!(e.starts_with("grid cell `vc0.40_agg0.50`: its mix needs style `normal`") && e.contains("it has: aggressive"), "{e}");
+        assert!(no_normal.with_grid(&Grid::parse("0.4", "1").unwrap()).is_ok(), "share 1 needs no normal drivers");
+        let e = g.with_grid(&Grid::parse("0.4", "0.5").unwrap()).unwrap_err().to_string();
+        assert!(e.contains("already has a case of that name"), "{e}");
     }
 
     #[test]

@@ -6,10 +6,12 @@ pub mod calibration;
 pub mod calibration_report;
 pub mod demand;
 pub mod field;
+pub mod grid;
 pub mod measure;
 pub mod scenario;
 pub mod search;
 pub mod sim;
 pub mod world_run;
 
+pub use grid::{Grid, GridCell, GridError};
 pub use scenario::{us101_world_file, Arrivals, CaseSpec, OdFlows, World, WorldError, WorldSpec};
