@@ -12,6 +12,7 @@ use crate::episode::{EpisodeRunner, OffRampScenario};
 use crate::planner::{registry, PlannerOptions};
 use crate::sweep::results::{latest_by_key, read_rows, EpisodeRow};
 use crate::sweep::JobKey;
+use crate::traffic::{Grid, GridCell};
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -58,6 +59,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let row: &EpisodeRow = rows
         .get(&key)
         .ok_or_else(|| anyhow::anyhow!("{} has no episode {} #{} of planner {}", args.from.display(), args.case, args.episode, args.planner))?;
+    let scenario = with_grid_cell_of(scenario, row)?;
     let mut opts = PlannerOptions::default();
     if let Some(m) = args.model {
         opts.model_file = m;
@@ -110,6 +112,24 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     Ok(if same { ExitCode::SUCCESS } else { ExitCode::from(3) })
 }
 
+/// The scenario with the case of `row` when that case was generated from a grid: the cell is
+/// rebuilt from the row's `vc` and `aggressive_share` (its name is made of them, and must be
+/// the row's case), so a grid cell replays without its sweep's grid flags. Rows of named cases
+/// leave the scenario as it is.
+fn with_grid_cell_of(scenario: OffRampScenario, row: &EpisodeRow) -> anyhow::Result<OffRampScenario> {
+    let Some(aggressive_share) = row.aggressive_share else { return Ok(scenario) };
+    let cell = GridCell { vc: row.vc, aggressive_share };
+    anyhow::ensure!(
+        cell.name() == row.case,
+        "the row of case {} says v/c {} and aggressive share {aggressive_share}, which is grid cell {}: not the case it names",
+        row.case,
+        row.vc,
+        cell.name()
+    );
+    let grid = Grid { vc: vec![cell.vc], aggressive_share: vec![aggressive_share] };
+    Ok(scenario.with_grid(&grid)?)
+}
+
 /// The MPC deadline (ms) the sweep in `dir` ran `row` with, read from the planner part of the
 /// row's configuration in `sweep.json` (`None` when it is not recorded there).
 fn swept_deadline_ms(dir: &std::path::Path, row: &EpisodeRow) -> Option<f64> {
@@ -136,6 +156,27 @@ fn deadline_of_planner_part(part: &str) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue 29: a grid cell's row brings its case back; a named case's row changes nothing.
+    #[test]
+    fn a_grid_cells_row_rebuilds_its_case() {
+        let scenario = crate::episode::OffRampScenario::load(&crate::episode::offramp_scenario_file()).unwrap();
+        let ctx = crate::sweep::RowContext {
+            case: "vc0.50_agg0.25".into(),
+            vc: 0.5,
+            aggressive_share: Some(0.25),
+            ..crate::sweep::RowContext::test("x", "pas")
+        };
+        let row = EpisodeRow::error(&ctx, "x");
+        let s = with_grid_cell_of(scenario.clone(), &row).unwrap();
+        let case = s.world.case("vc0.50_agg0.25").unwrap();
+        assert_eq!((case.vc, case.mix["aggressive"], case.mix["normal"]), (0.5, 0.25, 0.75));
+        let named = EpisodeRow::error(&crate::sweep::RowContext::test("case1", "pas"), "x");
+        assert_eq!(with_grid_cell_of(scenario.clone(), &named).unwrap().world.spec.cases.len(), scenario.world.spec.cases.len());
+        let renamed = EpisodeRow { case: "vc0.50_agg0.50".into(), ..row };
+        let e = with_grid_cell_of(scenario, &renamed).unwrap_err().to_string();
+        assert!(e.contains("which is grid cell vc0.50_agg0.25: not the case it names"), "{e}");
+    }
 
     #[test]
     fn the_deadline_is_read_from_the_sweeps_planner_part() {

@@ -8,6 +8,7 @@ use clap::Args;
 use crate::episode::{OffRampScenario, WarmStates};
 use crate::planner::PlannerOptions;
 use crate::sweep::{merge, run_offramp_sweep, RunSettings, Shard, SweepRequest};
+use crate::traffic::Grid;
 
 #[derive(Debug, Args)]
 pub struct SweepArgs {
@@ -22,6 +23,15 @@ pub struct SweepArgs {
     /// Only these cases (default: the scenario's).
     #[arg(long = "case", num_args = 1..)]
     pub cases: Option<Vec<String>>,
+    /// Instead of the scenario's cases, a grid of v/c x aggressive share (with
+    /// --aggressive-share): the v/c values as a comma list (0.4,0.6,0.8) or an inclusive range
+    /// start:stop:step (0.2:1.0:0.1), each in (0, 2]. Cells are named vc<v/c>_agg<share>.
+    #[arg(long = "vc", value_name = "LIST|START:STOP:STEP", requires = "aggressive_share", conflicts_with = "cases", allow_hyphen_values = true)]
+    pub vc: Option<String>,
+    /// The grid's shares of aggressive drivers (the rest are normal), in [0, 1]: a comma list
+    /// (0,0.25,0.5,0.75,1) or start:stop:step. Needs --vc.
+    #[arg(long = "aggressive-share", value_name = "LIST|START:STOP:STEP", requires = "vc", conflicts_with = "cases", allow_hyphen_values = true)]
+    pub aggressive_share: Option<String>,
     /// Parallel workers, one SUMO each (default: the number of cores).
     #[arg(long)]
     pub workers: Option<usize>,
@@ -71,6 +81,10 @@ pub fn run_sweep(args: SweepArgs) -> anyhow::Result<ExitCode> {
         args.planner_failure_share
     );
     let scenario = OffRampScenario::load(&args.scenario)?;
+    let scenario = match grid_of(args.vc.as_deref(), args.aggressive_share.as_deref())? {
+        Some(grid) => scenario.with_grid(&grid)?,
+        None => scenario,
+    };
     let workers = args.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     anyhow::ensure!(workers >= 1, "--workers must be at least 1");
     let mut planner_options = PlannerOptions::default();
@@ -117,6 +131,15 @@ pub fn run_sweep(args: SweepArgs) -> anyhow::Result<ExitCode> {
     // Exit 2: the batch finished (or stopped early) but some episodes could not be run or their
     // planner failed (see their error rows).
     Ok(if summary.complete() { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+/// The grid of `--vc` and `--aggressive-share` (clap makes them come together).
+fn grid_of(vc: Option<&str>, aggressive_share: Option<&str>) -> anyhow::Result<Option<Grid>> {
+    match (vc, aggressive_share) {
+        (Some(vc), Some(share)) => Ok(Some(Grid::parse(vc, share)?)),
+        (None, None) => Ok(None),
+        _ => anyhow::bail!("--vc and --aggressive-share go together"),
+    }
 }
 
 /// The warm-state setting of `--no-warm-states` / `--warm-states DIR`.

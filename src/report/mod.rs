@@ -152,6 +152,7 @@ mod tests {
             case: "case1".into(),
             vc: 0.4,
             style: "aggressive".into(),
+            aggressive_share: None,
             planner: "pas".into(),
             episode: 0,
             seed: 1,

@@ -12,7 +12,7 @@ pub mod runner;
 
 pub use crate::metrics::PlannerStats;
 pub use fingerprint::{DirectoryRecord, RunConfig};
-pub use job::{episode_seed, plan_jobs, Job, JobKey, Shard};
+pub use job::{episode_seed, episode_seed_of_key, plan_jobs, plan_jobs_keyed, Job, JobKey, Shard};
 pub use lock::{DirLock, LockError};
 pub use merge::{merge, MergeError, MergeSummary};
 pub use offramp::{jobs_of, run_offramp_sweep, SweepError, SweepRequest};

@@ -11,7 +11,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use super::fingerprint::{file_hash, DirectoryRecord, RecordError, RunConfig, SHARED_PARTS};
-use super::job::{plan_jobs, Job, Shard};
+use super::job::{plan_jobs_keyed, Job, Shard};
 use super::lock::{DirLock, LockError};
 use super::results::{latest_by_key, read_rows, ResultsError};
 use super::runner::{run_sweep, CaseInfo, EpisodeReport, EpisodeWorker, RunSettings, SweepSummary, WorkerError};
@@ -68,6 +68,10 @@ impl CaseInfo for OffRampScenario {
     fn describe(&self, case: &str) -> (f64, String) {
         OffRampScenario::describe(self, case)
     }
+
+    fn aggressive_share(&self, case: &str) -> Option<f64> {
+        self.grid_cell(case).map(|c| c.aggressive_share)
+    }
 }
 
 struct OffRampWorker<'s> {
@@ -107,7 +111,10 @@ pub fn jobs_of(scenario: &OffRampScenario, req: &SweepRequest) -> Result<Vec<Job
         }
     }
     let episodes = req.episodes.unwrap_or(scenario.spec.episodes_per_case);
-    Ok(plan_jobs(&cases, &req.planners, episodes, scenario.spec.base_seed, req.shard))
+    // Named cases seed by their position in the list, grid cells by their values.
+    let keyed: Vec<(String, u64)> =
+        cases.iter().enumerate().map(|(i, c)| (c.clone(), scenario.grid_cell(c).map_or(i as u64, |cell| cell.seed_key()))).collect();
+    Ok(plan_jobs_keyed(&keyed, &req.planners, episodes, scenario.spec.base_seed, req.shard))
 }
 
 fn hash_of(file: &Path) -> Result<String, SweepError> {
@@ -315,6 +322,54 @@ mod tests {
         // Another model file: another configuration.
         let tiny = PlannerOptions { model_file: crate::tools::project_file("models/test/tiny.onnx"), ..Default::default() };
         assert_ne!(fp(crate::planner::MPCFORMER, &base), fp(crate::planner::MPCFORMER, &tiny));
+    }
+
+    /// Issue 29: grid cells are fingerprinted like any case (their v/c and mix in the case
+    /// part), seeded by their values, and shards split the grid's jobs.
+    #[test]
+    fn grid_cells_have_their_own_fingerprints_seeds_and_shards() {
+        let sc = OffRampScenario::load(&offramp_scenario_file()).unwrap();
+        let grid = crate::traffic::Grid::parse("0.4,0.6", "0.5,1").unwrap();
+        let g = sc.with_grid(&grid).unwrap();
+        let pas = build("pas", &g.planner_context(), &PlannerOptions::default()).unwrap().config();
+        let config = |case: &str| run_config(&g, case, "pas", &pas, true).unwrap();
+        let (a, b) = (config("vc0.40_agg0.50"), config("vc0.60_agg0.50"));
+        assert_ne!(a.fingerprint(), b.fingerprint());
+        assert!(a.differences(&b).iter().any(|d| d.contains("resolved case parameters") && d.contains("\"vc\":0.4")), "{:?}", a.differences(&b));
+        assert!(a.parts["case"].contains("\"mix\":{\"aggressive\":0.5,\"normal\":0.5}"), "{}", a.parts["case"]);
+        // Table 8's case1 is the cell (0.4, 1): the same case part, its own name.
+        let (cell, case1) = (config("vc0.40_agg1.00"), config("case1"));
+        assert_eq!(cell.parts, case1.parts);
+        assert_ne!(cell.fingerprint(), case1.fingerprint());
+        let req = |shard| SweepRequest {
+            planners: vec!["pas".into()],
+            episodes: Some(3),
+            cases: None,
+            workers: 1,
+            shard,
+            show_progress: false,
+            planner_options: PlannerOptions::default(),
+            settings: RunSettings::default(),
+            restart: false,
+            warm_states: None,
+        };
+        let all = jobs_of(&g, &req(Shard::ALL)).unwrap();
+        assert_eq!(all.len(), 4 * 3);
+        let cell_seeds: Vec<u64> = all.iter().filter(|j| j.case == "vc0.60_agg1.00").map(|j| j.seed).collect();
+        let alone = sc_with("0.6", "1");
+        let alone_seeds: Vec<u64> = jobs_of(&alone, &req(Shard::ALL)).unwrap().iter().map(|j| j.seed).collect();
+        assert_eq!(cell_seeds, alone_seeds, "a cell's seeds do not depend on the rest of the grid");
+        let mut union: Vec<Job> = (0..3).flat_map(|i| jobs_of(&g, &req(Shard { index: i, count: 3 })).unwrap()).collect();
+        assert_eq!(union.len(), all.len());
+        union.sort_by_key(|j| j.key());
+        let mut sorted = all.clone();
+        sorted.sort_by_key(|j| j.key());
+        assert_eq!(union, sorted);
+    }
+
+    fn sc_with(vc: &str, share: &str) -> OffRampScenario {
+        let sc = OffRampScenario::load(&offramp_scenario_file()).unwrap();
+        sc.with_grid(&crate::traffic::Grid::parse(vc, share).unwrap()).unwrap()
     }
 
     /// Warm-state use and the boundary's speed file change the traffic, so they change the

@@ -14,6 +14,11 @@
 //! `config` is the fingerprint of everything but the seed that determined the row
 //! ([`super::fingerprint`]); the directory's `sweep.json` maps it to its parts.
 //!
+//! Rows of a case generated from a grid (`mpcformer sweep --vc ... --aggressive-share ...`,
+//! [`crate::traffic::grid`]) add `aggressive_share` (the share of `aggressive` drivers, 0-1;
+//! the rest `normal`); rows of the world's named cases leave it out, so their lines are as
+//! before, and rows without it read as named cases.
+//!
 //! Versions: 2 added `config`, `error_kind`, `planner_plans` and `planner_first_fallback`.
 //! Version 1 files are still read (those fields empty, the configuration unknown), so old
 //! results can be reported; a sweep refuses to append to them.
@@ -45,6 +50,9 @@ pub struct EpisodeRow {
     pub vc: f64,
     /// The case's driver style mix.
     pub style: String,
+    /// For a case generated from a grid: its aggressive share (absent in other rows).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aggressive_share: Option<f64>,
     pub planner: String,
     pub episode: u32,
     pub seed: u64,
@@ -167,6 +175,8 @@ pub struct RowContext {
     pub case: String,
     pub vc: f64,
     pub style: String,
+    /// A grid cell's aggressive share (`None` for a named case).
+    pub aggressive_share: Option<f64>,
     pub planner: String,
     pub episode: u32,
     pub seed: u64,
@@ -183,6 +193,7 @@ impl EpisodeRow {
             case: c.case.clone(),
             vc: c.vc,
             style: c.style.clone(),
+            aggressive_share: c.aggressive_share,
             planner: c.planner.clone(),
             episode: c.episode,
             seed: c.seed,
@@ -447,6 +458,7 @@ impl RowContext {
             case: case.into(),
             vc: 0.4,
             style: "aggressive".into(),
+            aggressive_share: None,
             planner: planner.into(),
             episode: 0,
             seed: 1,

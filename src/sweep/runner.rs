@@ -44,6 +44,11 @@ pub trait EpisodeWorker {
 pub trait CaseInfo: Sync {
     /// (v/c, style mix name) of a case id.
     fn describe(&self, case: &str) -> (f64, String);
+
+    /// The aggressive share of a case generated from a grid (`None` for a named case).
+    fn aggressive_share(&self, _case: &str) -> Option<f64> {
+        None
+    }
 }
 
 /// How episodes are judged and when the sweep gives up.
@@ -222,6 +227,7 @@ where
                         case: job.case.clone(),
                         vc,
                         style,
+                        aggressive_share: cases.aggressive_share(&job.case),
                         planner: job.planner.clone(),
                         episode: job.episode,
                         seed: job.seed,
