@@ -1,6 +1,7 @@
 //! Uncertainty of the closed-loop rates: Wilson score intervals for a binomial rate, McNemar's
 //! exact test for two planners run on the same seeds (paired outcomes), and Fisher's exact test
-//! for two independent samples (e.g. two runs on different seeds). Pure computation.
+//! for two independent samples (e.g. two runs on different seeds); and Student's t interval of
+//! a mean (the grid report's ego speed). Pure computation.
 //!
 //! The rates of Table 9 are binomial proportions over 100 episodes; a normal-approximation
 //! interval (p +- 1.96 sqrt(p(1-p)/n)) collapses to zero width at 0 % and 100 %, which are
@@ -33,6 +34,45 @@ pub(crate) fn wilson(successes: u64, n: u64, z: f64) -> RateInterval {
     let lo = if k == 0.0 { 0.0 } else { (centre - half).max(0.0) };
     let hi = if k == n { 1.0 } else { (centre + half).min(1.0) };
     RateInterval { rate: p, lo, hi }
+}
+
+/// A mean with its 95 % interval (the unit of the values).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeanInterval {
+    pub mean: f64,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+/// The 97.5 % quantile of Student's t with `df` degrees of freedom (`df` >= 1): tabulated to
+/// 4 decimals up to 30, the Cornish-Fisher expansion in 1/df above (error < 1e-4 there).
+pub(crate) fn t975(df: u64) -> f64 {
+    const TABLE: [f64; 30] = [
+        12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281, 2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098,
+        2.1009, 2.0930, 2.0860, 2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423,
+    ];
+    match df {
+        0 => f64::NAN,
+        1..=30 => TABLE[df as usize - 1],
+        _ => {
+            let (z, v) = (Z95, df as f64);
+            z + (z.powi(3) + z) / (4.0 * v)
+                + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * v * v)
+                + (3.0 * z.powi(7) + 19.0 * z.powi(5) + 17.0 * z.powi(3) - 15.0 * z) / (384.0 * v.powi(3))
+        }
+    }
+}
+
+/// The mean of `xs` with its 95 % Student t interval, mean +- t975(n - 1) sd / sqrt(n) (sd the
+/// sample standard deviation). One value: NaN bounds; none: all NaN.
+pub(crate) fn mean_interval95(xs: &[f64]) -> MeanInterval {
+    let (mean, sd) = super::stats::mean_sd(xs);
+    let n = xs.len() as u64;
+    if n < 2 {
+        return MeanInterval { mean, lo: f64::NAN, hi: f64::NAN };
+    }
+    let half = t975(n - 1) * sd / (n as f64).sqrt();
+    MeanInterval { mean, lo: mean - half, hi: mean + half }
 }
 
 /// ln C(n, k).
@@ -141,6 +181,20 @@ mod tests {
         assert!(close(fisher_exact(10, 0, 0, 10), 2.0 / 184_756.0, 1e-15));
         // Symmetric in the two samples.
         assert!(close(fisher_exact(7, 3, 2, 8), fisher_exact(2, 8, 7, 3), 1e-12));
+    }
+
+    #[test]
+    fn t_quantiles_and_the_mean_interval() {
+        // Student t 0.975 quantiles (e.g. NIST/SEMATECH e-Handbook, Table 1.3.6.7.2).
+        assert_eq!((t975(1), t975(9), t975(19), t975(30)), (12.7062, 2.2622, 2.0930, 2.0423));
+        assert!(close(t975(31), 2.0395, 1e-4) && close(t975(40), 2.0211, 1e-4) && close(t975(100), 1.9840, 1e-4), "{}", t975(40));
+        assert!(close(t975(1_000_000), Z95, 1e-5) && t975(0).is_nan());
+        // 2, 4, 6: mean 4, sd 2, half width 4.3027 x 2 / sqrt(3).
+        let m = mean_interval95(&[2.0, 4.0, 6.0]);
+        assert!(m.mean == 4.0 && close(m.hi - 4.0, 4.3027 * 2.0 / 3f64.sqrt(), 1e-12) && close(4.0 - m.lo, m.hi - 4.0, 1e-12), "{m:?}");
+        let one = mean_interval95(&[3.0]);
+        assert!(one.mean == 3.0 && one.lo.is_nan() && one.hi.is_nan());
+        assert!(mean_interval95(&[]).mean.is_nan());
     }
 
     #[test]

@@ -5,6 +5,8 @@
 //! `collisions.md` (each collision's forensics and its `mpcformer replay` command), and PNG
 //! plots: `fig12_offramp_duration.png`, `fig13_average_speed.png`, `fig14_time_headway.png`,
 //! `fig15_headway_spectrum.png`, `fig16_lane_change_distance.png`, `speed_distribution.png`.
+//! When rows come from grid cells (a sweep with `--vc` and `--aggressive-share`), also the
+//! matrix of [`matrix`]: `matrix.csv`, `matrix_diff.csv`, `matrix.md` and its heatmaps.
 //! Files are written to a temporary name and renamed, so a failed report leaves no half file.
 //! Rows of different configurations are reported as separate rows, never pooled; a last line
 //! cut by a crash is reported (on stderr and in `table9.md`), not silently skipped.
@@ -14,6 +16,7 @@
 
 pub mod against_paper;
 pub mod compare;
+pub mod matrix;
 pub mod paper;
 pub mod plots;
 pub mod tables;
@@ -134,6 +137,20 @@ pub(crate) fn write_report(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let f = dir.join("speed_distribution.png");
     plot_atomic(&f, |p| plots::boxes(p, "Ego speed distribution", "m/s", &groups, |g| g.stats.speed_samples_mps.clone()))?;
     written.push(f);
+    if let Some(m) = matrix::Matrix::of(&groups) {
+        for (name, text) in
+            [("matrix.csv", matrix::matrix_csv(&m)), ("matrix_diff.csv", matrix::matrix_diff_csv(&m)), ("matrix.md", matrix::matrix_md(&m) + &notes)]
+        {
+            let f = dir.join(name);
+            write_atomic(&f, &text)?;
+            written.push(f);
+        }
+        for (name, map) in matrix::heatmaps(&m) {
+            let f = dir.join(name);
+            plot_atomic(&f, |p| plots::heatmap(p, &map))?;
+            written.push(f);
+        }
+    }
     Ok(written)
 }
 
@@ -141,6 +158,52 @@ pub(crate) fn write_report(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
 mod tests {
     use super::*;
     use crate::sweep::{EpisodeRow, PlannerStats, ResultsWriter, RowContext};
+
+    /// Issue 29: a 9 x 5 grid of two planners reports its matrix beside the usual files (the
+    /// per-case figures too, with 45 cases on their axis).
+    #[test]
+    fn a_grid_sweep_reports_its_matrix_and_heatmaps() {
+        let d = tempfile::tempdir().unwrap();
+        let mut w = ResultsWriter::open(&d.path().join("episodes.jsonl")).unwrap();
+        let grid = crate::traffic::Grid::parse("0.2:1.0:0.1", "0,0.25,0.5,0.75,1").unwrap();
+        for cell in grid.cells() {
+            for seed in 0..3u64 {
+                for planner in ["pas", "mpcformer"] {
+                    let ctx = RowContext {
+                        case: cell.name(),
+                        vc: cell.vc,
+                        style: "mixed".into(),
+                        aggressive_share: Some(cell.aggressive_share),
+                        episode: seed as u32,
+                        seed,
+                        ..RowContext::test("x", planner)
+                    };
+                    let outcome =
+                        if seed == 0 || planner == "mpcformer" { crate::metrics::Outcome::Success } else { crate::metrics::Outcome::Collision };
+                    let m = crate::metrics::recorder::steady_episode(10.0 + 5.0 * cell.vc + seed as f64, 30, outcome);
+                    w.append(&EpisodeRow::ok(&ctx, &m, &PlannerStats { plans: 5, ..PlannerStats::default() })).unwrap();
+                }
+            }
+        }
+        let written = write_report(d.path()).unwrap();
+        let names: Vec<String> = written.iter().map(|f| f.file_name().unwrap().to_string_lossy().into_owned()).collect();
+        for f in [
+            "table9.csv",
+            "fig15_headway_spectrum.png",
+            "matrix.csv",
+            "matrix_diff.csv",
+            "matrix.md",
+            "matrix_success_pas.png",
+            "matrix_collision_mpcformer.png",
+            "matrix_speed_pas.png",
+            "matrix_diff_success_mpcformer_vs_pas.png",
+        ] {
+            assert!(names.iter().any(|n| n == f), "{f} not in {names:?}");
+            assert!(d.path().join(f).metadata().unwrap().len() > 100, "{f}");
+        }
+        assert_eq!(std::fs::read_to_string(d.path().join("matrix.csv")).unwrap().lines().count(), 1 + 45 * 2);
+        assert_eq!(std::fs::read_to_string(d.path().join("matrix_diff.csv")).unwrap().lines().count(), 1 + 45);
+    }
 
     /// Issue 15, item 5: a report on a file whose last line was cut used to count fewer
     /// episodes silently.

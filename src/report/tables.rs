@@ -14,6 +14,8 @@ pub struct Group {
     pub case: String,
     pub vc: f64,
     pub style: String,
+    /// The aggressive share of a grid cell's rows (`None`: a named case).
+    pub aggressive_share: Option<f64>,
     pub planner: String,
     /// Configuration fingerprint of the rows (`None`: schema-1 rows, configuration unknown).
     pub config: Option<String>,
@@ -76,6 +78,7 @@ pub fn group(rows: &[EpisodeRow]) -> Vec<Group> {
             Group {
                 vc: rs[0].vc,
                 style: rs[0].style.clone(),
+                aggressive_share: rs[0].aggressive_share,
                 config,
                 not_run: rs.iter().filter(|r| !r.is_ok() && !r.is_planner_failure()).count(),
                 planner_failed: rs.iter().filter(|r| r.is_planner_failure()).count(),
@@ -97,7 +100,7 @@ pub fn group(rows: &[EpisodeRow]) -> Vec<Group> {
         .collect()
 }
 
-fn num(x: f64, digits: usize) -> String {
+pub(crate) fn num(x: f64, digits: usize) -> String {
     if x.is_finite() {
         format!("{x:.digits$}")
     } else {
@@ -143,16 +146,16 @@ pub(crate) fn table9_csv(groups: &[Group]) -> String {
     s
 }
 
-fn is_success(o: &Outcome) -> bool {
+pub(crate) fn is_success(o: &Outcome) -> bool {
     *o == Outcome::Success
 }
 
-fn is_collision(o: &Outcome) -> bool {
+pub(crate) fn is_collision(o: &Outcome) -> bool {
     *o == Outcome::Collision
 }
 
 /// A rate (%) with its 95 % interval, "96.0 [90.1, 98.4]" (empty without episodes).
-fn rate_cell(r: RateInterval) -> String {
+pub(crate) fn rate_cell(r: RateInterval) -> String {
     if r.rate.is_nan() {
         return String::new();
     }
