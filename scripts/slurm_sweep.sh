@@ -16,7 +16,10 @@
 # PLANNERS and PATH would be lost in the merge job.)
 #
 # Environment: OUT (default <project>/out/slurm), PLANNERS (default "pas mpcformer-physics
-# mpcformer"), EPISODES (default 100), MPCFORMER_ROOT (the project; found by itself, see below).
+# mpcformer"), EPISODES (default 100), GRID (extra sweep flags for a v/c x aggressive-share
+# grid instead of the scenario's cases, e.g. GRID="--vc 0.2:1.0:0.1 --aggressive-share
+# 0,0.25,0.5,0.75,1"; every shard gets the same flags, and --shard splits the grid's jobs),
+# MPCFORMER_ROOT (the project; found by itself, see below).
 #SBATCH --job-name=mpcformer-sweep
 #SBATCH --cpus-per-task=2
 #SBATCH --time=04:00:00
@@ -92,5 +95,6 @@ fi
 i=${SLURM_ARRAY_TASK_ID:?run as an array job (sbatch --array=...) or as: scripts/slurm_sweep.sh submit SHARDS}
 n=${SLURM_ARRAY_TASK_COUNT:?run as an array job}
 read -r -a planners <<< "${PLANNERS:-pas mpcformer-physics mpcformer}"
+read -r -a grid <<< "${GRID:-}"
 "$bin" sweep "$root/scenarios/offramp.toml" --planner "${planners[@]}" --episodes "${EPISODES:-100}" \
-  --workers "${SLURM_CPUS_PER_TASK:-1}" --shard "$i/$n" --out "$out/shard_$i"
+  ${grid[@]+"${grid[@]}"} --workers "${SLURM_CPUS_PER_TASK:-1}" --shard "$i/$n" --out "$out/shard_$i"
