@@ -56,7 +56,7 @@ pub(crate) struct GapRow {
     /// Exact search nodes (QPs).
     pub nodes: usize,
     /// Where the fast solver's answer came from: "unconstrained", "branch_and_bound" (the short
-    /// search or the polish), "enumerated", or "none".
+    /// search or the polish), "enumerated", "side_search" (the half-plane search), or "none".
     pub fast_origin: &'static str,
     /// Fast solver time (ms).
     pub fast_ms: f64,
@@ -121,6 +121,7 @@ pub(crate) fn mpc_gap<M: SocialModel>(model: &M, cfg: &GapBenchConfig) -> (Vec<G
                 Some(Origin::Unconstrained) => "unconstrained",
                 Some(Origin::BranchAndBound) => "branch_and_bound",
                 Some(Origin::Enumerated) => "enumerated",
+                Some(Origin::SideSearch) => "side_search",
             };
             let best = chosen.map(|c| c.solution.clone());
             let fast_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -186,10 +187,11 @@ pub(crate) fn write_report(rows: &[GapRow], s: &GapSummary, model_name: &str, ho
     let count = |o: &str| rows.iter().filter(|r| r.fast_origin == o).count();
     writeln!(
         out,
-        "# fast answers: unconstrained optimum {}, branch and bound {}, enumerated candidate {}, none {}",
+        "# fast answers: unconstrained optimum {}, branch and bound {}, enumerated candidate {}, half-plane search {}, none {}",
         count("unconstrained"),
         count("branch_and_bound"),
         count("enumerated"),
+        count("side_search"),
         count("none")
     )?;
     let mut fast_ms: Vec<f64> = rows.iter().map(|r| r.fast_ms).collect();

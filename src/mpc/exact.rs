@@ -9,6 +9,14 @@
 //! feasible for the MIQP, so the search returns the global optimum of the condensed MIQP (to
 //! the relative tolerance 1e-7) unless the node limit stops it, which it reports.
 //!
+//! Node order (`NodeOrder`): best bound first ([`solve_exact`], the fast solver's first
+//! search), or with plunging (the fast solver's polish): each node taken from the heap starts a
+//! dive that goes on with one child, the half-plane that the node's solution violates least,
+//! until the dive is pruned, infeasible or feasible; the other children wait in the heap. Both
+//! orders return the optimum when they finish; they differ in what a budget that stops them
+//! early has found: best bound first raises the lower bound evenly and meets feasible plans
+//! late, a dive reaches one in about as many nodes as the plan has fixed half-planes.
+//!
 //! Node QPs: for problems the state-space halves can solve ([`MpcProblem::banded_ok`], the
 //! physics-only model) a node's QP is its longitudinal and lateral halves, each memoised by
 //! the half-planes of its class; a child adds one half-plane, so it costs one half-QP (the
@@ -42,6 +50,15 @@ pub enum ExactStatus {
     Infeasible,
     /// Node limit or deadline reached; `best` (if any) is feasible but not proven optimal.
     NodeLimit,
+}
+
+/// The order in which the search takes nodes (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum NodeOrder {
+    /// Always the open node with the smallest bound.
+    BestBound,
+    /// Best bound, each taken node followed by a dive through its least violated child.
+    Plunging,
 }
 
 /// Result of the exact search.
@@ -129,13 +146,21 @@ impl BranchAndBound {
     /// Branch and bound on `prob`, as [`solve_exact`]; remembered half-QPs are reused (see
     /// the type's docs).
     pub fn solve(&mut self, prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>) -> ExactSolution {
-        self.solve_until(prob, node_limit, incumbent, Deadline::NONE)
+        self.solve_until(prob, node_limit, incumbent, Deadline::NONE, NodeOrder::BestBound)
     }
 
-    /// [`Self::solve`] that also stops when `deadline` passes (checked before each node).
-    pub(crate) fn solve_until(&mut self, prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>, deadline: Deadline) -> ExactSolution {
+    /// [`Self::solve`] that also stops when `deadline` passes (checked before each node), in
+    /// node order `order`.
+    pub(crate) fn solve_until(
+        &mut self,
+        prob: &MpcProblem,
+        node_limit: usize,
+        incumbent: Option<QpSolution>,
+        deadline: Deadline,
+        order: NodeOrder,
+    ) -> ExactSolution {
         let mut ws = NodeSolver::new(prob, &mut self.full, &mut self.full_memo, &mut self.halves, &mut self.memo);
-        search(prob, node_limit, incumbent, deadline, &mut ws)
+        search(prob, node_limit, incumbent, deadline, order, &mut ws)
     }
 
     /// Forgets the remembered half-QPs (call before a search on another problem).
@@ -146,13 +171,22 @@ impl BranchAndBound {
 }
 
 /// The shared search loop.
-fn search(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>, deadline: Deadline, ws: &mut NodeSolver<'_>) -> ExactSolution {
+fn search(
+    prob: &MpcProblem,
+    node_limit: usize,
+    incumbent: Option<QpSolution>,
+    deadline: Deadline,
+    order: NodeOrder,
+    ws: &mut NodeSolver<'_>,
+) -> ExactSolution {
     let mut best = incumbent.filter(|s| s.is_solved() && prob.max_pair_violation(&s.u) <= PAIR_TOL);
     let mut heap = BinaryHeap::new();
     heap.push(Node { bound: f64::NEG_INFINITY, fixed: Vec::new(), warm: None });
     let mut nodes = 0;
     let prune = |bound: f64, best: &Option<QpSolution>| best.as_ref().is_some_and(|b| bound >= b.cost - REL_TOL * b.cost.abs().max(1.0));
-    while let Some(node) = heap.pop() {
+    // The next node of the current dive (plunging only).
+    let mut dive: Option<Node> = None;
+    while let Some(node) = dive.take().or_else(|| heap.pop()) {
         if prune(node.bound, &best) {
             continue;
         }
@@ -181,13 +215,22 @@ fn search(prob: &MpcProblem, node_limit: usize, incumbent: Option<QpSolution>, d
         match worst {
             None => best = Some(sol),
             Some((i, _)) => {
-                for side in Side::ALL {
-                    if prob.side_impossible(i, side) {
-                        continue;
+                let sides: Vec<Side> = Side::ALL.into_iter().filter(|side| !prob.side_impossible(i, *side)).collect();
+                let next = match order {
+                    NodeOrder::BestBound => None,
+                    NodeOrder::Plunging => {
+                        sides.iter().copied().min_by(|a, b| prob.side_row(i, *a).violation(&sol.u).total_cmp(&prob.side_row(i, *b).violation(&sol.u)))
                     }
+                };
+                for side in sides {
                     let mut fixed = node.fixed.clone();
                     fixed.push((i, side));
-                    heap.push(Node { bound: sol.cost, fixed, warm: state.clone() });
+                    let child = Node { bound: sol.cost, fixed, warm: state.clone() };
+                    if Some(side) == next {
+                        dive = Some(child);
+                    } else {
+                        heap.push(child);
+                    }
                 }
             }
         }
@@ -285,9 +328,9 @@ mod tests {
             assert!(prob.banded_ok());
             let split = solve_exact(&prob, 5000, None);
             let mut active_ws = QpWorkspace::default();
-            let active = search(&prob, 5000, None, Deadline::NONE, &mut NodeSolver::Full(&mut active_ws, None));
+            let active = search(&prob, 5000, None, Deadline::NONE, NodeOrder::BestBound, &mut NodeSolver::Full(&mut active_ws, None));
             let mut clarabel_ws = QpWorkspace::with_method(QpMethod::Clarabel);
-            let clarabel = search(&prob, 5000, None, Deadline::NONE, &mut NodeSolver::Full(&mut clarabel_ws, None));
+            let clarabel = search(&prob, 5000, None, Deadline::NONE, NodeOrder::BestBound, &mut NodeSolver::Full(&mut clarabel_ws, None));
             assert!(active_ws.active_set_solves > 0 && active_ws.builds == 0, "active-set nodes, no Clarabel fallback: {active_ws:?}");
             assert_eq!(split.status, active.status);
             assert_eq!(split.status, clarabel.status);
@@ -298,5 +341,28 @@ mod tests {
             }
         }
         assert!(compared >= 15, "compared {compared}");
+    }
+
+    /// Without a budget both node orders prove the same optimum (or infeasibility).
+    #[test]
+    fn plunging_finds_the_same_optimum_as_best_bound() {
+        let settings = MpcSettings { horizon_steps: 12, ..MpcSettings::default() };
+        let mut sampler = SceneSampler::new(5);
+        let mut branched = 0;
+        for _ in 0..20 {
+            let scene = sampler.sample();
+            let u_ref = vec![Control::zeros(); settings.horizon_steps];
+            let targets = Targets::for_scene(&scene, &settings);
+            let pred = PhysicsModel::default().predict(&scene, std::slice::from_ref(&u_ref)).unwrap();
+            let prob = linearise(&scene, &settings, &pred[0], &u_ref, &targets);
+            let best_bound = BranchAndBound::default().solve_until(&prob, 20_000, None, Deadline::NONE, NodeOrder::BestBound);
+            let plunging = BranchAndBound::default().solve_until(&prob, 20_000, None, Deadline::NONE, NodeOrder::Plunging);
+            assert_eq!(best_bound.status, plunging.status);
+            if let (Some(a), Some(b)) = (&best_bound.best, &plunging.best) {
+                assert!((a.cost - b.cost).abs() <= 1e-6 * a.cost.abs().max(1.0), "best bound {} vs plunging {}", a.cost, b.cost);
+            }
+            branched += usize::from(best_bound.nodes > 1);
+        }
+        assert!(branched >= 5, "scenes that needed branching: {branched}");
     }
 }

@@ -12,7 +12,9 @@
 //!    among them.
 //! 3. A polish: branch and bound again, seeded with the best candidate as incumbent (which
 //!    prunes most of the tree) and the half-QPs already solved in stage 1, within
-//!    `polish_nodes` nodes (default 400).
+//!    `polish_nodes` nodes (default 400), plunging (`exact::NodeOrder::Plunging`).
+//! 4. A half-plane search from the best plan so far (below), `side_search_moves` rounds
+//!    (default 5).
 //!
 //! These budgets are for separable problems (one half-QP per node). Coupled problems (the
 //! learned model) have condensed nodes, each solved by the active-set method of
@@ -61,6 +63,24 @@
 //! (all moves probed in parallel, the best repeated while it improves), for
 //! `timing_search_moves` rounds.
 //!
+//! Polish order: best bound first, a budgeted search spends its nodes raising the lower bound
+//! and meets feasible plans only near the end. Scene 681 of `bench mpc-gap` (seed 2; since the
+//! physics model's reactions are anchored at the present, commit 90942f2) is a pass-and-return:
+//! change left, overtake the own lane's leader (braking for the reference plan's ego, which
+//! drives into it) and the right lane's leader, come back towards the route lane. No single
+//! lane change expresses it (best manoeuvre 54641 against the optimum 41241, +32.5 %) and best
+//! bound first finds it only at its 1293rd node, with or without the incumbent; a plunging polish
+//! finds it within its 400 nodes (`tests::pass_and_return_is_found_within_the_budgets`).
+//!
+//! Half-plane search: the plan's topology is the side of every pair where it has the most margin
+//! (`sides_at`); per neighbour that is a sequence of sides over the steps (behind, then left
+//! of, then ahead, ...). A move shifts one switch of one neighbour's sequence by one step (the
+//! pair before the switch takes the later side or the pair after it the earlier one); every move
+//! is probed (one QP each, separable halves from the step's memo, in parallel), the best kept
+//! while it improves. The timing search does this for the entry and clearance steps of a lane
+//! change; this search does it for any plan and any neighbour: seed 3's scene 681 needed the own
+//! lane's leader cleared one step later than its follower (+1.45 % -> +0.09 %).
+//!
 //! Separable problems (the physics-only model: neighbours do not respond to U inside the QP, so
 //! no cost term or row couples accelerations and steering): each candidate, and each branch and
 //! bound node, splits into a longitudinal QP in the N accelerations and a lateral QP in the N
@@ -95,7 +115,7 @@ use crate::scene::Scene;
 
 use super::banded::{join, solve_both, BandedWorkspace};
 use super::deadline::Deadline;
-use super::exact::{BranchAndBound, ExactStatus};
+use super::exact::{BranchAndBound, ExactStatus, NodeOrder};
 use super::problem::{linearise, LinRow, MpcProblem, Side, Targets};
 use super::qp::{QpCounts, QpSolution, QpWorkspace};
 use super::settings::MpcSettings;
@@ -373,6 +393,8 @@ pub enum Origin {
     /// The budgeted branch and bound: the first search (proven optimal) or the polish seeded
     /// with the best manoeuvre.
     BranchAndBound,
+    /// The half-plane search from the best plan of the stages before it.
+    SideSearch,
 }
 
 impl CandidateResult {
@@ -386,6 +408,7 @@ impl CandidateResult {
             Origin::Enumerated => self.manoeuvre.to_string(),
             Origin::Unconstrained => "unconstrained optimum (no conflict)".to_string(),
             Origin::BranchAndBound => format!("branch and bound, improving on {}", self.manoeuvre),
+            Origin::SideSearch => format!("half-plane search, improving on {}", self.manoeuvre),
         }
     }
 }
@@ -402,6 +425,27 @@ pub(crate) fn sides_at(prob: &MpcProblem, u: &[f64]) -> Vec<(usize, Side)> {
             [(Side::EgoBehind, ds - p.s_ref), (Side::EgoAhead, -ds - p.s_ref), (Side::EgoRight, dy - p.y_ref), (Side::EgoLeft, -dy - p.y_ref)];
         let best = margins.iter().max_by(|a, b| a.1.total_cmp(&b.1)).expect("four sides").0;
         out.push((i, best));
+    }
+    out
+}
+
+/// The half-plane sets one step from `sides` (pair order, as [`sides_at`] gives them): for two
+/// consecutive listed pairs of one neighbour on different sides, the earlier pair takes the
+/// later one's side or the later pair the earlier one's (the switch one step earlier or later).
+fn switch_moves(prob: &MpcProblem, sides: &[(usize, Side)]) -> Vec<Vec<(usize, Side)>> {
+    let mut out = Vec::new();
+    for w in 1..sides.len() {
+        let ((i, a), (j, b)) = (sides[w - 1], sides[w]);
+        if a == b || prob.pairs[i].slot != prob.pairs[j].slot {
+            continue;
+        }
+        for (pos, pair, side) in [(w - 1, i, b), (w, j, a)] {
+            if !prob.side_impossible(pair, side) {
+                let mut s = sides.to_vec();
+                s[pos].1 = side;
+                out.push(s);
+            }
+        }
     }
     out
 }
@@ -447,11 +491,18 @@ impl FastSolver {
         jobs: &[(usize, Manoeuvre)],
         parallel: bool,
     ) -> Vec<(usize, CandidateResult)> {
+        let sides: Vec<(usize, Vec<(usize, Side)>)> = jobs.iter().map(|(slot, m)| (*slot, manoeuvre_sides(scene, prob, m, u_ref))).collect();
+        let sols = self.solve_sides_separable(prob, &sides, parallel);
+        jobs.iter().zip(sols).map(|((slot, m), solution)| (*slot, CandidateResult::enumerated(*m, solution))).collect()
+    }
+
+    /// The QPs of the half-plane sets `jobs` = (candidate index, sides) of the separable problem
+    /// of the current [`Self::solve_fixed`]: each distinct half solved once (memo `self.memo`).
+    fn solve_sides_separable(&mut self, prob: &MpcProblem, jobs: &[(usize, Vec<(usize, Side)>)], parallel: bool) -> Vec<QpSolution> {
         let mut keys: [Vec<Vec<(usize, Side)>>; 2] = [Vec::new(), Vec::new()];
         let mut index: [std::collections::HashMap<Vec<(usize, Side)>, usize>; 2] = Default::default();
         let mut per_job: Vec<[usize; 2]> = Vec::with_capacity(jobs.len());
-        for (_, m) in jobs {
-            let sides = manoeuvre_sides(scene, prob, m, u_ref);
+        for (_, sides) in jobs {
             let mut ids = [0usize; 2];
             for class in 0..2 {
                 let key: Vec<(usize, Side)> = sides.iter().copied().filter(|(_, s)| s.class() == class).collect();
@@ -494,16 +545,58 @@ impl FastSolver {
             }
         }
         let memo = &self.memo;
-        jobs.iter()
-            .zip(per_job)
-            .map(|((slot, m), ids)| {
-                let solution = match (memo[0].get(&keys[0][ids[0]]), memo[1].get(&keys[1][ids[1]])) {
-                    (Some(a), Some(b)) => join(prob, a, b),
-                    _ => QpSolution::unsolved(),
-                };
-                (*slot, CandidateResult::enumerated(*m, solution))
+        per_job
+            .into_iter()
+            .map(|ids| match (memo[0].get(&keys[0][ids[0]]), memo[1].get(&keys[1][ids[1]])) {
+                (Some(a), Some(b)) => join(prob, a, b),
+                _ => QpSolution::unsolved(),
             })
             .collect()
+    }
+
+    /// Local search on the half-planes of `start`'s plan (see the module docs, "Half-plane
+    /// search"): from the side of every pair where the plan has the most margin, move one
+    /// neighbour's switch between two sides by one step, every such move probed (one QP each),
+    /// the best kept while it improves, for at most `rounds` rounds. Returns the improving plans.
+    fn side_search(&mut self, scene: &Scene, prob: &MpcProblem, start: &CandidateResult, rounds: usize, parallel: bool) -> Vec<CandidateResult> {
+        let mut current = CandidateResult { origin: Origin::SideSearch, sides: Some(sides_at(prob, &start.solution.u)), ..start.clone() };
+        let mut seen = std::collections::HashSet::new();
+        let mut out = Vec::new();
+        let mut probes = vec![current.sides.clone().expect("set above")];
+        seen.insert(probes[0].clone());
+        for round in 0..=rounds {
+            if self.deadline.passed() {
+                self.cut = true;
+                break;
+            }
+            if round > 0 {
+                probes = switch_moves(prob, current.sides.as_deref().expect("set")).into_iter().filter(|p| seen.insert(p.clone())).collect();
+            }
+            if probes.is_empty() {
+                break;
+            }
+            // Candidate indices from 1: past the deadline none of them is solved (0 is the
+            // keep-lane candidate, the plan of last resort).
+            let jobs: Vec<(usize, Vec<(usize, Side)>)> = probes.drain(..).enumerate().map(|(i, p)| (i + 1, p)).collect();
+            let solved: Vec<(Vec<(usize, Side)>, QpSolution)> = if prob.banded_ok() {
+                let sols = self.solve_sides_separable(prob, &jobs, parallel);
+                jobs.into_iter().map(|(_, p)| p).zip(sols).collect()
+            } else {
+                let cands = jobs.into_iter().map(|(i, p)| (i, prob, CandidateResult { sides: Some(p), ..current.clone() }, Vec::new())).collect();
+                self.solve_candidates(scene, cands, parallel).into_iter().map(|(_, c)| (c.sides.expect("kept"), c.solution)).collect()
+            };
+            let best = solved.into_iter().filter(|(_, s)| s.is_solved()).min_by(|a, b| a.1.cost.total_cmp(&b.1.cost));
+            match best.filter(|(_, s)| s.cost < current.solution.cost - 1e-9 * current.solution.cost.abs().max(1.0)) {
+                Some((sides, solution)) => {
+                    current = CandidateResult { sides: Some(sides), solution, ..current };
+                    out.push(current.clone());
+                }
+                // The start's own half-planes (round 0) need not improve on it; a move must.
+                None if round > 0 => break,
+                None => {}
+            }
+        }
+        out
     }
 
     /// Solves the manoeuvres `jobs` = (candidate index, manoeuvre) of the problem `prob` of the
@@ -583,7 +676,7 @@ impl FastSolver {
         if first_nodes > 0 {
             // Short exact search first: when the optimum without collision constraints is
             // collision-free, or a few branchings prove the optimum, nothing else is needed.
-            let first = self.bnb.solve_until(prob, first_nodes, None, self.first_deadline);
+            let first = self.bnb.solve_until(prob, first_nodes, None, self.first_deadline, NodeOrder::BestBound);
             self.nodes += first.nodes;
             self.cut |= first.deadline_cut;
             if first.status == ExactStatus::Optimal {
@@ -599,10 +692,12 @@ impl FastSolver {
         if polish_nodes > 0 && self.deadline.passed() {
             self.cut = true;
         } else if polish_nodes > 0 {
-            // Polish: branch and bound seeded with the best candidate, within the node budget.
+            // Polish: branch and bound seeded with the best candidate, within the node budget,
+            // plunging: its dives meet better plans than best bound first, which a budget stops
+            // while it is still raising the bound (see the module docs).
             let best = cheapest(&results).cloned();
             let incumbent = best.as_ref().map(|b| b.solution.clone());
-            let found = self.bnb.solve_until(prob, polish_nodes, incumbent, self.deadline);
+            let found = self.bnb.solve_until(prob, polish_nodes, incumbent, self.deadline, NodeOrder::Plunging);
             self.nodes += found.nodes;
             self.cut |= found.deadline_cut;
             if let Some(sol) = found.best {
@@ -612,6 +707,12 @@ impl FastSolver {
                     results.push(CandidateResult { manoeuvre, origin: Origin::BranchAndBound, sides, solution: sol });
                 }
             }
+        }
+        if settings.side_search_moves > 0 && self.deadline.passed() {
+            self.cut = true;
+        } else if let Some(best) = cheapest(&results).filter(|_| settings.side_search_moves > 0).cloned() {
+            let found = self.side_search(scene, prob, &best, settings.side_search_moves, settings.parallel);
+            results.extend(found);
         }
         results
     }
@@ -853,4 +954,93 @@ pub fn plan_fast<M: SocialModel + ?Sized>(
         }
         None => FastOutcome { chosen: None, problem: None, social: None, stats },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::State;
+    use crate::model::PhysicsModel;
+    use crate::mpc::solve_exact;
+    use crate::scene::synthetic::{car, corridor_scene, lane_centre};
+    use crate::scene::SceneVehicle;
+
+    /// A corridor scene with the auxiliary lane and the route lane 0 (right of the ego's lane
+    /// 1), as `SceneSampler` makes them: the ego (s, v, y, psi) with a constant-velocity
+    /// history, neighbours `(slot, s, v, y)`.
+    fn scene(ego: [f64; 4], neighbours: &[(usize, f64, f64, f64)]) -> Scene {
+        let [s, v, y, psi] = ego;
+        let ego = SceneVehicle { state: State::new(s, v, y, psi), state_prev: State::new(s - 0.2 * v, v, y, psi), ..car(0.0, 0.0, 0.0) };
+        let mut vehicles = [None; N_VEH];
+        vehicles[0] = Some(ego);
+        for &(slot, s, v, y) in neighbours {
+            vehicles[slot] = Some(car(s, v, y));
+        }
+        corridor_scene(vehicles, lane_centre(0), true)
+    }
+
+    /// The fast solver's plan (no deadline) and the exact optimum of `scene`'s MIQP, with the
+    /// cheapest plan of the enumeration stage alone.
+    fn fast_and_exact(scene: &Scene) -> (CandidateResult, f64, f64) {
+        let settings = MpcSettings { parallel: false, ..MpcSettings::default() };
+        let n = settings.horizon_steps;
+        let u_ref = vec![Control::zeros(); n];
+        let pred = PhysicsModel::default().predict(scene, std::slice::from_ref(&u_ref)).unwrap();
+        let prob = linearise(scene, &settings, &pred[0], &u_ref, &Targets::for_scene(scene, &settings));
+        assert!(prob.banded_ok());
+        let results = FastSolver::default().solve_fixed(scene, &settings, &prob, &vec![0.0; 2 * n]);
+        let best = cheapest(&results).expect("a plan").clone();
+        assert!(prob.max_pair_violation(&best.solution.u) <= 1e-4 && prob.max_row_violation(&best.solution.u) <= 1e-4, "feasible");
+        let enumerated = results
+            .iter()
+            .filter(|c| c.origin == Origin::Enumerated && c.solution.is_solved())
+            .map(|c| c.solution.cost)
+            .fold(f64::INFINITY, f64::min);
+        let exact = solve_exact(&prob, 20_000, None);
+        assert_eq!(exact.status, ExactStatus::Optimal);
+        (best, exact.best.expect("optimal").cost, enumerated)
+    }
+
+    /// Scene 681 of `bench mpc-gap` (`SceneSampler` seed 2, physics-only model), rebuilt from its
+    /// numbers: the optimum is a pass-and-return (change left, overtake the own lane's leader and
+    /// the right lane's leader, come back towards the route lane), which no enumerated manoeuvre
+    /// expresses (+32 %) and which best bound first reaches only at its 1293rd node; the polish
+    /// must find it within its budget.
+    #[test]
+    fn pass_and_return_is_found_within_the_budgets() {
+        let scene = scene(
+            [200.0, 24.83319918643408, 5.646215068477146, 0.0022077356418553334],
+            &[
+                (1, 210.8037314733566, 20.30413512587139, 5.494236715428806),
+                (2, 175.62440714483444, 21.54017174114576, 5.585165716944129),
+                (3, 206.70727679479643, 25.2166991661589, 9.295451839384176),
+                (4, 161.6276586305627, 25.384050451844278, 9.107089277874053),
+                (5, 211.9697342682451, 21.03910119878349, 1.5327967932446798),
+                (6, 189.7299855259383, 26.175325051037234, 2.2400930838524813),
+            ],
+        );
+        let (best, exact, enumerated) = fast_and_exact(&scene);
+        assert!(enumerated > 1.2 * exact, "the hard case: the enumeration alone is far off ({enumerated} against {exact})");
+        assert!(best.solution.cost <= 1.01 * exact, "fast {} ({:?}) against exact {exact}", best.solution.cost, best.origin);
+    }
+
+    /// Scene 681 of `bench mpc-gap --seed 3`, rebuilt from its numbers: the best manoeuvre clears
+    /// the own lane's leader and follower at the same step (+1.45 %); the optimum clears the
+    /// leader one step later, which the half-plane search reaches in one move.
+    #[test]
+    fn half_plane_search_shifts_one_neighbours_switch() {
+        let scene = scene(
+            [200.0, 21.48566851085792, 5.472300106922745, -0.008917146570834653],
+            &[
+                (1, 209.77643344865623, 19.664879840426853, 5.586081560732702),
+                (2, 188.29579549174105, 21.06628410919477, 5.521856288644165),
+                (5, 208.42776638168522, 21.74580684981456, 1.8346103701643477),
+                (6, 192.8274019190399, 23.540942886115175, 1.6664322749553198),
+            ],
+        );
+        let (best, exact, enumerated) = fast_and_exact(&scene);
+        assert!(enumerated > 1.01 * exact, "the enumeration alone is more than 1 % off ({enumerated} against {exact})");
+        assert_eq!(best.origin, Origin::SideSearch);
+        assert!(best.solution.cost <= 1.01 * exact, "fast {} against exact {exact}", best.solution.cost);
+    }
 }

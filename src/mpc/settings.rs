@@ -91,6 +91,9 @@ pub struct MpcSettings {
     pub change_window_s: Vec<f64>,
     /// Full probe rounds of the fast solver's timing search (see [`crate::mpc::fast`]). Default 3.
     pub timing_search_moves: usize,
+    /// Rounds of the fast solver's half-plane search from its best plan after the polish (see
+    /// [`crate::mpc::fast`]; 0: none). Default 5.
+    pub side_search_moves: usize,
     /// Node budget of the branch and bound that polishes the fast solver's best candidate
     /// (see [`crate::mpc::fast`]) on separable problems (physics-only model, one half-QP per
     /// node). Default 400.
@@ -172,6 +175,7 @@ impl Default for MpcSettings {
             change_start_s: vec![0.0, 0.6],
             change_window_s: vec![-0.4, 0.0, 0.6],
             timing_search_moves: 3,
+            side_search_moves: 5,
             polish_nodes: 400,
             exact_first_nodes: 200,
             coupled_nodes: (1000, 400),
