@@ -376,7 +376,7 @@ mod tests {
     use super::*;
     use crate::dynamics::Control;
     use crate::model::{PhysicsModel, SocialModel};
-    use crate::mpc::fast::{enumerate, manoeuvre_sides};
+    use crate::mpc::candidates::{enumerate, manoeuvre_sides};
     use crate::mpc::qp::QpWorkspace;
     use crate::mpc::{linearise, MpcSettings, Targets};
     use crate::scene::synthetic::SceneSampler;

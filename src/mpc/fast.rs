@@ -41,20 +41,8 @@
 //! banded half-QPs took 7 ms on average (median one node). The budgets bound the worst case;
 //! the enumeration guarantees an incumbent when the search alone would not finish.
 //!
-//! A candidate ([`Manoeuvre`]) is a lateral plan, "keep the lane" or "change one lane left or
-//! right", with an insertion gap among the target lane's vehicles, an entry time (a step at
-//! which that gap opens within the ego's reachable positions, plus the delays
-//! `change_start_s`), and a time after which the ego must be laterally clear of its current
-//! lane's vehicles (the earliest clearance its fastest lateral motion allows plus
-//! `change_window_s`, or never within the horizon). It fixes the half-plane of every
-//! (neighbour, step) pair: a neighbour in a lane the ego occupies at that step gets a
-//! longitudinal half-plane (ahead of or behind it, by the gap choice; the current order for the
-//! ego's own lane), any other neighbour the lateral half-plane on its side. The QP then decides
-//! the motion within that topology. Candidates that fix identical half-planes are solved once.
-//! Each candidate's answer is feasible for the full MIQP, so the fast optimum is an upper bound
-//! of the exact one; `bench mpc-gap` measures the gap.
-//!
-//! Changes to "away from the route lane" are enumerated only as an escape (no delays).
+//! The candidates ([`Manoeuvre`]: a lane to keep or change to, an insertion gap, an entry and a
+//! clearance step) and the half-planes each fixes are enumerated in [`super::candidates`].
 //!
 //! Timing search: the switch between lateral and longitudinal half-planes is a per-step
 //! decision, and costs are sensitive to it (a step too early means braking for a car still
@@ -109,264 +97,21 @@
 
 use rayon::prelude::*;
 
-use crate::dynamics::{Control, N_VEH, S, Y};
+use crate::dynamics::{Control, N_VEH};
 use crate::model::{ModelError, SocialModel};
 use crate::scene::Scene;
 
 use super::banded::{join, solve_both, BandedWorkspace};
+use super::candidates::{enumerate, manoeuvre_sides, Manoeuvre};
 use super::deadline::Deadline;
-use super::exact::{BranchAndBound, ExactStatus, NodeOrder};
+use super::exact::{BranchAndBound, ExactSolution, ExactStatus, NodeOrder};
 use super::problem::{linearise, LinRow, MpcProblem, Side, Targets};
 use super::qp::{QpCounts, QpSolution, QpWorkspace};
 use super::settings::MpcSettings;
 
-/// A candidate manoeuvre of the fast solver.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct Manoeuvre {
-    /// Lane change: -1 right, 0 keep, +1 left.
-    pub lane_change: i32,
-    /// Last step (0..N) at which the ego is only in its current lane.
-    pub start_step: usize,
-    /// Last step at which the ego may still overlap its current lane.
-    pub end_step: usize,
-    /// Insertion gap among the target lane's vehicles sorted by s: ego ahead of the `gap`
-    /// rearmost ones, behind the others.
-    pub gap: usize,
-    /// Per slot: keep ahead of (true) or behind (false) that neighbour when longitudinal.
-    pub ahead_of: [bool; N_VEH],
-    /// Per slot: entry step offset for target-lane neighbours (the ego may be longitudinal-only
-    /// to neighbour j from step `start_step + enter_shift[j] + 1` on); set by the timing search.
-    pub enter_shift: [i8; N_VEH],
-}
-
-impl std::fmt::Display for Manoeuvre {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.lane_change {
-            0 => write!(f, "keep lane"),
-            d => write!(f, "change {} after step {} (gap {})", if d > 0 { "left" } else { "right" }, self.start_step, self.gap),
-        }
-    }
-}
-
-/// Bounds on the ego's s_k (k = 0..=n) under eq. 13 with a in [a_lo, a_hi] and v in
-/// [0, v_max]: throttle up to v_max, braking down to standstill.
-fn reachable_s(settings: &MpcSettings, x: &crate::dynamics::State, v_max: f64, n: usize, a_lo: f64, a_hi: f64) -> (Vec<f64>, Vec<f64>) {
-    let dt = settings.dt;
-    let v0 = x[crate::dynamics::V];
-    let (mut s_lo, mut v_lo, mut s_hi, mut v_hi) = (x[S], v0, x[S], v0);
-    let (mut lo, mut hi) = (vec![s_lo], vec![s_hi]);
-    for _ in 0..n {
-        s_lo += dt * v_lo;
-        s_hi += dt * v_hi;
-        v_lo = (v_lo + dt * a_lo).max(0.0_f64.min(v0));
-        v_hi = (v_hi + dt * a_hi).min(v_max.max(v0));
-        lo.push(s_lo);
-        hi.push(s_hi);
-    }
-    (lo, hi)
-}
-
-/// Steps k >= 1 at which the gap opens: some reachable ego position is at least s_ref behind
-/// every target-lane vehicle ranked >= `gap` and s_ref ahead of those ranked < `gap` (neighbour
-/// positions as predicted for `u_ref`) at k but not at k - 1. A gap can open, close (a faster
-/// follower catches up) and open again (it brakes for its own leader), hence several.
-fn gap_opens(prob: &MpcProblem, u_ref: &[f64], in_target: &[(f64, usize)], gap: usize, s_min: &[f64], s_max: &[f64]) -> Vec<usize> {
-    let n = prob.n;
-    let refs: Vec<(usize, f64)> = in_target.iter().map(|(_, j)| (*j, prob.pairs.iter().find(|p| p.slot == *j).map_or(0.0, |p| p.s_ref))).collect();
-    let open = |k: usize| {
-        let mut lo = s_min[k];
-        let mut hi = s_max[k];
-        for (rank, (j, s_ref)) in refs.iter().enumerate() {
-            let s_j = prob.pred.entry(k, 4 * j + S, u_ref);
-            if rank < gap {
-                lo = lo.max(s_j + s_ref);
-            } else {
-                hi = hi.min(s_j - s_ref);
-            }
-        }
-        lo <= hi
-    };
-    let mut out = Vec::new();
-    let mut was_open = false;
-    for k in 1..=n {
-        let o = open(k);
-        if o && !was_open {
-            out.push(k);
-        }
-        was_open = o;
-    }
-    out
-}
-
-/// Steps until the ego could reach lateral position `y_clear` moving in direction `d`, with the
-/// fastest lateral motion the ranges allow (steering at its lateral-acceleration bound until the
-/// heading reaches psi_max, linear model of eq. 13 at the current speed); `n` if not within `n`.
-fn earliest_clearance(settings: &MpcSettings, x: &crate::dynamics::State, d: i32, y_clear: f64, n: usize) -> usize {
-    let dt = settings.dt;
-    let wb = settings.geom.wheelbase();
-    let v = x[crate::dynamics::V].abs().max(1.0);
-    let d_b = settings.delta_max.min(settings.a_lat_max * wb / (v * v));
-    let dir = f64::from(d);
-    let (mut y, mut psi) = (x[Y], x[crate::dynamics::PSI]);
-    for k in 1..=n {
-        y += dt * v * psi;
-        psi = (psi + dt * v / wb * d_b * dir).clamp(-settings.psi_max, settings.psi_max);
-        if (y - y_clear) * dir >= 0.0 {
-            return k;
-        }
-    }
-    n
-}
-
-/// Acceleration bound (m/s^2) of the "comfortable" reachable set used to time lane-change entries.
-const COMFORT_ACCEL: f64 = 1.5;
-
-/// Enumerates the candidates for `prob` (linearised around `u_ref`).
-pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<Manoeuvre> {
-    let ego = scene.ego();
-    let lanes = &scene.road.lanes;
-    let n = prob.n;
-    let lane0 = lanes.index_of(ego.state[Y]);
-    let mut ahead_of = [false; N_VEH];
-    for j in 1..N_VEH {
-        if let Some(v) = &scene.vehicles[j] {
-            ahead_of[j] = ego.state[S] > v.state[S];
-        }
-    }
-    let keep = Manoeuvre { lane_change: 0, start_step: n, end_step: n, gap: 0, ahead_of, enter_shift: [0; N_VEH] };
-    let mut out = vec![keep];
-    let half = 0.5 * ego.width_m;
-    let lane_route = lanes.index_of(scene.road.route_lane_y_m);
-    let steps = |t: &f64| (t / settings.dt).round() as i64;
-    let v_max = scene.road.speed_limit_mps * settings.speed_limit_factor;
-    let (s_min, s_max) = reachable_s(settings, &ego.state, v_max, n, settings.a_min, settings.a_max);
-    // Positions reachable with comfortable accelerations: a gap that opens only by hard braking
-    // early may open comfortably later, which is often the cheaper entry.
-    let (c_min, c_max) = reachable_s(settings, &ego.state, v_max, n, -COMFORT_ACCEL, COMFORT_ACCEL);
-    for d in [-1i32, 1] {
-        // A change away from the route lane adds w_y ((2w)^2 - w^2) / 2, about 2000 per step, to
-        // the cost; it is only an escape: no delayed entries.
-        // With the lane change aborted (`keep_lane`, the minimal-risk re-solve) both sides are escapes.
-        let away = settings.keep_lane || (lane_route != lane0 && (lane_route - lane0).signum() != d);
-        let centre = lanes.centre_y(lane0 + d);
-        if centre < scene.road.y_right_edge_m + half - 1e-9 || centre > scene.road.y_left_edge_m - half + 1e-9 {
-            continue;
-        }
-        // Target-lane neighbours sorted by s: (s, slot).
-        let mut in_target: Vec<(f64, usize)> = (1..N_VEH)
-            .filter(|&j| prob.pred.mask[j])
-            .filter_map(|j| scene.vehicles[j].map(|v| (v.state, j)))
-            .filter(|(x, _)| lanes.index_of(x[Y]) == lane0 + d)
-            .map(|(x, j)| (x[S], j))
-            .collect();
-        in_target.sort_by(|a, b| a.0.total_cmp(&b.0));
-        // Current-lane neighbours the ego must clear laterally: the y it must pass.
-        let clear_y: Option<f64> = (1..N_VEH)
-            .filter(|&j| prob.pred.mask[j])
-            .filter_map(|j| scene.vehicles[j])
-            .filter(|v| lanes.index_of(v.state[Y]) == lane0)
-            .map(|v| v.state[Y] + f64::from(d) * (0.5 * (ego.width_m + v.width_m) + settings.y_margin_m))
-            .reduce(|a, b| if d > 0 { a.max(b) } else { a.min(b) });
-        let k_clear = clear_y.map(|yc| earliest_clearance(settings, &ego.state, d, yc, n));
-        for gap in 0..=in_target.len() {
-            let mut a = ahead_of;
-            for (rank, (_, j)) in in_target.iter().enumerate() {
-                a[*j] = rank < gap;
-            }
-            // Earliest step at which the gap is open within the ego's reachable s range.
-            let mut entries = gap_opens(prob, u_ref, &in_target, gap, &s_min, &s_max);
-            entries.truncate(if away { 1 } else { 2 });
-            if !away {
-                entries.extend(gap_opens(prob, u_ref, &in_target, gap, &c_min, &c_max).into_iter().take(1));
-            }
-            let mut starts: Vec<usize> = entries
-                .iter()
-                .flat_map(|&k_enter| {
-                    settings
-                        .change_start_s
-                        .iter()
-                        .take(if away { 1 } else { usize::MAX })
-                        .map(move |t| (k_enter as i64 - 1 + steps(t)).clamp(0, n as i64 - 1) as usize)
-                })
-                .collect();
-            starts.sort_unstable();
-            starts.dedup();
-            for &k_s in &starts {
-                let mut ends: Vec<usize> = match k_clear {
-                    Some(k_c) => settings
-                        .change_window_s
-                        .iter()
-                        .map(|t| (k_s as i64 + k_c as i64 - 1 + steps(t)).clamp(k_s as i64, n as i64) as usize)
-                        .collect(),
-                    None => Vec::new(),
-                };
-                ends.push(n);
-                ends.dedup();
-                for &end in &ends {
-                    out.push(Manoeuvre { lane_change: d, start_step: k_s, end_step: end, gap, ahead_of: a, enter_shift: [0; N_VEH] });
-                }
-            }
-        }
-    }
-    let _ = u_ref;
-    out
-}
-
-/// The half-planes manoeuvre `m` fixes, as rows for `prob`, judged on the neighbours' lanes
-/// predicted for controls `u_ref`.
-pub fn manoeuvre_rows(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &[f64]) -> Vec<LinRow> {
-    manoeuvre_sides(scene, prob, m, u_ref).into_iter().map(|(i, side)| prob.side_row(i, side)).collect()
-}
-
-/// The (pair index, half-plane) choices manoeuvre `m` fixes (pairs that always hold omitted).
-pub(crate) fn manoeuvre_sides(scene: &Scene, prob: &MpcProblem, m: &Manoeuvre, u_ref: &[f64]) -> Vec<(usize, Side)> {
-    let lanes = &scene.road.lanes;
-    let lane0 = lanes.index_of(scene.ego().state[Y]);
-    let mut rows = Vec::new();
-    for (i, pair) in prob.pairs.iter().enumerate() {
-        if pair.always_satisfied {
-            continue;
-        }
-        let lane_j = lanes.index_of(prob.pred.entry(pair.k, 4 * pair.slot + Y, u_ref));
-        let (k, d) = (pair.k as i64, m.lane_change);
-        let target = lane0 + d;
-        let in_origin = d == 0 || k <= m.end_step as i64;
-        let in_target = d != 0 && k > m.start_step as i64 + i64::from(m.enter_shift[pair.slot]);
-        let longitudinal = if lane_j == lane0 { in_origin } else { d != 0 && lane_j == target && in_target };
-        let side = if longitudinal {
-            if m.ahead_of[pair.slot] {
-                Side::EgoAhead
-            } else {
-                Side::EgoBehind
-            }
-        } else {
-            // The ego's lateral position relative to this neighbour's lane.
-            let ego_lane = if lane_j == lane0 && d != 0 {
-                target // left the current lane: on the target side of it
-            } else if lane_j == target && d != 0 {
-                lane0 // not yet entered for this neighbour: on the current-lane side
-            } else if in_target && !in_origin {
-                target
-            } else {
-                lane0
-            };
-            let lateral = if lane_j > ego_lane { Side::EgoRight } else { Side::EgoLeft };
-            // A neighbour in another lane that is still longitudinally clear (at the reference)
-            // where the lateral half-plane is tight, e.g. a faster car approaching from behind
-            // in the next lane while the ego is over the line: keep the longitudinal side where
-            // the lateral one is violated at the reference within the first three steps (where
-            // the steering has almost no lateral authority yet).
-            let longi = if m.ahead_of[pair.slot] { Side::EgoAhead } else { Side::EgoBehind };
-            if pair.k <= 3 && prob.side_row(i, lateral).violation(u_ref) > 0.0 && prob.side_row(i, longi).violation(u_ref) < -0.05 {
-                longi
-            } else {
-                lateral
-            }
-        };
-        rows.push((i, side));
-    }
-    rows
-}
+/// A manoeuvre's half-planes as rows (moved to [`super::candidates`]; kept here for the
+/// integration tests, which use it through this module).
+pub use super::candidates::manoeuvre_rows;
 
 /// One candidate's result.
 #[derive(Debug, Clone)]
@@ -465,11 +210,37 @@ pub struct FastSolver {
     /// [`plan_fast`]; none when [`Self::solve_fixed`] is called directly).
     deadline: Deadline,
     first_deadline: Deadline,
-    /// What the last [`Self::solve_fixed`] did: the deadline cut a stage, branch-and-bound
-    /// nodes solved, and whether it went past the first search.
-    cut: bool,
-    nodes: usize,
-    enumerated: bool,
+}
+
+/// What a stage of [`FastSolver::solve_fixed`], or the solves of a refinement round, did; the
+/// stages' reports add up to one planning step's part of [`FastStats`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct StageReport {
+    /// The deadline cut the stage short (a QP skipped, a search or a probe round stopped).
+    pub(crate) cut: bool,
+    /// Branch-and-bound nodes solved.
+    pub(crate) nodes: usize,
+    /// The step went past the first exact search (enumeration, timing search, polish, half-plane
+    /// search).
+    pub(crate) enumerated: bool,
+}
+
+impl StageReport {
+    /// A stage the deadline skipped or stopped.
+    const CUT: Self = Self { cut: true, nodes: 0, enumerated: false };
+
+    /// A branch-and-bound search's nodes and deadline cut.
+    fn search(found: &ExactSolution) -> Self {
+        Self { cut: found.deadline_cut, nodes: found.nodes, enumerated: false }
+    }
+}
+
+impl std::ops::AddAssign for StageReport {
+    fn add_assign(&mut self, o: Self) {
+        self.cut |= o.cut;
+        self.nodes += o.nodes;
+        self.enumerated |= o.enumerated;
+    }
 }
 
 impl FastSolver {
@@ -490,15 +261,15 @@ impl FastSolver {
         u_ref: &[f64],
         jobs: &[(usize, Manoeuvre)],
         parallel: bool,
-    ) -> Vec<(usize, CandidateResult)> {
+    ) -> (Vec<(usize, CandidateResult)>, StageReport) {
         let sides: Vec<(usize, Vec<(usize, Side)>)> = jobs.iter().map(|(slot, m)| (*slot, manoeuvre_sides(scene, prob, m, u_ref))).collect();
-        let sols = self.solve_sides_separable(prob, &sides, parallel);
-        jobs.iter().zip(sols).map(|((slot, m), solution)| (*slot, CandidateResult::enumerated(*m, solution))).collect()
+        let (sols, report) = self.solve_sides_separable(prob, &sides, parallel);
+        (jobs.iter().zip(sols).map(|((slot, m), solution)| (*slot, CandidateResult::enumerated(*m, solution))).collect(), report)
     }
 
     /// The QPs of the half-plane sets `jobs` = (candidate index, sides) of the separable problem
     /// of the current [`Self::solve_fixed`]: each distinct half solved once (memo `self.memo`).
-    fn solve_sides_separable(&mut self, prob: &MpcProblem, jobs: &[(usize, Vec<(usize, Side)>)], parallel: bool) -> Vec<QpSolution> {
+    fn solve_sides_separable(&mut self, prob: &MpcProblem, jobs: &[(usize, Vec<(usize, Side)>)], parallel: bool) -> (Vec<QpSolution>, StageReport) {
         let mut keys: [Vec<Vec<(usize, Side)>>; 2] = [Vec::new(), Vec::new()];
         let mut index: [std::collections::HashMap<Vec<(usize, Side)>, usize>; 2] = Default::default();
         let mut per_job: Vec<[usize; 2]> = Vec::with_capacity(jobs.len());
@@ -535,38 +306,48 @@ impl FastSolver {
             Some(ws.solve(prob, *class, &keys[*class][*i]))
         };
         let sols: Vec<Option<QpSolution>> = if parallel { tasks.par_iter_mut().map(run).collect() } else { tasks.iter_mut().map(run).collect() };
+        let mut report = StageReport::default();
         for ((class, i, ws), sol) in tasks.into_iter().zip(sols) {
             self.halves[class][i] = ws;
             match sol {
                 Some(sol) => {
                     self.memo[class].insert(keys[class][i].clone(), sol);
                 }
-                None => self.cut = true,
+                None => report.cut = true,
             }
         }
         let memo = &self.memo;
-        per_job
+        let sols = per_job
             .into_iter()
             .map(|ids| match (memo[0].get(&keys[0][ids[0]]), memo[1].get(&keys[1][ids[1]])) {
                 (Some(a), Some(b)) => join(prob, a, b),
                 _ => QpSolution::unsolved(),
             })
-            .collect()
+            .collect();
+        (sols, report)
     }
 
     /// Local search on the half-planes of `start`'s plan (see the module docs, "Half-plane
     /// search"): from the side of every pair where the plan has the most margin, move one
     /// neighbour's switch between two sides by one step, every such move probed (one QP each),
     /// the best kept while it improves, for at most `rounds` rounds. Returns the improving plans.
-    fn side_search(&mut self, scene: &Scene, prob: &MpcProblem, start: &CandidateResult, rounds: usize, parallel: bool) -> Vec<CandidateResult> {
+    fn side_search(
+        &mut self,
+        scene: &Scene,
+        prob: &MpcProblem,
+        start: &CandidateResult,
+        rounds: usize,
+        parallel: bool,
+    ) -> (Vec<CandidateResult>, StageReport) {
         let mut current = CandidateResult { origin: Origin::SideSearch, sides: Some(sides_at(prob, &start.solution.u)), ..start.clone() };
         let mut seen = std::collections::HashSet::new();
         let mut out = Vec::new();
+        let mut report = StageReport::default();
         let mut probes = vec![current.sides.clone().expect("set above")];
         seen.insert(probes[0].clone());
         for round in 0..=rounds {
             if self.deadline.passed() {
-                self.cut = true;
+                report.cut = true;
                 break;
             }
             if round > 0 {
@@ -579,11 +360,14 @@ impl FastSolver {
             // keep-lane candidate, the plan of last resort).
             let jobs: Vec<(usize, Vec<(usize, Side)>)> = probes.drain(..).enumerate().map(|(i, p)| (i + 1, p)).collect();
             let solved: Vec<(Vec<(usize, Side)>, QpSolution)> = if prob.banded_ok() {
-                let sols = self.solve_sides_separable(prob, &jobs, parallel);
+                let (sols, r) = self.solve_sides_separable(prob, &jobs, parallel);
+                report += r;
                 jobs.into_iter().map(|(_, p)| p).zip(sols).collect()
             } else {
                 let cands = jobs.into_iter().map(|(i, p)| (i, prob, CandidateResult { sides: Some(p), ..current.clone() }, Vec::new())).collect();
-                self.solve_candidates(scene, cands, parallel).into_iter().map(|(_, c)| (c.sides.expect("kept"), c.solution)).collect()
+                let (solved, r) = self.solve_candidates(scene, cands, parallel);
+                report += r;
+                solved.into_iter().map(|(_, c)| (c.sides.expect("kept"), c.solution)).collect()
             };
             let best = solved.into_iter().filter(|(_, s)| s.is_solved()).min_by(|a, b| a.1.cost.total_cmp(&b.1.cost));
             match best.filter(|(_, s)| s.cost < current.solution.cost - 1e-9 * current.solution.cost.abs().max(1.0)) {
@@ -596,7 +380,7 @@ impl FastSolver {
                 None => {}
             }
         }
-        out
+        (out, report)
     }
 
     /// Solves the manoeuvres `jobs` = (candidate index, manoeuvre) of the problem `prob` of the
@@ -610,7 +394,7 @@ impl FastSolver {
         u_ref: &[f64],
         jobs: Vec<(usize, Manoeuvre)>,
         parallel: bool,
-    ) -> Vec<(usize, CandidateResult)> {
+    ) -> (Vec<(usize, CandidateResult)>, StageReport) {
         if prob.banded_ok() {
             return self.solve_separable(scene, prob, u_ref, &jobs, parallel);
         }
@@ -628,7 +412,7 @@ impl FastSolver {
         scene: &Scene,
         jobs: Vec<(usize, &MpcProblem, CandidateResult, Vec<f64>)>,
         parallel: bool,
-    ) -> Vec<(usize, CandidateResult)> {
+    ) -> (Vec<(usize, CandidateResult)>, StageReport) {
         let need = jobs.iter().map(|j| j.0 + 1).max().unwrap_or(0);
         if self.workspaces.len() < need {
             self.workspaces.resize_with(need, Default::default);
@@ -661,70 +445,97 @@ impl FastSolver {
         for (i, _, _, _, ws) in taken {
             self.workspaces[i] = ws;
         }
-        self.cut |= skipped.into_inner();
-        results
+        (results, StageReport { cut: skipped.into_inner(), ..StageReport::default() })
     }
 
     /// Solves every candidate against one fixed problem (no model re-query): the form compared
     /// with the exact solver. Returns all candidates' results in enumeration order.
     pub fn solve_fixed(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<CandidateResult> {
-        self.memo.iter_mut().for_each(|m| m.clear());
-        let keep = Manoeuvre { lane_change: 0, start_step: prob.n, end_step: prob.n, gap: 0, ahead_of: [false; N_VEH], enter_shift: [0; N_VEH] };
-        self.bnb.forget();
-        (self.cut, self.nodes, self.enumerated) = (false, 0, false);
-        let (first_nodes, polish_nodes) = settings.node_budgets(prob.banded_ok());
-        if first_nodes > 0 {
-            // Short exact search first: when the optimum without collision constraints is
-            // collision-free, or a few branchings prove the optimum, nothing else is needed.
-            let first = self.bnb.solve_until(prob, first_nodes, None, self.first_deadline, NodeOrder::BestBound);
-            self.nodes += first.nodes;
-            self.cut |= first.deadline_cut;
-            if first.status == ExactStatus::Optimal {
-                if let Some(sol) = first.best {
-                    let sides = Some(sides_at(prob, &sol.u));
-                    let origin = if first.nodes == 1 { Origin::Unconstrained } else { Origin::BranchAndBound };
-                    return vec![CandidateResult { manoeuvre: keep, origin, sides, solution: sol }];
-                }
-            }
-        }
-        self.enumerated = true;
-        let mut results = self.solve_enumerated(scene, settings, prob, u_ref);
-        if polish_nodes > 0 && self.deadline.passed() {
-            self.cut = true;
-        } else if polish_nodes > 0 {
-            // Polish: branch and bound seeded with the best candidate, within the node budget,
-            // plunging: its dives meet better plans than best bound first, which a budget stops
-            // while it is still raising the bound (see the module docs).
-            let best = cheapest(&results).cloned();
-            let incumbent = best.as_ref().map(|b| b.solution.clone());
-            let found = self.bnb.solve_until(prob, polish_nodes, incumbent, self.deadline, NodeOrder::Plunging);
-            self.nodes += found.nodes;
-            self.cut |= found.deadline_cut;
-            if let Some(sol) = found.best {
-                if best.as_ref().is_none_or(|b| sol.cost < b.solution.cost - 1e-9 * b.solution.cost.abs().max(1.0)) {
-                    let sides = Some(sides_at(prob, &sol.u));
-                    let manoeuvre = best.map_or(keep, |b| b.manoeuvre);
-                    results.push(CandidateResult { manoeuvre, origin: Origin::BranchAndBound, sides, solution: sol });
-                }
-            }
-        }
-        if settings.side_search_moves > 0 && self.deadline.passed() {
-            self.cut = true;
-        } else if let Some(best) = cheapest(&results).filter(|_| settings.side_search_moves > 0).cloned() {
-            let found = self.side_search(scene, prob, &best, settings.side_search_moves, settings.parallel);
-            results.extend(found);
-        }
-        results
+        self.solve_stages(scene, settings, prob, u_ref).0
     }
 
-    /// The enumerated candidates and the timing search (see the module docs).
-    fn solve_enumerated(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> Vec<CandidateResult> {
+    /// [`Self::solve_fixed`] with the stages' reports added up.
+    pub(crate) fn solve_stages(
+        &mut self,
+        scene: &Scene,
+        settings: &MpcSettings,
+        prob: &MpcProblem,
+        u_ref: &[f64],
+    ) -> (Vec<CandidateResult>, StageReport) {
+        self.memo.iter_mut().for_each(|m| m.clear());
+        self.bnb.forget();
+        let (first_nodes, polish_nodes) = settings.node_budgets(prob.banded_ok());
+        let mut report = StageReport::default();
+        if first_nodes > 0 {
+            let (proven, r) = self.first_search(prob, first_nodes);
+            report += r;
+            if let Some(proven) = proven {
+                return (vec![proven], report);
+            }
+        }
+        report.enumerated = true;
+        let (mut results, r) = self.solve_enumerated(scene, settings, prob, u_ref);
+        report += r;
+        if polish_nodes > 0 {
+            let (found, r) = self.polish(prob, polish_nodes, &results);
+            report += r;
+            results.extend(found);
+        }
+        if settings.side_search_moves > 0 {
+            if self.deadline.passed() {
+                report += StageReport::CUT;
+            } else if let Some(best) = cheapest(&results).cloned() {
+                let (found, r) = self.side_search(scene, prob, &best, settings.side_search_moves, settings.parallel);
+                report += r;
+                results.extend(found);
+            }
+        }
+        (results, report)
+    }
+
+    /// Stage 1, the short exact search: when the optimum without collision constraints is
+    /// collision-free, or a few branchings prove the optimum, nothing else is needed. Returns
+    /// the proven optimum, if the search finished with one.
+    fn first_search(&mut self, prob: &MpcProblem, nodes: usize) -> (Option<CandidateResult>, StageReport) {
+        let first = self.bnb.solve_until(prob, nodes, None, self.first_deadline, NodeOrder::BestBound);
+        let report = StageReport::search(&first);
+        let proven = match (first.status, first.best) {
+            (ExactStatus::Optimal, Some(sol)) => {
+                let origin = if first.nodes == 1 { Origin::Unconstrained } else { Origin::BranchAndBound };
+                Some(CandidateResult { manoeuvre: keep_lane(prob.n), origin, sides: Some(sides_at(prob, &sol.u)), solution: sol })
+            }
+            _ => None,
+        };
+        (proven, report)
+    }
+
+    /// Stage 3, the polish: branch and bound seeded with the cheapest of `results`, within
+    /// `nodes` nodes, plunging: its dives meet better plans than best bound first, which a
+    /// budget stops while it is still raising the bound (see the module docs). Returns its plan
+    /// if it is cheaper.
+    fn polish(&mut self, prob: &MpcProblem, nodes: usize, results: &[CandidateResult]) -> (Option<CandidateResult>, StageReport) {
+        if self.deadline.passed() {
+            return (None, StageReport::CUT);
+        }
+        let best = cheapest(results);
+        let incumbent = best.map(|b| b.solution.clone());
+        let found = self.bnb.solve_until(prob, nodes, incumbent, self.deadline, NodeOrder::Plunging);
+        let report = StageReport::search(&found);
+        let better = found.best.filter(|sol| best.is_none_or(|b| sol.cost < b.solution.cost - 1e-9 * b.solution.cost.abs().max(1.0))).map(|sol| {
+            let manoeuvre = best.map_or(keep_lane(prob.n), |b| b.manoeuvre);
+            CandidateResult { manoeuvre, origin: Origin::BranchAndBound, sides: Some(sides_at(prob, &sol.u)), solution: sol }
+        });
+        (better, report)
+    }
+
+    /// Stage 2, the enumerated candidates and the timing search (see the module docs).
+    fn solve_enumerated(&mut self, scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref: &[f64]) -> (Vec<CandidateResult>, StageReport) {
         let mut cands = enumerate(scene, settings, prob, u_ref);
         // Candidates that fix the same half-planes are the same QP: keep the first.
         let mut seen = std::collections::HashSet::new();
         cands.retain(|m| seen.insert(manoeuvre_sides(scene, prob, m, u_ref)));
         let jobs = cands.iter().enumerate().map(|(i, m)| (i, *m)).collect();
-        let mut r = self.solve_jobs(scene, prob, u_ref, jobs, settings.parallel);
+        let (mut r, mut report) = self.solve_jobs(scene, prob, u_ref, jobs, settings.parallel);
         r.sort_by_key(|(i, _)| *i);
         let mut results: Vec<CandidateResult> = r.into_iter().map(|(_, c)| c).collect();
         // Timing search: from the cheapest lane-change candidate, move its entry and clearance
@@ -764,7 +575,7 @@ impl FastSolver {
             // improving; start over from there, for `timing_search_moves` full rounds.
             for _ in 0..settings.timing_search_moves {
                 if self.deadline.passed() {
-                    self.cut = true;
+                    report.cut = true;
                     break;
                 }
                 let mut probes = Vec::new();
@@ -782,7 +593,8 @@ impl FastSolver {
                 }
                 let jobs = probes.iter().enumerate().map(|(i, p)| (slot + i, *p)).collect();
                 slot += probes.len();
-                let solved = self.solve_jobs(scene, prob, u_ref, jobs, settings.parallel);
+                let (solved, r) = self.solve_jobs(scene, prob, u_ref, jobs, settings.parallel);
+                report += r;
                 let best = solved
                     .iter()
                     .zip(&probe_moves)
@@ -795,13 +607,14 @@ impl FastSolver {
                 // Line search along the improving move.
                 while let Some(p) = apply(&current.manoeuvre, mv) {
                     if self.deadline.passed() {
-                        self.cut = true;
+                        report.cut = true;
                         break;
                     }
                     if !seen.insert(manoeuvre_sides(scene, prob, &p, u_ref)) {
                         break;
                     }
-                    let solved = self.solve_jobs(scene, prob, u_ref, vec![(slot, p)], settings.parallel);
+                    let (solved, r) = self.solve_jobs(scene, prob, u_ref, vec![(slot, p)], settings.parallel);
+                    report += r;
                     slot += 1;
                     let c = solved.into_iter().next().expect("one job").1;
                     results.push(c.clone());
@@ -813,8 +626,14 @@ impl FastSolver {
                 }
             }
         }
-        results
+        (results, report)
     }
+}
+
+/// The label of plans that no manoeuvre describes (the first search's optimum; a polish without
+/// an incumbent): keep the lane.
+fn keep_lane(n: usize) -> Manoeuvre {
+    Manoeuvre { lane_change: 0, start_step: n, end_step: n, gap: 0, ahead_of: [false; N_VEH], enter_shift: [0; N_VEH] }
 }
 
 /// The cheapest solved candidate.
@@ -889,11 +708,11 @@ pub fn plan_fast<M: SocialModel + ?Sized>(
     let t1 = std::time::Instant::now();
     let u_flat: Vec<f64> = u_ref.iter().flat_map(|c| [c[0], c[1]]).collect();
     let prob0 = linearise(scene, settings, &preds[0], u_ref, &targets);
-    let results = solver.solve_fixed(scene, settings, &prob0, &u_flat);
+    let (results, report) = solver.solve_stages(scene, settings, &prob0, &u_flat);
     stats.candidates = results.len();
     stats.candidate_solves += results.len();
     stats.rounds = 1;
-    (stats.deadline_cut, stats.nodes, stats.enumerated) = (solver.cut, solver.nodes, solver.enumerated);
+    (stats.deadline_cut, stats.nodes, stats.enumerated) = (report.cut, report.nodes, report.enumerated);
     stats.mpc_ms += t1.elapsed().as_secs_f64() * 1e3;
     // (candidate index, result, its problem and social matrices) of the current round's
     // survivors; `None`: round 0's, shared (about 0.3 MB a problem at N = 25: not cloned).
@@ -927,9 +746,8 @@ pub fn plan_fast<M: SocialModel + ?Sized>(
             plans.iter().zip(&preds).map(|(p, pr)| linearise(scene, settings, pr, p, &targets)).collect()
         };
         let jobs = survivors.iter().zip(&probs).map(|(s, p)| (s.0, p, s.1.clone(), s.1.solution.u.clone())).collect();
-        solver.cut = false;
-        let solved = solver.solve_candidates(scene, jobs, settings.parallel);
-        stats.deadline_cut |= solver.cut;
+        let (solved, report) = solver.solve_candidates(scene, jobs, settings.parallel);
+        stats.deadline_cut |= report.cut;
         stats.candidate_solves += solved.len();
         stats.rounds += 1;
         let mut next = Vec::new();
@@ -939,7 +757,7 @@ pub fn plan_fast<M: SocialModel + ?Sized>(
             }
         }
         stats.mpc_ms += t1.elapsed().as_secs_f64() * 1e3;
-        if next.is_empty() && solver.cut {
+        if next.is_empty() && report.cut {
             // The deadline skipped this round's QPs: the previous round's plans stand.
             break;
         }

@@ -9,9 +9,10 @@
 //!   fixed sparsity pattern: built once, numbers updated per solve.
 //! - [`exact`]: branch and bound over QP relaxations: the reference solution (the paper used
 //!   Gurobi's MIQP, which is not available here).
+//! - [`candidates`]: the fast solver's candidate manoeuvres and the half-planes each fixes.
 //! - [`fast`]: the closed-loop solver: a budgeted branch and bound, candidate manoeuvres when it
-//!   does not finish, a budgeted polish, and the model-query iterations, all within the
-//!   per-step [`deadline`].
+//!   does not finish, a budgeted polish, a half-plane search, and the model-query iterations,
+//!   all within the per-step [`deadline`].
 //!
 //! What the planner does when nothing is feasible (brake in lane) is the planner's
 //! (`planner::fallback`), with the lane-keeping law of the other planners.
@@ -20,6 +21,7 @@
 
 pub mod active_set;
 pub mod banded;
+pub mod candidates;
 pub mod deadline;
 pub mod exact;
 pub mod fast;
@@ -27,9 +29,10 @@ pub mod problem;
 pub mod qp;
 pub mod settings;
 
+pub use candidates::Manoeuvre;
 pub use deadline::Deadline;
 pub use exact::{solve_exact, BranchAndBound, ExactSolution, ExactStatus};
-pub use fast::{plan_fast, FastOutcome, FastSolver, FastStats, Manoeuvre};
+pub use fast::{plan_fast, FastOutcome, FastSolver, FastStats};
 pub use problem::{linearise, MpcProblem, Side, Targets};
 pub use qp::{QpSolution, QpStatus, QpWorkspace};
 pub use settings::{CostWeights, MpcSettings, SettingsError};

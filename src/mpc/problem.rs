@@ -30,6 +30,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::dynamics::{HorizonPrediction, EGO, N_VEH, PSI, S, V, Y};
 use crate::scene::Scene;
 
+use super::active_set::SparseRow;
 use super::settings::MpcSettings;
 
 /// One linear inequality g . U <= h.
@@ -46,6 +47,30 @@ impl LinRow {
     pub(crate) fn violation(&self, u: &[f64]) -> f64 {
         self.g.iter().zip(u).map(|(a, b)| a * b).sum::<f64>() - self.h
     }
+}
+
+/// Scales `r` to unit infinity norm; `Err(())` if it is 0 <= h < 0, `Ok(None)` if trivially true.
+fn scaled(r: &LinRow) -> Result<Option<SparseRow>, ()> {
+    let scale = r.g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if scale < 1e-12 {
+        return if r.h < -1e-9 { Err(()) } else { Ok(None) };
+    }
+    let nz = r.g.iter().enumerate().filter(|(_, x)| **x != 0.0).map(|(c, x)| (c, x / scale)).collect();
+    Ok(Some((nz, r.h / scale)))
+}
+
+/// Every row of `rows` scaled ([`scaled`]; trivially true rows dropped); `None` if one can
+/// never hold (0 <= h < 0), which makes the QP infeasible.
+pub(crate) fn scale_all(rows: &[LinRow]) -> Option<Vec<SparseRow>> {
+    let mut out = Vec::with_capacity(rows.len());
+    for r in rows {
+        match scaled(r) {
+            Err(()) => return None,
+            Ok(Some(x)) => out.push(x),
+            Ok(None) => {}
+        }
+    }
+    Some(out)
 }
 
 /// An affine function c + g . U of the ego controls.
@@ -185,8 +210,8 @@ pub struct MpcProblem {
     scaled: std::sync::OnceLock<Option<ScaledRows>>,
 }
 
-/// The box rows and the state rows of a problem, scaled ([`super::qp::scale_all`]).
-type ScaledRows = (Vec<super::active_set::SparseRow>, Vec<super::active_set::SparseRow>);
+/// The box rows and the state rows of a problem, scaled ([`scale_all`]).
+type ScaledRows = (Vec<SparseRow>, Vec<SparseRow>);
 
 /// The ego's part of the problem before condensing: what the state-space halves of
 /// [`super::banded`] are built from. Valid for the banded form only when
@@ -412,7 +437,7 @@ impl MpcProblem {
 
     /// The box rows and state rows scaled for the condensed QP solver (made at the first call).
     pub(crate) fn scaled_rows(&self) -> Option<&ScaledRows> {
-        self.scaled.get_or_init(|| Some((super::qp::scale_all(&self.rows)?, super::qp::scale_all(&self.state_rows)?))).as_ref()
+        self.scaled.get_or_init(|| Some((scale_all(&self.rows)?, scale_all(&self.state_rows)?))).as_ref()
     }
 
     /// True when the halves can be solved in the state-space form of [`super::banded`]: the

@@ -37,8 +37,8 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, S
 
 use nalgebra::{DMatrix, DVector};
 
-use super::active_set::{ActiveSetSolver, ActiveSetStatus, DualState};
-use super::problem::{LinRow, MpcProblem};
+use super::active_set::{ActiveSetSolver, ActiveSetStatus, DualState, SparseRow};
+use super::problem::{scale_all, LinRow, MpcProblem};
 
 /// Outcome of one QP.
 #[derive(Debug, Clone, PartialEq)]
@@ -185,32 +185,6 @@ fn p_csc(pm: &DMatrix<f64>) -> CscMatrix<f64> {
         colptr.push(rowval.len());
     }
     CscMatrix::new(n, n, colptr, rowval, nzval)
-}
-
-use super::active_set::SparseRow;
-
-/// Scales `r` to unit infinity norm; `Err(())` if it is 0 <= h < 0, `Ok(None)` if trivially true.
-fn scaled(r: &LinRow) -> Result<Option<SparseRow>, ()> {
-    let scale = r.g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    if scale < 1e-12 {
-        return if r.h < -1e-9 { Err(()) } else { Ok(None) };
-    }
-    let nz = r.g.iter().enumerate().filter(|(_, x)| **x != 0.0).map(|(c, x)| (c, x / scale)).collect();
-    Ok(Some((nz, r.h / scale)))
-}
-
-/// Every row of `rows` scaled ([`scaled`]; trivially true rows dropped); `None` if one can
-/// never hold (0 <= h < 0), which makes the QP infeasible.
-pub(crate) fn scale_all(rows: &[LinRow]) -> Option<Vec<SparseRow>> {
-    let mut out = Vec::with_capacity(rows.len());
-    for r in rows {
-        match scaled(r) {
-            Err(()) => return None,
-            Ok(Some(x)) => out.push(x),
-            Ok(None) => {}
-        }
-    }
-    Some(out)
 }
 
 /// The answer to a QP with a row that can never hold.
