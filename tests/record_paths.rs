@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -92,21 +94,6 @@ fn a_relative_out_directory_and_the_default_world_work_from_elsewhere() {
     assert!(std::fs::read_dir(d.path().join("rel_out")).unwrap().next().is_some(), "the dataset is in rel_out");
 }
 
-/// SUMO processes of this machine whose parent is `parent` (not zombies).
-fn sumo_children(parent: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
-        let Some((name, rest)) = stat.split_once(") ") else { continue };
-        let ppid: u32 = rest.split_whitespace().nth(1).and_then(|p| p.parse().ok()).unwrap_or(0);
-        if ppid == parent && name.ends_with("(sumo") && !rest.starts_with('Z') {
-            out.push(pid);
-        }
-    }
-    out
-}
-
 /// A recording ended by SIGTERM while its plain SUMO runs (no TraCI) kills that SUMO and
 /// removes its run folder: the plain runs of recording and calibration are bound to the
 /// process like TraCI's (`cleanup::spawn_bound_to_process`), not left to run to their end.
@@ -127,7 +114,7 @@ fn a_recording_ended_by_sigterm_leaves_no_sumo_behind() {
     let mut sumo = Vec::new();
     while sumo.is_empty() && t0.elapsed() < std::time::Duration::from_secs(60) {
         std::thread::sleep(std::time::Duration::from_millis(50));
-        sumo = sumo_children(pid);
+        sumo = common::sumo_children(pid);
     }
     assert!(!sumo.is_empty(), "the recording runs SUMO");
     // Past SUMO's start-up messages: a SUMO that no longer writes to its (closed) pipes would

@@ -7,6 +7,8 @@ use std::time::{Duration, Instant};
 
 use mpcformer::sweep::read_rows;
 
+mod common;
+
 const BIN: &str = env!("CARGO_BIN_EXE_mpcformer");
 
 /// A short version of the shipped scenario (shorter warm-up and time limit) in `dir`.
@@ -225,21 +227,6 @@ fn shards_merge_into_the_same_results_as_one_run() {
     }
 }
 
-/// SUMO processes that are children of `parent`.
-fn sumo_children(parent: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
-        let Some((name, rest)) = stat.split_once(") ") else { continue };
-        let ppid: u32 = rest.split_whitespace().nth(1).and_then(|p| p.parse().ok()).unwrap_or(0);
-        if ppid == parent && name.ends_with("(sumo") && !rest.starts_with('Z') {
-            out.push(pid);
-        }
-    }
-    out
-}
-
 #[test]
 fn a_sumo_killed_mid_episode_is_retried_once_then_recorded_as_an_error_and_the_sweep_finishes() {
     let d = tempfile::tempdir().unwrap();
@@ -251,7 +238,7 @@ fn a_sumo_killed_mid_episode_is_retried_once_then_recorded_as_an_error_and_the_s
     let mut killed = Vec::new();
     let t0 = Instant::now();
     while killed.len() < 2 && t0.elapsed() < Duration::from_secs(120) {
-        for pid in sumo_children(child.id()) {
+        for pid in common::sumo_children(child.id()) {
             if !killed.contains(&pid) {
                 std::thread::sleep(Duration::from_millis(100));
                 let _ = Command::new("kill").arg("-9").arg(pid.to_string()).status();

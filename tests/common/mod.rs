@@ -22,3 +22,18 @@ pub fn start(built: &BuiltScenario, seed: u64, extra: &[&str]) -> Client {
     args.extend(extra.iter().map(|s| s.to_string()));
     launch(&LaunchOptions::new(args).unwrap()).expect("SUMO must start")
 }
+
+/// SUMO processes of this machine whose parent is `parent` (not zombies).
+pub fn sumo_children(parent: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
+        let Some((name, rest)) = stat.split_once(") ") else { continue };
+        let ppid: u32 = rest.split_whitespace().nth(1).and_then(|p| p.parse().ok()).unwrap_or(0);
+        if ppid == parent && name.ends_with("(sumo") && !rest.starts_with('Z') {
+            out.push(pid);
+        }
+    }
+    out
+}
