@@ -143,7 +143,7 @@ fn blocked_target_lane_never_violates_collision_constraints() {
 #[test]
 fn two_cars_one_lane_matches_hand_solution() {
     let settings = MpcSettings { horizon_steps: 2, ..MpcSettings::default() };
-    let dt = settings.dt;
+    let dt = settings.dt();
     let (v0, v_fv, gap0) = (25.0, 20.0, 8.85);
     let mut vehicles = only_ego(car(0.0, v0, lane_centre(0)));
     vehicles[1] = Some(car(gap0, v_fv, lane_centre(0)));
@@ -193,7 +193,7 @@ fn single_step_double_integrator_matches_hand_solution() {
     let sol = QpWorkspace::default().solve(&prob, &[]);
     assert!(sol.is_solved());
     let w = settings.weights;
-    let dt = settings.dt;
+    let dt = settings.dt();
     let a = -w.v * dt * (20.0 - SPEED_LIMIT) / (w.v * dt * dt + w.a);
     let c = dt * 20.0 / settings.geom.wheelbase();
     let d = -w.psi * c * 0.05 / (w.psi * c * c + w.delta);
@@ -473,7 +473,7 @@ fn coupled_social_model_plans_safely_and_explains() {
     let pp = PhysicsModel::default().predict(&scene, std::slice::from_ref(&out.planned_controls)).unwrap();
     let prob_phys = linearise(&scene, &settings, &pp[0], &out.planned_controls, &Targets::for_scene(&scene, &settings));
     let v_rv = |p: &mpcformer::mpc::MpcProblem| p.pred.entry(15, 4 * 2 + V, &u);
-    let shift: f64 = out.planned_controls.iter().map(|c| 0.5 * c[0] - 20.0 * c[1]).sum::<f64>() * settings.dt;
+    let shift: f64 = out.planned_controls.iter().map(|c| 0.5 * c[0] - 20.0 * c[1]).sum::<f64>() * settings.dt();
     assert!((v_rv(&prob) - v_rv(&prob_phys) - shift).abs() < 1e-9, "{} vs {}", v_rv(&prob) - v_rv(&prob_phys), shift);
 }
 

@@ -48,11 +48,6 @@ fn wrong_files_are_refused_with_what_is_wrong() {
     assert!(matches!(e, PlannerError::Policy { .. }));
     let chain = format!("{e}: {}", std::error::Error::source(&e).unwrap());
     assert!(chain.contains("tiny.onnx") && chain.contains("section 8"), "{chain}");
-    // The scenario's facts come with the context: an MPC whose step is not the scenario's
-    // planning interval is refused when built, naming both.
-    let opts = PlannerOptions { mpc: mpcformer::mpc::MpcSettings { dt: 0.1, ..Default::default() }, ..Default::default() };
-    let e = build("mpcformer-physics", &ctx, &opts).err().expect("refused");
-    assert!(matches!(e, PlannerError::Interval { .. }) && e.to_string().contains("0.1 s") && e.to_string().contains("0.2 s"), "{e}");
 }
 
 #[test]

@@ -139,7 +139,7 @@ pub(crate) fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> 
                 planner.reset();
                 for _ in 0..cfg.steps_per_scene {
                     let out = planner.plan(&scene);
-                    scene = advance(&scene, &out.control, st.dt);
+                    scene = advance(&scene, &out.control, st.dt());
                 }
             }
             if let (Some(a), Some(b)) = (t0, thread_cpu_ns()) {
@@ -158,7 +158,7 @@ pub(crate) fn plan_latency<M: SocialModel>(make_model: impl Fn(&MpcSettings) -> 
                 model.push(out.stats.model_ms);
                 mpc.push(out.stats.solve_ms);
                 fallbacks += usize::from(out.is_fallback());
-                scene = advance(&scene, &out.control, settings.dt);
+                scene = advance(&scene, &out.control, settings.dt());
             }
         }
         rows.push(PlanLatencyRow {
@@ -245,7 +245,7 @@ mod tests {
     #[test]
     fn tiny_run_writes_exact_columns_and_paper_rows() {
         let cfg = PlanBenchConfig { scenes: 2, steps_per_scene: 2, seed: 5, horizons_s: vec![1.0, 2.0], ..PlanBenchConfig::default() };
-        let rows = plan_latency(|s| PhysicsModel { dt: s.dt, ..PhysicsModel::default() }, &cfg);
+        let rows = plan_latency(|_| PhysicsModel::default(), &cfg);
         assert_eq!(rows.len(), 2);
         assert!(rows.iter().all(|r| r.steps == 4 && r.total_ms > 0.0 && r.total_ms >= r.mpc_ms));
         let mut buf = Vec::new();

@@ -170,7 +170,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             };
             match model {
                 None => {
-                    let rows = plan::plan_latency(|s| PhysicsModel { geom: s.geom, dt: s.dt, ..PhysicsModel::default() }, &cfg);
+                    let rows = plan::plan_latency(|s| PhysicsModel { geom: s.geom, ..PhysicsModel::default() }, &cfg);
                     plan::write_report(&rows, crate::planner::MPCFORMER_PHYSICS, &source, &mut out)?;
                 }
                 Some(file) => {

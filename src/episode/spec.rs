@@ -205,11 +205,10 @@ impl OffRampScenario {
     }
 
     /// What every planner is built from ([`crate::planner::registry::build`]): the desired-speed
-    /// setting, the planning interval and the `ns` observation's facts.
+    /// setting and the `ns` observation's facts.
     pub fn planner_context(&self) -> crate::planner::PlannerContext {
         crate::planner::PlannerContext {
             desired_speed_setting_mps: Some(self.spec.episode.ego_desired_speed_mps),
-            planning_interval_s: self.spec.episode.planning_interval_s,
             policy_observation: self.policy_observation(),
         }
     }

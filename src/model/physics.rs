@@ -79,20 +79,13 @@ impl IdmParams {
 }
 
 /// The physics-only model (`mpcformer-physics`).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+/// Its step is the model step [`crate::scene::MODEL_STEP_S`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct PhysicsModel {
     /// Vehicle geometry used for every vehicle's bicycle model.
     pub geom: VehicleGeometry,
-    /// Model step (s). Default 0.2.
-    pub dt: f64,
     /// Reaction rule parameters.
     pub idm: IdmParams,
-}
-
-impl Default for PhysicsModel {
-    fn default() -> Self {
-        Self { geom: VehicleGeometry::default(), dt: crate::scene::MODEL_STEP_S, idm: IdmParams::default() }
-    }
 }
 
 impl PhysicsModel {
@@ -131,11 +124,11 @@ impl PhysicsModel {
                 let v_i = x[4 * i + 1];
                 let mut a = self.idm.anchored(v_i, leader_of(&x, i), now[i].0, now[i].1, v0);
                 // Neighbours stop rather than reverse within the step.
-                a = a.max(-v_i.max(0.0) / self.dt);
+                a = a.max(-v_i.max(0.0) / crate::scene::MODEL_STEP_S);
                 u_surr[i - 1] = Control::new(a, 0.0);
             }
             let v_lin: [f64; N_VEH] = std::array::from_fn(|i| x[4 * i + 1]);
-            let next = step_social(&self.geom, self.dt, &mask, &v_lin, &x, &x_prev, u_ego, &u_surr, &social, k, true);
+            let next = step_social(&self.geom, crate::scene::MODEL_STEP_S, &mask, &v_lin, &x, &x_prev, u_ego, &u_surr, &social, k, true);
             x_prev = x;
             x = next;
             out.push(u_surr);

@@ -53,7 +53,7 @@ impl std::fmt::Display for Manoeuvre {
 /// Bounds on the ego's s_k (k = 0..=n) under eq. 13 with a in [a_lo, a_hi] and v in
 /// [0, v_max]: throttle up to v_max, braking down to standstill.
 fn reachable_s(settings: &MpcSettings, x: &crate::dynamics::State, v_max: f64, n: usize, a_lo: f64, a_hi: f64) -> (Vec<f64>, Vec<f64>) {
-    let dt = settings.dt;
+    let dt = settings.dt();
     let v0 = x[crate::dynamics::V];
     let (mut s_lo, mut v_lo, mut s_hi, mut v_hi) = (x[S], v0, x[S], v0);
     let (mut lo, mut hi) = (vec![s_lo], vec![s_hi]);
@@ -104,7 +104,7 @@ fn gap_opens(prob: &MpcProblem, u_ref: &[f64], in_target: &[(f64, usize)], gap: 
 /// fastest lateral motion the ranges allow (steering at its lateral-acceleration bound until the
 /// heading reaches psi_max, linear model of eq. 13 at the current speed); `n` if not within `n`.
 fn earliest_clearance(settings: &MpcSettings, x: &crate::dynamics::State, d: i32, y_clear: f64, n: usize) -> usize {
-    let dt = settings.dt;
+    let dt = settings.dt();
     let wb = settings.geom.wheelbase();
     let v = x[crate::dynamics::V].abs().max(1.0);
     let d_b = settings.delta_max.min(settings.a_lat_max * wb / (v * v));
@@ -139,7 +139,7 @@ pub fn enumerate(scene: &Scene, settings: &MpcSettings, prob: &MpcProblem, u_ref
     let mut out = vec![keep];
     let half = 0.5 * ego.width_m;
     let lane_route = lanes.index_of(scene.road.route_lane_y_m);
-    let steps = |t: &f64| (t / settings.dt).round() as i64;
+    let steps = |t: &f64| (t / settings.dt()).round() as i64;
     let v_max = scene.road.speed_limit_mps * settings.speed_limit_factor;
     let (s_min, s_max) = reachable_s(settings, &ego.state, v_max, n, settings.a_min, settings.a_max);
     // Positions reachable with comfortable accelerations: a gap that opens only by hard braking

@@ -162,7 +162,7 @@ impl Targets {
         let y_des = lanes
             .centre_y(lane_next)
             .clamp(scene.road.y_right_edge_m + half, (scene.road.y_left_edge_m - half).max(scene.road.y_right_edge_m + half));
-        let (dt, acc) = (settings.dt, settings.target_accel_mps2);
+        let (dt, acc) = (settings.dt(), settings.target_accel_mps2);
         let mut s = ego.state[S];
         let mut s_des = Vec::with_capacity(settings.horizon_steps);
         for k in 0..settings.horizon_steps {
@@ -326,7 +326,7 @@ impl MpcProblem {
             p[(2 * k + 1, 2 * k + 1)] += w.delta;
         }
         // Steering-rate smoothness (not in eq. 37, see CostWeights::delta_rate).
-        let wr = w.delta_rate / (settings.dt * settings.dt);
+        let wr = w.delta_rate / (settings.dt() * settings.dt());
         if wr > 0.0 {
             for k in 1..n {
                 let (c, d) = (2 * k + 1, 2 * k - 1);
@@ -371,14 +371,14 @@ impl MpcProblem {
         let y_lo = scene.road.y_right_edge_m + half_w;
         let y_hi = (scene.road.y_left_edge_m - half_w).max(y_lo);
         let x0 = &ego.state;
-        let v_rec = -settings.a_min * settings.dt;
-        let psi_rec = settings.dt * x0[V].abs().max(1.0) / wb * settings.delta_max.min(settings.a_lat_max * wb / x0[V].abs().max(1.0).powi(2));
+        let v_rec = -settings.a_min * settings.dt();
+        let psi_rec = settings.dt() * x0[V].abs().max(1.0) / wb * settings.delta_max.min(settings.a_lat_max * wb / x0[V].abs().max(1.0).powi(2));
         let y_rec = 0.3;
         for k in 1..=n {
             let kf = k as f64;
             let env = |excess: f64, rate: f64| (excess - rate * (kf - 1.0)).max(0.0);
             let v_hi_k = v_max + env(x0[V] - v_max, v_rec) + 1e-6;
-            let v_lo_k = settings.v_min - env(settings.v_min - x0[V], settings.a_max * settings.dt) - 1e-6;
+            let v_lo_k = settings.v_min - env(settings.v_min - x0[V], settings.a_max * settings.dt()) - 1e-6;
             let psi_k = settings.psi_max + env(x0[PSI].abs() - settings.psi_max, psi_rec) + 1e-6;
             let y1 = pred.f[1][Y]; // y_1 does not depend on U
             let y_hi_k = y_hi + env(y1 - y_hi, y_rec) + 1e-6;
@@ -421,7 +421,7 @@ impl MpcProblem {
         let ego_ss = EgoStateSpace {
             x0: ego.state,
             v_lin: if pred.ego_v_lin.len() >= n { pred.ego_v_lin.clone() } else { vec![ego.state[V]; n] },
-            dt: settings.dt,
+            dt: settings.dt(),
             wheelbase: wb,
             weights: *w,
             targets: targets.clone(),
@@ -574,7 +574,7 @@ pub fn linearise(
     // `MpcSettings::persist_braking_mps2`): a model that assumes they keep their speed lets the
     // ego close in on a stopping leader until only the fallback is left.
     let braking: [Option<f64>; N_VEH] = std::array::from_fn(|i| {
-        let a = (x0[4 * i + V] - xp[4 * i + V]) / settings.dt;
+        let a = (x0[4 * i + V] - xp[4 * i + V]) / settings.dt();
         (i != EGO && mask[i] && settings.persist_braking_mps2 > 0.0 && a <= -settings.persist_braking_mps2).then_some(a)
     });
     let mut v_lin = Vec::with_capacity(n);
@@ -583,14 +583,14 @@ pub fn linearise(
         for (i, a_seen) in braking.iter().enumerate() {
             if let Some(a_seen) = a_seen {
                 let r = &mut reactions[k][i - 1][0];
-                *r = r.min(*a_seen).max(-x[4 * i + V].max(0.0) / settings.dt);
+                *r = r.min(*a_seen).max(-x[4 * i + V].max(0.0) / settings.dt());
             }
         }
         let v: [f64; N_VEH] = std::array::from_fn(|i| x[4 * i + V]);
         v_lin.push(v);
         let next = step_social(
             &settings.geom,
-            settings.dt,
+            settings.dt(),
             &mask,
             &v,
             &x,
@@ -605,7 +605,7 @@ pub fn linearise(
         x = next;
     }
     let pred =
-        crate::dynamics::condense(&settings.geom, settings.dt, &mask, &x0, &xp, &v_lin, &prediction.matrices, &reactions, settings.ego_social_rows);
+        crate::dynamics::condense(&settings.geom, settings.dt(), &mask, &x0, &xp, &v_lin, &prediction.matrices, &reactions, settings.ego_social_rows);
     let v_ref: Vec<f64> = v_lin.iter().map(|v| v[EGO]).collect();
     MpcProblem::build(scene, settings, pred, &v_ref, targets)
 }

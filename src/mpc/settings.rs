@@ -41,10 +41,8 @@ impl Default for CostWeights {
 /// Settings of the socially-aware MPC (both solvers and the planner loop).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct MpcSettings {
-    /// Horizon N (steps of `dt`). Default 25 (5 s).
+    /// Horizon N (steps of the model step [`MpcSettings::dt`], 0.2 s). Default 25 (5 s).
     pub horizon_steps: usize,
-    /// Model and planning step (s). Default 0.2.
-    pub dt: f64,
     /// Ego geometry for the bicycle model. Default: typical passenger car.
     pub geom: VehicleGeometry,
     /// Cost weights of eq. 37.
@@ -156,7 +154,6 @@ impl Default for MpcSettings {
     fn default() -> Self {
         Self {
             horizon_steps: 25,
-            dt: crate::scene::MODEL_STEP_S,
             geom: VehicleGeometry::default(),
             weights: CostWeights::default(),
             v_des_mps: None,
@@ -204,6 +201,11 @@ pub struct SettingsError {
 }
 
 impl MpcSettings {
+    /// The model and planning step (s): the model step [`crate::scene::MODEL_STEP_S`] by
+    /// construction (the histories', the social model's and the MPC's one step), not a setting.
+    pub const fn dt(&self) -> f64 {
+        crate::scene::MODEL_STEP_S
+    }
     /// The fast solver's (short search, polish) node budgets for a problem whose halves are
     /// `banded` ([`crate::mpc::MpcProblem::banded_ok`]) or not.
     pub(crate) fn node_budgets(&self, banded: bool) -> (usize, usize) {
@@ -235,7 +237,7 @@ impl MpcSettings {
     /// Settings for a horizon of `seconds` (rounded to whole steps of `dt`).
     pub(crate) fn with_horizon_s(seconds: f64) -> Self {
         let d = Self::default();
-        Self { horizon_steps: ((seconds / d.dt).round() as usize).max(1), ..d }
+        Self { horizon_steps: ((seconds / d.dt()).round() as usize).max(1), ..d }
     }
 
     /// Checks ranges; call once before planning.
@@ -243,9 +245,6 @@ impl MpcSettings {
         let err = |field, why| Err(SettingsError { field, why });
         if self.horizon_steps == 0 || self.horizon_steps > 200 {
             return err("horizon_steps", "must be in 1..=200");
-        }
-        if !(self.dt > 0.0 && self.dt <= 1.0) {
-            return err("dt", "must be in (0, 1] s");
         }
         let w = &self.weights;
         if [w.s, w.v, w.a, w.y, w.psi, w.delta, w.delta_rate].iter().any(|x| !(*x >= 0.0 && x.is_finite())) {

@@ -15,8 +15,6 @@ pub struct PlannerContext {
     /// The scenario's desired-speed setting (m/s, `episode.ego_desired_speed_mps`); `None`: the
     /// road's speed limit. Applied by [`PlannerContext::desired_speed_mps`], the one rule.
     pub desired_speed_setting_mps: Option<f64>,
-    /// Planning interval (s): the MPC planners' step must equal it.
-    pub planning_interval_s: f64,
     /// The `ns` observation's facts: the route's exit and the neighbour range.
     pub policy_observation: PolicyObservation,
 }
@@ -62,8 +60,6 @@ pub(crate) fn default_model_file() -> PathBuf {
 pub enum PlannerError {
     #[error("unknown planner `{name}` (known: {known})")]
     Unknown { name: String, known: String },
-    #[error("planner `{name}`: its MPC step is {dt_s} s but the scenario plans every {interval_s} s (the model step)")]
-    Interval { name: String, dt_s: f64, interval_s: f64 },
     #[error("planner `{name}`: invalid MPC settings")]
     Settings {
         name: String,

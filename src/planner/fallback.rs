@@ -33,5 +33,5 @@ pub(crate) fn mpc_brake_in_lane(scene: &Scene, settings: &MpcSettings) -> Contro
     let wb = settings.geom.wheelbase();
     let delta_bound = settings.delta_max.min(settings.a_lat_max * wb / (v_eff * v_eff));
     let lateral = LateralController { psi_max: settings.psi_max, delta_max: delta_bound, geom: settings.geom, ..LateralController::default() };
-    brake_in_lane(scene, settings.fallback_decel, settings.dt, &lateral)
+    brake_in_lane(scene, settings.fallback_decel, settings.dt(), &lateral)
 }

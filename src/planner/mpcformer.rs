@@ -19,28 +19,24 @@ use crate::scene::Scene;
 use super::{FallbackReason, PlanOutcome, PlanStatus, Planner, PlannerContext, PlannerError, PlannerOptions, MPCFORMER, MPCFORMER_PHYSICS};
 use crate::model::onnx::OnnxSocialModel;
 
-/// MPCFormer over a social model `M`.
 /// The MPC settings of an MPCFormer planner under `ctx`: `opts.mpc` with the context's
-/// desired speed, one episode per core, its step checked against the planning interval.
-pub(crate) fn mpc_settings(name: &str, ctx: &PlannerContext, opts: &PlannerOptions) -> Result<MpcSettings, PlannerError> {
-    let mpc = MpcSettings { parallel: false, v_des_mps: ctx.desired_speed_setting_mps, ..opts.mpc.clone() };
-    if (mpc.dt - ctx.planning_interval_s).abs() > 1e-9 {
-        return Err(PlannerError::Interval { name: name.to_string(), dt_s: mpc.dt, interval_s: ctx.planning_interval_s });
-    }
-    Ok(mpc)
+/// desired speed, one episode per core. (Its step is the model step by construction,
+/// [`MpcSettings::dt`]; the scenario's planning interval is checked against it at load.)
+fn mpc_settings(ctx: &PlannerContext, opts: &PlannerOptions) -> MpcSettings {
+    MpcSettings { parallel: false, v_des_mps: ctx.desired_speed_setting_mps, ..opts.mpc.clone() }
 }
 
 /// The registry's builder of `mpcformer-physics`: the MPC over the physics-only model.
 pub(crate) fn build_physics(ctx: &PlannerContext, opts: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerError> {
     let name = MPCFORMER_PHYSICS;
-    let mpc = mpc_settings(name, ctx, opts)?;
+    let mpc = mpc_settings(ctx, opts);
     Ok(Box::new(MpcFormerPlanner::physics(mpc).map_err(|source| PlannerError::Settings { name: name.into(), source })?))
 }
 
 /// The registry's builder of `mpcformer`: the MPC over the learned model of `opts.model_file`.
 pub(crate) fn build_learned(ctx: &PlannerContext, opts: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerError> {
     let name = MPCFORMER;
-    let mpc = mpc_settings(name, ctx, opts)?;
+    let mpc = mpc_settings(ctx, opts);
     let model = OnnxSocialModel::load(&opts.model_file, Default::default()).map_err(|source| {
         let hint = match crate::tools::project_root() {
             Err(e) if opts.model_file.is_relative() => format!("; {e}"),
@@ -69,6 +65,7 @@ fn plan_stats(s: &FastStats) -> PlanStats {
     }
 }
 
+/// MPCFormer over a social model `M`.
 #[derive(Debug)]
 pub struct MpcFormerPlanner<M: SocialModel> {
     model: M,
@@ -89,7 +86,7 @@ pub struct MpcFormerPlanner<M: SocialModel> {
 impl MpcFormerPlanner<PhysicsModel> {
     /// The `mpcformer-physics` ablation with the default physics model.
     pub fn physics(settings: MpcSettings) -> Result<Self, SettingsError> {
-        let model = PhysicsModel { geom: settings.geom, dt: settings.dt, ..PhysicsModel::default() };
+        let model = PhysicsModel { geom: settings.geom, ..PhysicsModel::default() };
         Self::new(model, settings)
     }
 }
