@@ -299,3 +299,21 @@ pub fn counterfactual_plan(
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::road::us101_corridor_file;
+
+    /// Dataset scenes stand on the weaving section's cross-section: the auxiliary lane and the
+    /// five main lanes of 3.66 m (the US-101 facts once typed in by hand), the route on main
+    /// lane 0, the given speed limit.
+    #[test]
+    fn dataset_scenes_stand_on_the_weaving_sections_cross_section() {
+        let road = dataset_road(&Corridor::load(&us101_corridor_file()).unwrap(), 29.0);
+        assert_eq!(road.speed_limit_mps, 29.0);
+        assert_eq!(road.lanes.len(), 6);
+        assert!((road.y_right_edge_m + 3.66).abs() < 1e-9 && (road.y_left_edge_m - 18.3).abs() < 1e-9, "{road:?}");
+        assert!((road.route_lane_y_m - 1.83).abs() < 1e-9 && (road.lane_width_m - 3.66).abs() < 1e-9, "{road:?}");
+    }
+}

@@ -200,13 +200,8 @@ impl RoadFacts {
     /// `ego_desired_speed_mps`) capped at the speed limit, or the limit when none is set. The one
     /// rule of every planner (PAS's IDM v0, the MPC's v_des) and of the Gymnasium reward.
     pub fn desired_speed_mps(&self, setting_mps: Option<f64>) -> f64 {
-        desired_speed_mps(setting_mps, self.speed_limit_mps)
+        setting_mps.map_or(self.speed_limit_mps, |v| v.min(self.speed_limit_mps))
     }
-}
-
-/// [`RoadFacts::desired_speed_mps`] on a road whose limit is `speed_limit_mps` (m/s).
-pub fn desired_speed_mps(setting_mps: Option<f64>, speed_limit_mps: f64) -> f64 {
-    setting_mps.map_or(speed_limit_mps, |v| v.min(speed_limit_mps))
 }
 
 /// The scene at one planning instant.
@@ -306,9 +301,10 @@ mod tests {
 
     #[test]
     fn the_desired_speed_is_the_setting_capped_at_the_limit_or_the_limit() {
-        assert_eq!(desired_speed_mps(Some(15.0), 29.0), 15.0);
-        assert_eq!(desired_speed_mps(Some(35.0), 29.0), 29.0);
-        assert_eq!(desired_speed_mps(None, 29.0), 29.0);
+        let road = RoadFacts { speed_limit_mps: 29.0, ..ego_only().road };
+        assert_eq!(road.desired_speed_mps(Some(15.0)), 15.0);
+        assert_eq!(road.desired_speed_mps(Some(35.0)), 29.0);
+        assert_eq!(road.desired_speed_mps(None), 29.0);
     }
 
     fn ego_only() -> Scene {
