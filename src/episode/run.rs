@@ -21,7 +21,7 @@ use crate::scene::builder::nearest_lane;
 use crate::scene::Scene;
 use crate::scene::{Observation, SceneBuilder, SceneBuilderSettings, SumoVehicle};
 use crate::traci::constants::{lane_change_mode, move_to_xy, speed_mode};
-use crate::traci::{launch, Client, LaunchOptions, NewVehicle, StepResults, VehicleRecord, VehicleVar};
+use crate::traci::{launch, Client, LaunchOptions, NewVehicle, StepResults, TypeParam, VehicleRecord, VehicleVar};
 use crate::traffic::world_run::{RunPurpose, WorldRun, WorldRunError};
 
 /// SUMO id of the ego.
@@ -230,6 +230,71 @@ pub fn observation(corridor: &Corridor, r: &VehicleRecord) -> Observation {
 /// ramp itself.
 const RAMP_APPROACH_M: f64 = 80.0;
 
+/// How far from the ego's start (m, along its lane) a background vehicle may be for the ego to
+/// take its place when SUMO finds no room at the start.
+const REPLACE_WITHIN_M: f64 = 60.0;
+/// The ego's SUMO minimum gap (m), for its insertion only.
+const EGO_INSERTION_MIN_GAP_M: f64 = 0.5;
+/// The speeds the ego tries, above that of the vehicle whose place it takes (m/s): a faster
+/// leader asks less gap of the follower in SUMO's insertion check.
+const REPLACE_EXTRA_MPS: [f64; 4] = [0.0, 1.0, 2.0, 3.0];
+/// Background vehicles whose place the ego tries before its start moves upstream.
+const REPLACE_MAX_VEHICLES: usize = 3;
+/// Steps a replacing insertion waits before the next speed is tried (the gap closes behind).
+const REPLACE_WAIT_STEPS: usize = 1;
+
+/// Adds the ego as `v` and steps up to `wait_steps` until SUMO has inserted it: its initial
+/// centre state, or None (the ego removed again, one step later) if SUMO did not.
+fn try_insert(client: &mut Client, corridor: &Corridor, v: &NewVehicle, wait_steps: usize) -> Result<Option<State>, EpisodeError> {
+    client.add_vehicle(EGO_ID, v)?;
+    // The ego is driven by the planner, not by SUMO's car-following: a small minimum gap only
+    // lets SUMO insert it into a queue (SUMO counts collisions on contact, `collision.mingap-factor 0`).
+    client.set_vehicle_min_gap(EGO_ID, EGO_INSERTION_MIN_GAP_M)?;
+    for _ in 0..wait_steps {
+        client.step()?;
+        // A vehicle still waiting for insertion answers getters with invalid values: the ego is
+        // in only once it is in the network's vehicle list.
+        if client.vehicle_ids()?.iter().any(|id| id == EGO_ID) {
+            let speed = client.vehicle_speed(EGO_ID)?;
+            client.set_vehicle_speed_mode(EGO_ID, speed_mode::ALL_CHECKS_OFF)?;
+            client.set_vehicle_lane_change_mode(EGO_ID, lane_change_mode::NONE)?;
+            let (px, py) = client.vehicle_position(EGO_ID)?;
+            let rec = VehicleRecord {
+                id: EGO_ID.into(),
+                x: px,
+                y: py,
+                speed,
+                angle: client.vehicle_angle(EGO_ID)?,
+                length: client.vehicle_length(EGO_ID)?,
+                width: client.vehicle_width(EGO_ID)?,
+                ..VehicleRecord::default()
+            };
+            let o = observation(corridor, &rec);
+            return Ok(Some(State::new(o.s, o.v, o.y, 0.0)));
+        }
+    }
+    client.remove_vehicle(EGO_ID)?;
+    client.step()?;
+    Ok(None)
+}
+
+/// The background vehicle on `lane` whose position (m along the lane) is nearest to `pos_m`,
+/// within [`REPLACE_WITHIN_M`]: (id, position, speed m/s).
+fn nearest_on_lane(client: &mut Client, lane: &str, pos_m: f64) -> Result<Option<(String, f64, f64)>, EpisodeError> {
+    let mut best: Option<(String, f64, f64)> = None;
+    for id in client.lane_vehicle_ids(lane)? {
+        if id == EGO_ID {
+            continue;
+        }
+        let pos = client.vehicle_lane_position(&id)?;
+        if (pos - pos_m).abs() <= REPLACE_WITHIN_M && best.as_ref().is_none_or(|b| (pos - pos_m).abs() < (b.1 - pos_m).abs()) {
+            let speed = client.vehicle_speed(&id)?;
+            best = Some((id, pos, speed));
+        }
+    }
+    Ok(best)
+}
+
 /// The centre (Frenet y) of the lane the route wants at (s, y): approaching the off-ramp on a
 /// lane that leads to it, the ramp; on another lane that leads to the exit, that lane;
 /// elsewhere the exit lane nearest to the ego, so planners head right lane by lane.
@@ -357,8 +422,13 @@ impl<'s> EpisodeRunner<'s> {
         Ok(())
     }
 
-    /// Inserts the ego at its start (moving it upstream in 20 m steps if SUMO finds no room)
-    /// and returns its initial centre state.
+    /// Inserts the ego at its start and returns its initial centre state. Where SUMO finds no
+    /// room there (in a queue no gap is as long as SUMO's insertion check asks), the ego takes
+    /// the place of the background vehicle nearest to the start on its lane (within
+    /// [`REPLACE_WITHIN_M`]), which is removed: the ego's rear where that vehicle's was, at its
+    /// speed, or a little faster ([`REPLACE_EXTRA_MPS`]) (a faster leader asks less gap of the
+    /// follower). Only where the lane has no vehicle near the start does the start move
+    /// upstream, in 20 m steps.
     fn insert_ego(&mut self) -> Result<State, EpisodeError> {
         let corridor = &self.scenario.world.corridor;
         let start = corridor.spec.ego_start;
@@ -368,8 +438,9 @@ impl<'s> EpisodeRunner<'s> {
         let client = self.client.as_mut().expect("client started");
         let tries = 4;
         let wait_steps = ((ep.insert_timeout_s / tries as f64) / step).ceil() as usize;
+        let mut upstream_m = 0.0;
         for attempt in 0..tries {
-            let s0 = start.s_m - 20.0 * attempt as f64;
+            let s0 = start.s_m - upstream_m;
             let sumo_lane = corridor
                 .sumo_lane_at(lane, s0)
                 .ok_or_else(|| EpisodeError::EgoStart(format!("the corridor has no {lane} at the ego start s = {s0} m")))?
@@ -382,35 +453,32 @@ impl<'s> EpisodeRunner<'s> {
                 .ok_or_else(|| EpisodeError::EgoStart(format!("edge {edge} not on the main line")))?;
             let mut v = NewVehicle::on_route("main_off");
             v.depart_lane = index.to_string();
-            v.depart_pos = format!("{:.2}", (s0 - s_begin).max(0.0));
-            // The mean speed on the lane: the ego joins the traffic's flow.
-            v.depart_speed = "avg".into();
-            client.add_vehicle(EGO_ID, &v)?;
-            for _ in 0..wait_steps {
-                client.step()?;
-                // A vehicle still waiting for insertion answers getters with invalid values:
-                // the ego is in only once it is in the network's vehicle list.
-                if client.vehicle_ids()?.iter().any(|id| id == EGO_ID) {
-                    let speed = client.vehicle_speed(EGO_ID)?;
-                    client.set_vehicle_speed_mode(EGO_ID, speed_mode::ALL_CHECKS_OFF)?;
-                    client.set_vehicle_lane_change_mode(EGO_ID, lane_change_mode::NONE)?;
-                    let (px, py) = client.vehicle_position(EGO_ID)?;
-                    let rec = VehicleRecord {
-                        id: EGO_ID.into(),
-                        x: px,
-                        y: py,
-                        speed,
-                        angle: client.vehicle_angle(EGO_ID)?,
-                        length: client.vehicle_length(EGO_ID)?,
-                        width: client.vehicle_width(EGO_ID)?,
-                        ..VehicleRecord::default()
-                    };
-                    let o = observation(corridor, &rec);
-                    return Ok(State::new(o.s, o.v, o.y, 0.0));
+            let pos = (s0 - s_begin).max(0.0);
+            if attempt == 0 {
+                v.depart_pos = format!("{pos:.2}");
+                // The mean speed on the lane: the ego joins the traffic's flow.
+                v.depart_speed = "avg".into();
+                if let Some(x) = try_insert(client, corridor, &v, wait_steps)? {
+                    return Ok(x);
+                }
+                continue;
+            }
+            let ego_length = client.vehicle_type_param(&v.type_id, TypeParam::Length)?;
+            for _ in 0..REPLACE_MAX_VEHICLES {
+                let Some((id, their_pos, their_speed)) = nearest_on_lane(client, &sumo_lane, pos)? else {
+                    break;
+                };
+                let their_length = client.vehicle_length(&id)?;
+                client.remove_vehicle(&id)?;
+                v.depart_pos = format!("{:.2}", their_pos + (ego_length - their_length).max(0.0));
+                for extra in REPLACE_EXTRA_MPS {
+                    v.depart_speed = format!("{:.3}", their_speed + extra);
+                    if let Some(x) = try_insert(client, corridor, &v, REPLACE_WAIT_STEPS)? {
+                        return Ok(x);
+                    }
                 }
             }
-            client.remove_vehicle(EGO_ID)?;
-            client.step()?;
+            upstream_m += 20.0;
         }
         Err(EpisodeError::NoRoomForEgo { s_m: start.s_m, lane: start.main_lane, waited_s: ep.insert_timeout_s })
     }

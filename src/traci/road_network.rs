@@ -27,6 +27,10 @@ impl Client {
     pub fn lane_vehicle_number(&mut self, lane: &str) -> Result<i32> {
         self.get_as(domain::LANE, var::LAST_STEP_VEHICLE_NUMBER, lane, &[])
     }
+    /// Ids of the vehicles on the lane in the last step.
+    pub fn lane_vehicle_ids(&mut self, lane: &str) -> Result<Vec<String>> {
+        self.get_as(domain::LANE, var::LAST_STEP_VEHICLE_ID_LIST, lane, &[])
+    }
     /// m/s, last step.
     pub fn lane_mean_speed(&mut self, lane: &str) -> Result<f64> {
         self.get_as(domain::LANE, var::LAST_STEP_MEAN_SPEED, lane, &[])

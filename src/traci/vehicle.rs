@@ -159,6 +159,12 @@ impl Client {
             w.typed_double(speed);
         })
     }
+    /// The vehicle's own minimum gap (m; its type is copied for it).
+    pub fn set_vehicle_min_gap(&mut self, id: &str, gap_m: f64) -> Result<()> {
+        self.vset(var::MIN_GAP, id, |w| {
+            w.typed_double(gap_m);
+        })
+    }
     /// Speed mode bits ([`speed_mode`](super::constants::speed_mode)).
     pub fn set_vehicle_speed_mode(&mut self, id: &str, mode: i32) -> Result<()> {
         self.vset(var::SPEED_MODE, id, |w| {

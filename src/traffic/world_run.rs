@@ -39,8 +39,11 @@ pub(crate) enum RunPurpose {
 ///   warned about: detection, never a change to the traffic;
 /// - teleports after 300 s of standstill (SUMO's default, stated so that it is one value);
 /// - no schema validation of our own network, route and state files (Xerces loading the XSDs
-///   took about a fifth of an episode reset; README "Environment speed").
-pub(crate) const COMMON_ARGS: [&str; 18] = [
+///   took about a fifth of an episode reset; README "Environment speed");
+/// - eager insertion: every waiting vehicle is tried on its own, so a queue of background
+///   vehicles waiting at the corridor's entrance (an oversaturated case) does not also hold
+///   back a vehicle departing further along the same edge (the closed-loop ego, s = -150 m).
+pub(crate) const COMMON_ARGS: [&str; 20] = [
     "--no-step-log",
     "true",
     "--duration-log.disable",
@@ -59,6 +62,8 @@ pub(crate) const COMMON_ARGS: [&str; 18] = [
     "never",
     "--xml-validation.routes",
     "never",
+    "--eager-insert",
+    "true",
 ];
 
 /// A run of the world could not be prepared or failed.
