@@ -192,8 +192,10 @@ fn shards_merge_into_the_same_results_as_one_run() {
                 r.wall_s = 0.0;
                 r.attempts = 0; // a retry after a failed start on a loaded machine changes no number
                                 // Timings (and deadline cuts, which depend on them) are not results.
-                (r.planner_ms_mean, r.planner_ms_p50, r.planner_ms_p90, r.planner_ms_p99, r.planner_ms_max) = (None, None, None, None, None);
-                r.planner_deadline_cuts = None;
+                if let Some(p) = r.planner_stats.as_mut() {
+                    (p.ms_mean, p.ms_p50, p.ms_p90, p.ms_p99, p.ms_max) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                    p.deadline_cuts = 0;
+                }
                 serde_json::to_string(&r).unwrap()
             })
             .collect::<Vec<_>>()
@@ -419,7 +421,8 @@ fn a_model_that_outputs_nan_is_a_planner_failure_and_stops_the_sweep_early() {
         assert!(!r.is_ok() && r.is_planner_failure(), "{r:?}");
         let e = r.error.as_deref().unwrap();
         assert!(e.contains("planning step 1: the social model failed") && e.contains("not finite (NaN)"), "{e}");
-        assert_eq!(r.planner_fallbacks, r.planner_plans);
+        let p = r.planner_stats.as_ref().expect("a planner failure keeps the planner's health");
+        assert_eq!(p.fallbacks, p.plans);
     }
     let md = std::fs::read_to_string(out.join("table9.md")).unwrap();
     assert!(md.contains("mpcformer (0, 2 planner failed) |  |  |  | 100.0 |"), "{md}");

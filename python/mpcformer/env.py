@@ -44,7 +44,9 @@ collision penalty), adapted to this task:
 draws one of the scenario's cases per reset from the environment's generator). ``step`` returns
 ``terminated`` for success, collision and a missed exit and ``truncated`` for the time limit;
 ``info["outcome"]`` is "success" / "failure" / "collision" and, at the end, ``info["metrics"]``
-holds what a sweep row records. An action outside the space raises ``ValueError``; a SUMO that
+holds what a sweep row records as the episode's metrics: the same keys
+(``_mpcformer.METRIC_FIELDS``) and values, the outcome by its detailed name
+("failure_timeout", ...), None for what does not exist. An action outside the space raises ``ValueError``; a SUMO that
 dies raises ``RuntimeError`` naming the cause, and the next ``reset`` starts a new SUMO.
 """
 
@@ -150,7 +152,7 @@ class OffRampEnv(gym.Env):
         if outcome is not None:
             metrics = self._core.finish()
             info["metrics"] = metrics
-            detail = metrics["outcome_detail"] if metrics else outcome
+            detail = metrics["outcome"] if metrics else outcome
         reward, self._lanes_to_go, terminated, truncated = step_reward(self._lanes_to_go, obs, outcome, detail, float(a[0]), v_des, self._core.lane_width_m)
         return obs, float(reward), terminated, truncated, info
 

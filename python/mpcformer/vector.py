@@ -101,7 +101,7 @@ class OffRampVectorEnv(VectorEnv):
                 metrics = self._core.finish(i)
                 info["metrics"] = metrics
                 info |= {"case": self._episodes[i]["case"], "seed": self._episodes[i]["seed"]}
-                detail = metrics["outcome_detail"] if metrics else outcome
+                detail = metrics["outcome"] if metrics else outcome
                 ended.append((i, info))
             rewards[i], self._lanes_to_go[i], terminated[i], truncated[i] = step_reward(
                 self._lanes_to_go[i], obs[i], outcome, detail, float(a[i, 0]), v_des[i], self._core.lane_width_m)

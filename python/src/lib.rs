@@ -39,14 +39,6 @@ fn scenario(file: &Path) -> PyResult<&'static OffRampScenario> {
     Ok(leaked)
 }
 
-fn outcome_name(o: Outcome) -> &'static str {
-    match o {
-        Outcome::Success => "success",
-        Outcome::Collision => "collision",
-        Outcome::Failure(_) => "failure",
-    }
-}
-
 /// One off-ramp episode session on its own SUMO, without Python: what [`EpisodeCore`] and each
 /// environment of [`VecEpisodeCore`] run. `Send`, so a vector of them steps on threads.
 struct Session {
@@ -110,7 +102,7 @@ impl Session {
     fn reset(&mut self, case: &str, seed: u64) -> Result<Observed, String> {
         self.last_road = None;
         self.runner.reset(case, seed).map_err(|e| format!("{e}"))?;
-        Ok((self.observe(), self.runner.outcome().map(outcome_name)))
+        Ok((self.observe(), self.runner.outcome().map(Outcome::class)))
     }
 
     /// The NS action (accel, lateral in [-1, 1]) over one planning interval.
@@ -123,7 +115,7 @@ impl Session {
 
     fn apply(&mut self, control: Control) -> Result<Observed, String> {
         let outcome = self.runner.step(&Decision::control(control)).map_err(|e| format!("{e}"))?;
-        Ok((self.observe(), outcome.map(outcome_name)))
+        Ok((self.observe(), outcome.map(Outcome::class)))
     }
 
     fn close(&mut self) {
@@ -203,7 +195,8 @@ impl EpisodeCore {
         observed(py, r)
     }
 
-    /// The ended episode's metrics (what a sweep row records); None while it runs.
+    /// The ended episode's metrics (what a sweep row records, the keys of `METRIC_FIELDS`);
+    /// None while it runs.
     fn finish<'py>(&mut self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let Some(r) = self.session.runner.finish() else { return Ok(None) };
         metrics_dict(py, &r)
@@ -393,20 +386,13 @@ impl VecEpisodeCore {
     }
 }
 
+/// The episode's metrics as a dict: [`mpcformer::metrics::EpisodeMetrics`]'s serialisation,
+/// the metrics part of a sweep row (same keys, same values; what does not exist is None, the
+/// outcome its detailed name, e.g. "failure_timeout").
 fn metrics_dict<'py>(py: Python<'py>, r: &mpcformer::episode::EpisodeResult) -> PyResult<Option<Bound<'py, PyDict>>> {
-    let d = PyDict::new(py);
-    let m = &r.metrics;
-    d.set_item("outcome", outcome_name(m.outcome))?;
-    d.set_item("outcome_detail", m.outcome.name())?;
-    d.set_item("duration_s", m.duration_s)?;
-    d.set_item("offramp_duration_s", m.offramp_duration_s)?;
-    d.set_item("avg_speed_mps", m.avg_speed_mps)?;
-    d.set_item("headway_mean_s", m.headway.mean_s)?;
-    d.set_item("headway_min_s", m.headway.min_s)?;
-    d.set_item("lane_change_distances_m", m.lane_change_distances_m.clone())?;
-    d.set_item("teleports", r.teleports)?;
-    d.set_item("collision_with", r.collision_with.clone().map(|(id, by)| (id, by.to_string())))?;
-    Ok(Some(d))
+    let json = serde_json::to_string(&r.metrics).map_err(err)?;
+    let d = py.import("json")?.call_method1("loads", (json,))?;
+    Ok(Some(d.downcast_into::<PyDict>()?))
 }
 
 /// The `ns` planner's policy as the Rust side runs it (ONNX Runtime through `ort`): for parity
@@ -456,6 +442,8 @@ fn _mpcformer(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SLOTS", SLOTS)?;
     // The scene's slot names in order (ego first), the meaning of the observation's slots.
     m.add("SLOT_NAMES", mpcformer::scene::SLOT_NAMES.to_vec())?;
+    // The keys of a finished episode's metrics dict (`finish`), a sweep row's metrics.
+    m.add("METRIC_FIELDS", mpcformer::metrics::EpisodeMetrics::keys())?;
     m.add("ACTION_LEN", ACTION_LEN)?;
     m.add("A_MIN_MPS2", A_MIN_MPS2)?;
     m.add("A_MAX_MPS2", A_MAX_MPS2)?;

@@ -86,7 +86,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         args.episode,
         row.seed,
         r.metrics.duration_s,
-        row.outcome.as_deref().unwrap_or("an error")
+        row.metrics.as_ref().map_or("an error", |m| m.outcome.name())
     );
     if let Some(c) = &r.collision {
         println!(
@@ -108,7 +108,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         write_trace(&path, &r.trace).with_context(|| format!("writing the trace {}", path.display()))?;
         println!("trace: {} ({} steps)", path.display(), r.trace.len());
     }
-    let same = row.outcome.as_deref() == Some(outcome) && row.duration_s.is_some_and(|d| (d - r.metrics.duration_s).abs() < 1e-9);
+    let same = row.metrics.as_ref().is_some_and(|m| m.outcome == r.metrics.outcome && (m.duration_s - r.metrics.duration_s).abs() < 1e-9);
     Ok(if same { ExitCode::SUCCESS } else { ExitCode::from(3) })
 }
 

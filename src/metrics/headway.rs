@@ -5,6 +5,7 @@
 use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
 
+use super::serde_nan::{nan, nan_as_null};
 use super::stats;
 
 /// Speeds below this (m/s) give no headway sample (the ratio is meaningless at standstill).
@@ -15,17 +16,23 @@ pub(crate) fn time_headway(gap_m: f64, speed: f64) -> Option<f64> {
     (gap_m.is_finite() && speed >= MIN_SPEED_FOR_HEADWAY).then(|| gap_m.max(0.0) / speed)
 }
 
-/// Summary of a headway series.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Summary of a headway series. Written into an episode's metrics as `headway_mean_s`,
+/// `headway_mean_below_threshold_s`, `headway_share_below_threshold`, `headway_min_s`
+/// (NaN as `null`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HeadwayStats {
     /// Mean of all defined samples (s); NaN when none.
+    #[serde(rename = "headway_mean_s", with = "nan_as_null", default = "nan")]
     pub mean_s: f64,
     /// Mean of the samples below the safety threshold (s): the paper's "actual safety"; NaN
     /// when the ego never came that close.
+    #[serde(rename = "headway_mean_below_threshold_s", with = "nan_as_null", default = "nan")]
     pub mean_below_threshold_s: f64,
     /// Share of defined samples below the threshold.
+    #[serde(rename = "headway_share_below_threshold", with = "nan_as_null", default = "nan")]
     pub share_below_threshold: f64,
     /// Minimum sample (s).
+    #[serde(rename = "headway_min_s", with = "nan_as_null", default = "nan")]
     pub min_s: f64,
 }
 

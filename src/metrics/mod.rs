@@ -9,6 +9,7 @@ pub mod headway;
 pub mod lane_change;
 pub mod outcome;
 pub mod recorder;
+mod serde_nan;
 pub mod significance;
 pub mod stats;
 

@@ -49,6 +49,20 @@ impl Outcome {
     }
 }
 
+/// An outcome is written as its [`Outcome::name`] (results rows, Python's metrics).
+impl serde::Serialize for Outcome {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Outcome {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        Outcome::from_name(&name).ok_or_else(|| serde::de::Error::custom(format!("unknown outcome `{name}`")))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

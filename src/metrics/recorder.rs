@@ -3,6 +3,7 @@
 use super::headway::{time_headway, HeadwaySpectrum, HeadwayStats};
 use super::lane_change::LaneChangeTracker;
 use super::outcome::Outcome;
+use super::serde_nan::{nan, nan_as_null, nan_bands, nans_as_nulls, not_finite};
 use super::stats;
 
 /// How samples are turned into metrics.
@@ -28,46 +29,81 @@ impl Default for MetricSettings {
     }
 }
 
-/// The metrics of one episode.
-#[derive(Debug, Clone, PartialEq)]
+/// The metrics of one episode: the one shape of an episode's result. Its serialisation (serde,
+/// NaN as `null`, the outcome as [`Outcome::name`]) is the metrics part of a results row
+/// (`crate::sweep::EpisodeRow`, `episodes.jsonl`), what reports read back, and the Python
+/// environment's `info["metrics"]`: a new measure is a field here and appears in all three.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeMetrics {
     pub outcome: Outcome,
     /// From the ego's insertion to the end of the episode (s).
+    #[serde(with = "nan_as_null", default = "nan")]
     pub duration_s: f64,
     /// From the ego's insertion to reaching the off-ramp (s); successes only.
+    #[serde(default)]
     pub offramp_duration_s: Option<f64>,
     /// Mean ego speed over the episode (m/s).
+    #[serde(with = "nan_as_null", default = "nan")]
     pub avg_speed_mps: f64,
+    #[serde(flatten)]
     pub headway: HeadwayStats,
     /// Headway oscillation power at or above the cutoff (s^2); NaN when too few samples.
+    #[serde(with = "nan_as_null", default = "nan")]
     pub headway_power_above_cutoff: f64,
     /// Headway power in the bands [0, 0.25), [0.25, 0.5), [0.5, 1), [1, 2), [2, 5] Hz (s^2).
+    #[serde(with = "nans_as_nulls", default = "nan_bands")]
     pub headway_band_power: [f64; 5],
     /// Distances of the completed lane changes (m).
+    #[serde(default)]
     pub lane_change_distances_m: Vec<f64>,
     /// Ego speed every `speed_sample_period_s` (m/s).
+    #[serde(default)]
     pub speed_samples_mps: Vec<f64>,
 }
 
-/// What a planner reports about itself over an episode.
-#[derive(Debug, Clone, PartialEq, Default)]
+impl EpisodeMetrics {
+    /// The keys of the serialised metrics (sorted): the metrics part of a results row and of
+    /// Python's `info["metrics"]`.
+    pub fn keys() -> Vec<String> {
+        let blank = EpisodeRecorder::new(MetricSettings::default()).finish(Outcome::Success);
+        match serde_json::to_value(blank) {
+            Ok(serde_json::Value::Object(m)) => m.keys().cloned().collect(),
+            _ => unreachable!("the metrics serialise to an object"),
+        }
+    }
+}
+
+/// What a planner reports about itself over an episode. Written into a results row as
+/// `planner_plans`, `planner_fallbacks`, `planner_first_fallback`, `planner_ms_mean`,
+/// `planner_ms_p50` .. `planner_ms_max` (left out when not finite) and
+/// `planner_deadline_cuts`; a row without `planner_fallbacks` has no planner part.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct PlannerStats {
-    /// Planning steps where the planner used its safe fallback.
-    pub fallbacks: u32,
-    /// Mean planning time per decision (ms).
-    pub ms_mean: f64,
-    /// Planning steps (decisions) of the episode.
+    /// Planning steps (decisions) of the episode (0 in schema-1 rows, which do not say).
+    #[serde(rename = "planner_plans", default)]
     pub plans: u32,
+    /// Planning steps where the planner used its safe fallback.
+    #[serde(rename = "planner_fallbacks")]
+    pub fallbacks: u32,
     /// Why the planner first fell back and at which planning step (1-based), e.g. "planning
     /// step 1: the social model failed: ... output `C` is not finite (NaN) ...".
+    #[serde(rename = "planner_first_fallback", default)]
     pub first_fallback: Option<String>,
+    /// Mean planning time per decision (ms).
+    #[serde(rename = "planner_ms_mean", with = "nan_as_null", default = "nan")]
+    pub ms_mean: f64,
     /// Quantiles of the planning time per decision (ms, nearest rank): p50, p90, p99, max;
     /// NaN without decisions.
+    #[serde(rename = "planner_ms_p50", with = "nan_as_null", default = "nan", skip_serializing_if = "not_finite")]
     pub ms_p50: f64,
+    #[serde(rename = "planner_ms_p90", with = "nan_as_null", default = "nan", skip_serializing_if = "not_finite")]
     pub ms_p90: f64,
+    #[serde(rename = "planner_ms_p99", with = "nan_as_null", default = "nan", skip_serializing_if = "not_finite")]
     pub ms_p99: f64,
+    #[serde(rename = "planner_ms_max", with = "nan_as_null", default = "nan", skip_serializing_if = "not_finite")]
     pub ms_max: f64,
     /// Decisions whose search the planner's per-step deadline cut short.
+    #[serde(rename = "planner_deadline_cuts", default)]
     pub deadline_cuts: u32,
 }
 

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use crate::metrics::significance::{mcnemar_exact, wilson, RateInterval, Z95};
-use crate::metrics::{stats, CaseStats, EpisodeMetrics, Outcome};
+use crate::metrics::{stats, CaseStats, EpisodeMetrics, Outcome, PlannerStats};
 use crate::sweep::EpisodeRow;
 
 /// The episodes of one (case, planner, configuration).
@@ -72,9 +72,11 @@ pub fn group(rows: &[EpisodeRow]) -> Vec<Group> {
     }
     m.into_iter()
         .map(|((case, planner, config), rs)| {
-            let (seeds, episodes): (Vec<u64>, Vec<EpisodeMetrics>) = rs.iter().filter_map(|r| r.metrics().map(|m| (r.seed, m))).unzip();
-            let ms: Vec<f64> = rs.iter().filter_map(|r| r.planner_ms_mean).collect();
-            let ran = || rs.iter().filter(|r| r.planner_plans.is_some());
+            let (seeds, episodes): (Vec<u64>, Vec<EpisodeMetrics>) = rs.iter().filter_map(|r| r.ok_metrics().map(|m| (r.seed, m.clone()))).unzip();
+            // The planner parts of the rows that have one (schema 1 counts no plans).
+            let ran = || rs.iter().filter_map(|r| r.planner_stats.as_ref());
+            let finite = |f: fn(&PlannerStats) -> f64| ran().map(f).filter(|x| x.is_finite()).collect::<Vec<f64>>();
+            let ms = finite(|p| p.ms_mean);
             Group {
                 vc: rs[0].vc,
                 style: rs[0].style.clone(),
@@ -83,13 +85,13 @@ pub fn group(rows: &[EpisodeRow]) -> Vec<Group> {
                 not_run: rs.iter().filter(|r| !r.is_ok() && !r.is_planner_failure()).count(),
                 planner_failed: rs.iter().filter(|r| r.is_planner_failure()).count(),
                 errors: rs.iter().filter(|r| !r.is_ok()).count(),
-                fallbacks: ran().filter_map(|r| r.planner_fallbacks).map(u64::from).sum(),
-                plans: ran().filter_map(|r| r.planner_plans).map(u64::from).sum(),
+                fallbacks: ran().filter(|p| p.plans > 0).map(|p| u64::from(p.fallbacks)).sum(),
+                plans: ran().map(|p| u64::from(p.plans)).sum(),
                 planner_ms_mean: stats::mean(&ms),
-                planner_ms_p50: median(&rs.iter().filter_map(|r| r.planner_ms_p50).collect::<Vec<_>>()),
-                planner_ms_p99: rs.iter().filter_map(|r| r.planner_ms_p99).fold(f64::NAN, f64::max),
-                planner_ms_max: rs.iter().filter_map(|r| r.planner_ms_max).fold(f64::NAN, f64::max),
-                deadline_cuts: ran().filter_map(|r| r.planner_deadline_cuts).map(u64::from).sum(),
+                planner_ms_p50: median(&finite(|p| p.ms_p50)),
+                planner_ms_p99: finite(|p| p.ms_p99).into_iter().fold(f64::NAN, f64::max),
+                planner_ms_max: finite(|p| p.ms_max).into_iter().fold(f64::NAN, f64::max),
+                deadline_cuts: ran().map(|p| u64::from(p.deadline_cuts)).sum(),
                 stats: CaseStats::of(&episodes),
                 episodes,
                 seeds,
@@ -394,7 +396,7 @@ pub(crate) fn metrics_md(groups: &[Group]) -> String {
 /// that re-runs it with a trace (`scenario` is the scenario file to name in the commands).
 pub(crate) fn collisions_md(rows: &[EpisodeRow], dir: &std::path::Path, scenario: &str) -> String {
     let mut s = String::from("# Collisions\n\n");
-    let mut hits: Vec<&EpisodeRow> = rows.iter().filter(|r| r.outcome.as_deref() == Some("collision")).collect();
+    let mut hits: Vec<&EpisodeRow> = rows.iter().filter(|r| r.metrics.as_ref().is_some_and(|m| m.outcome == Outcome::Collision)).collect();
     hits.sort_by(|a, b| (&a.case, &a.planner, a.episode).cmp(&(&b.case, &b.planner, b.episode)));
     if hits.is_empty() {
         s.push_str("No episode ended in a collision.\n");

@@ -124,8 +124,10 @@ fn same_result(a: &EpisodeRow, b: &EpisodeRow) -> bool {
     b.attempts = 0;
     for r in [&mut a, &mut b] {
         // Timings (and the deadline cuts they cause) differ between runs of the same episode.
-        (r.planner_ms_mean, r.planner_ms_p50, r.planner_ms_p90, r.planner_ms_p99, r.planner_ms_max) = (None, None, None, None, None);
-        r.planner_deadline_cuts = None;
+        if let Some(p) = r.planner_stats.as_mut() {
+            (p.ms_mean, p.ms_p50, p.ms_p90, p.ms_p99, p.ms_max) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            p.deadline_cuts = 0;
+        }
     }
     a == b
 }
@@ -133,6 +135,8 @@ fn same_result(a: &EpisodeRow, b: &EpisodeRow) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metrics::recorder::steady_episode;
+    use crate::metrics::{Outcome, PlannerStats};
     use crate::sweep::results::{read_rows, RowContext};
 
     fn ctx(ep: u32, wall: f64) -> RowContext {
@@ -152,10 +156,7 @@ mod tests {
         let a = d.path().join("a.jsonl");
         let b = d.path().join("b.jsonl");
         write(&a, &[EpisodeRow::error(&ctx(0, 1.0), "died"), EpisodeRow::error(&ctx(1, 1.0), "died")]);
-        let mut ok0 = EpisodeRow::error(&ctx(0, 2.0), "");
-        ok0.status = "ok".into();
-        ok0.error = None;
-        ok0.outcome = Some("success".into());
+        let ok0 = EpisodeRow::ok(&ctx(0, 2.0), &steady_episode(10.0, 20, Outcome::Success), &PlannerStats::default());
         write(&b, &[ok0.clone()]);
         let out = d.path().join("merged.jsonl");
         assert_eq!(merge(&[a.clone(), b.clone()], &out).unwrap().rows, 2);
@@ -168,22 +169,23 @@ mod tests {
     #[test]
     fn disagreeing_results_for_one_seed_are_refused() {
         let d = tempfile::tempdir().unwrap();
-        let mk = |outcome: &str, wall: f64| {
-            let mut r = EpisodeRow::error(&ctx(0, wall), "");
-            r.status = "ok".into();
-            r.error = None;
-            r.outcome = Some(outcome.into());
-            r
+        let mk = |outcome: Outcome, wall: f64| {
+            // A different planning time per run: timings are not results.
+            EpisodeRow::ok(
+                &ctx(0, wall),
+                &steady_episode(10.0, 20, outcome),
+                &PlannerStats { plans: 3, ms_mean: wall, ms_p50: wall, ..PlannerStats::default() },
+            )
         };
         let a = d.path().join("a.jsonl");
         let b = d.path().join("b.jsonl");
         let c = d.path().join("c.jsonl");
-        write(&a, &[mk("success", 1.0)]);
-        write(&b, &[mk("success", 9.0)]);
-        write(&c, &[mk("collision", 1.0)]);
+        write(&a, &[mk(Outcome::Success, 1.0)]);
+        write(&b, &[mk(Outcome::Success, 9.0)]);
+        write(&c, &[mk(Outcome::Collision, 1.0)]);
         assert_eq!(merge(&[a.clone(), b], &d.path().join("m1.jsonl")).unwrap().rows, 1);
         assert!(matches!(merge(&[a.clone(), c], &d.path().join("m2.jsonl")), Err(MergeError::Conflict { .. })));
-        let mut other = mk("success", 1.0);
+        let mut other = mk(Outcome::Success, 1.0);
         other.config = Some("beef".into());
         let e = d.path().join("e.jsonl");
         write(&e, &[other]);

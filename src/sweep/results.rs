@@ -2,14 +2,15 @@
 //!
 //! Schema (version [`SCHEMA_VERSION`]); every row has `schema`, `case`, `vc`, `style`,
 //! `planner`, `episode`, `seed`, `config`, `status` ("ok" or "error"), `attempts`, `wall_s`;
-//! "ok" rows add the metrics (`outcome` one of success / failure_missed_exit / failure_timeout /
-//! collision, `duration_s`, `offramp_duration_s`, `avg_speed_mps`, `headway_*`,
-//! `lane_change_distances_m`, `speed_samples_mps`) and the planner's health
-//! (`planner_plans`, `planner_fallbacks`, `planner_first_fallback`, `planner_ms_mean`); "error"
-//! rows add `error` and `error_kind`: "run" (the episode could not be run: SUMO, inputs) or
-//! "planner" (it ran, but the planner fell back on at least the sweep's
-//! `planner_failure_share` of its planning steps; such a row keeps its metrics and planner
-//! fields, and reports leave its outcome out of the rates).
+//! "ok" rows add the metrics, the fields of [`EpisodeMetrics`] (its serialisation is the one
+//! shape of an episode's result: `outcome` one of success / failure_missed_exit /
+//! failure_timeout / collision, `duration_s`, `offramp_duration_s`, `avg_speed_mps`,
+//! `headway_*`, `lane_change_distances_m`, `speed_samples_mps`), and the planner's health, the
+//! fields of [`PlannerStats`] (`planner_plans`, `planner_fallbacks`, `planner_first_fallback`,
+//! `planner_ms_*`, `planner_deadline_cuts`); "error" rows add `error` and `error_kind`: "run"
+//! (the episode could not be run: SUMO, inputs; no metrics) or "planner" (it ran, but the
+//! planner fell back on at least the sweep's `planner_failure_share` of its planning steps; such
+//! a row keeps its metrics and planner fields, and reports leave its outcome out of the rates).
 //! Values that do not exist (no headway sample, no success) are `null`. Units: s, m, m/s.
 //! `config` is the fingerprint of everything but the seed that determined the row
 //! ([`super::fingerprint`]); the directory's `sweep.json` maps it to its parts.
@@ -20,8 +21,12 @@
 //! before, and rows without it read as named cases.
 //!
 //! Versions: 2 added `config`, `error_kind`, `planner_plans` and `planner_first_fallback`.
-//! Version 1 files are still read (those fields empty, the configuration unknown), so old
-//! results can be reported; a sweep refuses to append to them.
+//! 3: the metrics and planner parts are [`EpisodeMetrics`] and [`PlannerStats`] flattened, so a
+//! "run" error row has none of their keys (version 2 wrote them as `null` and empty lists);
+//! "ok" and planner-failure rows are written byte for byte as in version 2
+//! (`version_2_rows_read_back_and_are_written_byte_for_byte_as_before`). Versions 1 and 2 are
+//! still read (version 1's missing fields empty, the configuration unknown), so old results
+//! can be reported; a sweep refuses to append to version 1 (no configuration).
 //!
 //! A row is written with one `write` and flushed; a line cut short by a kill is cut off on the
 //! next open for appending, and reported (not silently skipped) by readers. Later rows for the
@@ -35,14 +40,14 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::job::JobKey;
-use crate::metrics::{CollisionForensics, EpisodeMetrics, HeadwayStats, Outcome, PlannerStats};
+use crate::metrics::{CollisionForensics, EpisodeMetrics, PlannerStats};
 
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 /// Older schema versions this program still reads.
-pub(crate) const READABLE_SCHEMAS: [u32; 2] = [1, 2];
+pub(crate) const READABLE_SCHEMAS: [u32; 3] = [1, 2, 3];
 
 /// One line of `episodes.jsonl`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeRow {
     pub schema: u32,
     pub case: String,
@@ -69,52 +74,14 @@ pub struct EpisodeRow {
     /// For "error" rows: "run" or "planner" (schema 2).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error_kind: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub outcome: Option<String>,
-    #[serde(default)]
-    pub duration_s: Option<f64>,
-    #[serde(default)]
-    pub offramp_duration_s: Option<f64>,
-    #[serde(default)]
-    pub avg_speed_mps: Option<f64>,
-    #[serde(default)]
-    pub headway_mean_s: Option<f64>,
-    #[serde(default)]
-    pub headway_mean_below_threshold_s: Option<f64>,
-    #[serde(default)]
-    pub headway_share_below_threshold: Option<f64>,
-    #[serde(default)]
-    pub headway_min_s: Option<f64>,
-    #[serde(default)]
-    pub headway_power_above_cutoff: Option<f64>,
-    #[serde(default)]
-    pub headway_band_power: Option<Vec<Option<f64>>>,
-    #[serde(default)]
-    pub lane_change_distances_m: Vec<f64>,
-    #[serde(default)]
-    pub speed_samples_mps: Vec<f64>,
-    /// Planning steps of the episode.
-    #[serde(default)]
-    pub planner_plans: Option<u32>,
-    #[serde(default)]
-    pub planner_fallbacks: Option<u32>,
-    /// Why the planner first fell back, with its planning step.
-    #[serde(default)]
-    pub planner_first_fallback: Option<String>,
-    #[serde(default)]
-    pub planner_ms_mean: Option<f64>,
-    /// Planning time per decision: median, 90th and 99th percentile (nearest rank) and largest (ms).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub planner_ms_p50: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub planner_ms_p90: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub planner_ms_p99: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub planner_ms_max: Option<f64>,
-    /// Decisions whose search the per-step deadline cut short.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub planner_deadline_cuts: Option<u32>,
+    /// The episode's measures ("ok" rows and planner failures; `None` in rows of episodes that
+    /// could not be run): [`EpisodeMetrics`]'s fields, flattened into the row.
+    #[serde(flatten)]
+    pub metrics: Option<EpisodeMetrics>,
+    /// The planner's health, where [`Self::metrics`] is: [`PlannerStats`]'s `planner_*` fields,
+    /// flattened into the row.
+    #[serde(flatten)]
+    pub planner_stats: Option<PlannerStats>,
     /// For a collision: with whom, how, and what happened just before.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collision: Option<CollisionRow>,
@@ -203,56 +170,15 @@ impl EpisodeRow {
             wall_s: c.wall_s,
             error: None,
             error_kind: None,
-            outcome: None,
-            duration_s: None,
-            offramp_duration_s: None,
-            avg_speed_mps: None,
-            headway_mean_s: None,
-            headway_mean_below_threshold_s: None,
-            headway_share_below_threshold: None,
-            headway_min_s: None,
-            headway_power_above_cutoff: None,
-            headway_band_power: None,
-            lane_change_distances_m: Vec::new(),
-            speed_samples_mps: Vec::new(),
-            planner_plans: None,
-            planner_fallbacks: None,
-            planner_first_fallback: None,
-            planner_ms_mean: None,
-            planner_ms_p50: None,
-            planner_ms_p90: None,
-            planner_ms_p99: None,
-            planner_ms_max: None,
-            planner_deadline_cuts: None,
+            metrics: None,
+            planner_stats: None,
             collision: None,
         }
     }
 
     /// A finished episode.
     pub fn ok(c: &RowContext, m: &EpisodeMetrics, p: &PlannerStats) -> Self {
-        let mut r = Self::base(c, "ok");
-        r.outcome = Some(m.outcome.name().into());
-        r.duration_s = finite(m.duration_s);
-        r.offramp_duration_s = m.offramp_duration_s;
-        r.avg_speed_mps = finite(m.avg_speed_mps);
-        r.headway_mean_s = finite(m.headway.mean_s);
-        r.headway_mean_below_threshold_s = finite(m.headway.mean_below_threshold_s);
-        r.headway_share_below_threshold = finite(m.headway.share_below_threshold);
-        r.headway_min_s = finite(m.headway.min_s);
-        r.headway_power_above_cutoff = finite(m.headway_power_above_cutoff);
-        r.headway_band_power = Some(m.headway_band_power.iter().map(|x| finite(*x)).collect());
-        r.lane_change_distances_m = m.lane_change_distances_m.clone();
-        r.speed_samples_mps = m.speed_samples_mps.clone();
-        r.planner_plans = Some(p.plans);
-        r.planner_fallbacks = Some(p.fallbacks);
-        r.planner_first_fallback = p.first_fallback.clone();
-        r.planner_ms_mean = finite(p.ms_mean);
-        r.planner_ms_p50 = finite(p.ms_p50);
-        r.planner_ms_p90 = finite(p.ms_p90);
-        r.planner_ms_p99 = finite(p.ms_p99);
-        r.planner_ms_max = finite(p.ms_max);
-        r.planner_deadline_cuts = Some(p.deadline_cuts);
-        r
+        Self { metrics: Some(m.clone()), planner_stats: Some(p.clone()), ..Self::base(c, "ok") }
     }
 
     /// This row with the forensics of its collision.
@@ -284,12 +210,9 @@ impl EpisodeRow {
         self.error_kind.as_deref() == Some("planner")
     }
 
-    /// The share of planning steps that fell back (`None` without planner fields).
+    /// The share of planning steps that fell back (`None` without planner fields or plans).
     pub fn fallback_share(&self) -> Option<f64> {
-        match (self.planner_fallbacks, self.planner_plans) {
-            (Some(f), Some(p)) if p > 0 => Some(f as f64 / p as f64),
-            _ => None,
-        }
+        self.planner_stats.as_ref().filter(|p| p.plans > 0).map(PlannerStats::fallback_share)
     }
 
     pub fn key(&self) -> JobKey {
@@ -300,35 +223,17 @@ impl EpisodeRow {
         self.status == "ok"
     }
 
-    /// The metrics of an "ok" row.
-    pub fn metrics(&self) -> Option<EpisodeMetrics> {
-        if !self.is_ok() {
-            return None;
-        }
-        let outcome = Outcome::from_name(self.outcome.as_deref()?)?;
-        let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
-        let mut bands = [f64::NAN; 5];
-        if let Some(b) = &self.headway_band_power {
-            for (dst, src) in bands.iter_mut().zip(b) {
-                *dst = nan(*src);
-            }
-        }
-        Some(EpisodeMetrics {
-            outcome,
-            duration_s: nan(self.duration_s),
-            offramp_duration_s: self.offramp_duration_s,
-            avg_speed_mps: nan(self.avg_speed_mps),
-            headway: HeadwayStats {
-                mean_s: nan(self.headway_mean_s),
-                mean_below_threshold_s: nan(self.headway_mean_below_threshold_s),
-                share_below_threshold: nan(self.headway_share_below_threshold),
-                min_s: nan(self.headway_min_s),
-            },
-            headway_power_above_cutoff: nan(self.headway_power_above_cutoff),
-            headway_band_power: bands,
-            lane_change_distances_m: self.lane_change_distances_m.clone(),
-            speed_samples_mps: self.speed_samples_mps.clone(),
-        })
+    /// The metrics of an "ok" row (a planner failure's are in [`Self::metrics`], left out of
+    /// the rates).
+    pub fn ok_metrics(&self) -> Option<&EpisodeMetrics> {
+        self.metrics.as_ref().filter(|_| self.is_ok())
+    }
+}
+
+/// Rows are equal when they are written the same (NaN measures are `null` on both sides).
+impl PartialEq for EpisodeRow {
+    fn eq(&self, other: &Self) -> bool {
+        serde_json::to_value(self).ok() == serde_json::to_value(other).ok()
     }
 }
 
@@ -379,7 +284,19 @@ pub fn read_results(path: &Path) -> Result<ResultsFile, ResultsError> {
         if !READABLE_SCHEMAS.contains(&found) {
             return Err(ResultsError::Schema { path: path.into(), line: line_no, found });
         }
-        out.rows.push(serde_json::from_value(v).map_err(|e| bad(e.to_string()))?);
+        let row: EpisodeRow = serde_json::from_value(v.clone()).map_err(|e| bad(e.to_string()))?;
+        // A flattened part that does not parse is `None`, not an error: name what is wrong with
+        // a part the line has (its required key, `outcome` or `planner_fallbacks`, not null).
+        let has = |key: &str| v.get(key).is_some_and(|x| !x.is_null());
+        if has("outcome") && row.metrics.is_none() {
+            let why = EpisodeMetrics::deserialize(&v).err().map_or_else(String::new, |e| e.to_string());
+            return Err(bad(format!("the metrics do not parse: {why}")));
+        }
+        if has("planner_fallbacks") && row.planner_stats.is_none() {
+            let why = PlannerStats::deserialize(&v).err().map_or_else(String::new, |e| e.to_string());
+            return Err(bad(format!("the planner fields do not parse: {why}")));
+        }
+        out.rows.push(row);
     }
     Ok(out)
 }
@@ -472,7 +389,7 @@ impl RowContext {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::{EpisodeRecorder, MetricSettings};
+    use crate::metrics::{EpisodeRecorder, MetricSettings, Outcome};
 
     fn ctx(ep: u32) -> RowContext {
         RowContext { episode: ep, seed: 9, config: "abc".into(), wall_s: 1.5, ..RowContext::test("case1", "pas") }
@@ -501,13 +418,13 @@ mod tests {
         w.append(&EpisodeRow::error(&ctx(1), "SUMO exited")).unwrap();
         let rows = read_rows(&p).unwrap();
         assert_eq!(rows.len(), 2);
-        let back = rows[0].metrics().unwrap();
+        let back = rows[0].ok_metrics().unwrap();
         assert_eq!(back.outcome, m.outcome);
         assert_eq!(back.avg_speed_mps, m.avg_speed_mps);
         assert_eq!(back.headway.mean_s, m.headway.mean_s);
         assert_eq!(back.speed_samples_mps, m.speed_samples_mps);
         assert_eq!(rows[1].error.as_deref(), Some("SUMO exited"));
-        assert!(rows[1].metrics().is_none());
+        assert!(rows[1].metrics.is_none() && rows[1].planner_stats.is_none());
     }
 
     #[test]
@@ -552,7 +469,9 @@ mod tests {
         let v1 = r#"{"schema":1,"case":"case1","vc":0.4,"style":"aggressive","planner":"pas","episode":0,"seed":9,"status":"ok","attempts":1,"wall_s":1.0,"outcome":"success","planner_fallbacks":0}"#;
         std::fs::write(&p, format!("{v1}\n")).unwrap();
         let rows = read_rows(&p).unwrap();
-        assert_eq!((rows[0].config.as_deref(), rows[0].planner_plans, rows[0].is_ok()), (None, None, true));
+        let planner = rows[0].planner_stats.as_ref().map(|p| (p.plans, p.fallbacks));
+        assert_eq!((rows[0].config.as_deref(), planner, rows[0].is_ok()), (None, Some((0, 0)), true));
+        assert_eq!(rows[0].ok_metrics().map(|m| (m.outcome, m.duration_s.is_nan())), Some((Outcome::Success, true)));
     }
 
     #[test]
@@ -561,5 +480,66 @@ mod tests {
         let m = latest_by_key(rows);
         assert_eq!(m.len(), 1);
         assert!(m.values().next().unwrap().is_ok());
+    }
+
+    fn keys(v: &impl Serialize) -> std::collections::BTreeSet<String> {
+        serde_json::to_value(v).unwrap().as_object().unwrap().keys().cloned().collect()
+    }
+
+    /// The row's own fields: what and where (its context), its status and its run.
+    const CONTEXT_KEYS: [&str; 11] = ["schema", "case", "vc", "style", "planner", "episode", "seed", "config", "status", "attempts", "wall_s"];
+
+    #[test]
+    fn a_rows_keys_are_its_context_and_the_metrics_and_planner_keys() {
+        let (m, p) = (metrics(), PlannerStats { plans: 3, ms_p50: 1.0, ms_p90: 1.0, ms_p99: 1.0, ms_max: 1.0, ..PlannerStats::default() });
+        let context: std::collections::BTreeSet<String> = CONTEXT_KEYS.iter().map(|k| k.to_string()).collect();
+        let (mk, pk) = (keys(&m), keys(&p));
+        assert!(mk.contains("outcome") && mk.contains("headway_mean_s") && pk.contains("planner_fallbacks"), "{mk:?} {pk:?}");
+        assert!(mk.is_disjoint(&pk) && mk.is_disjoint(&context) && pk.is_disjoint(&context));
+        let ok = keys(&EpisodeRow::ok(&ctx(0), &m, &p));
+        assert_eq!(ok, &(&context | &mk) | &pk, "an ok row: the context, the metrics and the planner's health, nothing else");
+        let extra = |v: &[&str]| v.iter().map(|k| k.to_string()).collect::<std::collections::BTreeSet<_>>();
+        let failed = keys(&EpisodeRow::planner_failed(&ctx(0), &m, &p, "x"));
+        assert_eq!(failed, &ok | &extra(&["error", "error_kind"]));
+        assert_eq!(keys(&EpisodeRow::error(&ctx(0), "x")), &context | &extra(&["error", "error_kind"]), "a run error has no metrics");
+    }
+
+    #[test]
+    fn version_2_rows_read_back_and_are_written_byte_for_byte_as_before() {
+        let lines = [
+            r#"{"schema":2,"case":"case1","vc":0.4,"style":"aggressive","planner":"pas","episode":0,"seed":785441164,"config":"b9e54aa991a0d88d","status":"ok","attempts":1,"wall_s":1.031954194,"outcome":"success","duration_s":35.9,"offramp_duration_s":35.9,"avg_speed_mps":15.524530683049694,"headway_mean_s":3.5910044207737974,"headway_mean_below_threshold_s":null,"headway_share_below_threshold":0.0,"headway_min_s":1.2065708136647366,"headway_power_above_cutoff":0.0891975198124898,"headway_band_power":[2.550210818928368,0.17773755706225594,null,0.051383414067886775,0.03781410574460306],"lane_change_distances_m":[75.95696808075157,59.56554571510365],"speed_samples_mps":[27.308104538753362,23.308104538753376],"planner_plans":180,"planner_fallbacks":0,"planner_first_fallback":null,"planner_ms_mean":0.0042,"planner_ms_p50":0.004,"planner_ms_p90":0.005,"planner_ms_p99":0.01,"planner_ms_max":0.02,"planner_deadline_cuts":0}"#,
+            r#"{"schema":2,"case":"g1","vc":0.6,"style":"mixed","aggressive_share":0.25,"planner":"mpcformer","episode":3,"seed":9,"config":"abc","status":"error","attempts":1,"wall_s":2.5,"error":"the planner fell back","error_kind":"planner","outcome":"collision","duration_s":4.0,"offramp_duration_s":null,"avg_speed_mps":12.0,"headway_mean_s":null,"headway_mean_below_threshold_s":null,"headway_share_below_threshold":null,"headway_min_s":null,"headway_power_above_cutoff":null,"headway_band_power":[null,null,null,null,null],"lane_change_distances_m":[],"speed_samples_mps":[12.0],"planner_plans":20,"planner_fallbacks":20,"planner_first_fallback":"planning step 1: x","planner_ms_mean":null,"planner_deadline_cuts":2,"collision":{"partner":"v1","detected_by":"footprint","kind":"ego_rear_ends","time_s":4.0,"relative_speed_mps":3.0,"ds_m":4.5,"dy_m":0.1,"ego_speed_mps":12.0,"partner_speed_mps":9.0,"partner_lane_changes_3s":0,"ego_changing_lane":false,"planner_status_2s":["fallback"]}}"#,
+        ];
+        for line in lines {
+            let row: EpisodeRow = serde_json::from_str(line).unwrap();
+            assert!(row.metrics.is_some() && row.planner_stats.is_some(), "{line}");
+            assert_eq!(serde_json::to_string(&row).unwrap(), line);
+        }
+        // A version-2 run error (its metrics written as nulls) reads as a row without metrics.
+        let run_error = r#"{"schema":2,"case":"case1","vc":0.4,"style":"aggressive","planner":"pas","episode":1,"seed":9,"config":"abc","status":"error","attempts":2,"wall_s":1.5,"error":"SUMO exited","error_kind":"run","duration_s":null,"offramp_duration_s":null,"avg_speed_mps":null,"headway_mean_s":null,"headway_mean_below_threshold_s":null,"headway_share_below_threshold":null,"headway_min_s":null,"headway_power_above_cutoff":null,"headway_band_power":null,"lane_change_distances_m":[],"speed_samples_mps":[],"planner_plans":null,"planner_fallbacks":null,"planner_first_fallback":null,"planner_ms_mean":null}"#;
+        let row: EpisodeRow = serde_json::from_str(run_error).unwrap();
+        assert!(row.metrics.is_none() && row.planner_stats.is_none() && row.error.is_some());
+    }
+
+    #[test]
+    fn the_shipped_results_are_written_byte_for_byte_as_read() {
+        let file = crate::tools::project_root().unwrap().join("scenarios/results/table9/episodes.jsonl");
+        let text = std::fs::read_to_string(&file).unwrap();
+        let rows = read_rows(&file).unwrap();
+        assert_eq!(rows.len(), text.lines().count());
+        for (row, line) in rows.iter().zip(text.lines()) {
+            assert_eq!(serde_json::to_string(row).unwrap(), line);
+        }
+    }
+
+    #[test]
+    fn a_metrics_field_that_does_not_parse_is_an_error_naming_the_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("e.jsonl");
+        let mut row = serde_json::to_value(EpisodeRow::ok(&ctx(0), &metrics(), &PlannerStats::default())).unwrap();
+        row["duration_s"] = serde_json::json!("long");
+        std::fs::write(&p, format!("{row}\n")).unwrap();
+        let e = read_rows(&p).unwrap_err().to_string();
+        assert!(e.contains("e.jsonl:1: not a results row: the metrics do not parse"), "{e}");
     }
 }

@@ -97,3 +97,16 @@ def test_vectorised_envs_run_one_sumo_each(tmp_path):
         assert len(pids) == 2
     finally:
         v.close()
+
+
+def test_the_metrics_are_a_sweep_rows_metrics(env):
+    """info["metrics"] holds exactly the episode metrics a sweep row records (EpisodeMetrics)."""
+    from mpcformer import _mpcformer as R
+
+    _, _, info = run_fixed(env, 11)
+    m = info["metrics"]
+    assert set(m) == set(R.METRIC_FIELDS)
+    assert {"outcome", "duration_s", "avg_speed_mps", "headway_mean_s", "headway_band_power", "speed_samples_mps"} <= set(m)
+    assert m["outcome"] in ("success", "failure_missed_exit", "failure_timeout", "collision")
+    assert m["outcome"].split("_")[0] == info["outcome"]
+    assert len(m["headway_band_power"]) == 5 and isinstance(m["duration_s"], float)

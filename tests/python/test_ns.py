@@ -101,8 +101,7 @@ def test_environment_observation_equals_what_the_ns_planner_sees_in_a_sweep_epis
     assert len(got) == len(seen)
     for k, (a, b) in enumerate(zip(got, seen)):
         assert np.array_equal(a, np.asarray(b, dtype=np.float32)), f"decision {k}: env {a} != planner {b}"
-    assert info["outcome"] == metrics["outcome"]
-    assert info["metrics"]["duration_s"] == metrics["duration_s"]
+    assert info["metrics"] == metrics
 
 
 def test_training_checkpoints_and_resumes(tmp_path):
