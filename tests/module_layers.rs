@@ -266,14 +266,17 @@ fn no_code_finds_files_through_the_build_time_crate_path() {
     assert!(found.is_empty(), "the build-time crate path in shipped code:\n  {}", found.join("\n  "));
 }
 
-/// The MPC takes the ego's and its neighbours' lanes from the scene's lane table, never from a
-/// lane width.
+/// Every planner (the MPC, PAS, NS, the fallback) and the physics model take lanes from the
+/// scene's lane table (`Lanes` and the `Scene` lane queries), never from a lane width, a local
+/// map's lane offsets or the literal US-101 width; the scene has no lane width of its own.
 #[test]
-fn the_mpc_takes_lanes_from_the_lane_table() {
+fn the_planners_take_lanes_from_the_lane_table() {
     let all = all_sources();
-    let found = naming(&all, |s| within(s, &["mpc"]), &["lane_width", "3.66"]);
-    assert!(found.is_empty(), "lanes from a width in the MPC:\n  {}", found.join("\n  "));
+    let found = naming(&all, |s| within(s, &["mpc", "planner", "model/physics"]), &["road.lane_width", ".lane_width_m()", "3.66", ".maps["]);
+    assert!(found.is_empty(), "lanes from a width or a local map in a planner:\n  {}", found.join("\n  "));
+    assert!(!source(&all, "scene").code.contains("pub lane_width_m"), "the scene's road facts hold the lane table, no lane width");
     assert!(source(&all, "mpc/problem").code.contains("lanes.index_of"), "the check sees the lane table's use");
+    assert!(source(&all, "planner/pas").code.contains("lane_centre_beside"), "the check sees the scene's lane queries");
 }
 
 /// One hash and one random source: FNV-1a's offset basis appears only in `tools`, SplitMix64's

@@ -124,7 +124,6 @@ fn scene_of(case: &Value, b: usize) -> Scene {
             y_left_edge_m: 18.3,
             speed_limit_mps: 29.0,
             route_lane_y_m: 1.83,
-            lane_width_m: 3.66,
             lanes: mpcformer::scene::Lanes::uniform(0.0, 3.66, 5),
         },
     };

@@ -314,6 +314,6 @@ mod tests {
         assert_eq!(road.speed_limit_mps, 29.0);
         assert_eq!(road.lanes.len(), 6);
         assert!((road.y_right_edge_m + 3.66).abs() < 1e-9 && (road.y_left_edge_m - 18.3).abs() < 1e-9, "{road:?}");
-        assert!((road.route_lane_y_m - 1.83).abs() < 1e-9 && (road.lane_width_m - 3.66).abs() < 1e-9, "{road:?}");
+        assert!((road.route_lane_y_m - 1.83).abs() < 1e-9 && (road.lanes.width(0) - 3.66).abs() < 1e-9, "{road:?}");
     }
 }

@@ -94,7 +94,9 @@ impl PhysicsModel {
         let n = plan.len();
         let mask = scene.mask();
         let social = SocialMatrices::zeros(n);
-        let half_lane = 0.5 * scene.road.lane_width_m;
+        // "In its lane": within half a lane width (of the lane it is in) of its y.
+        let lanes = &scene.road.lanes;
+        let half_lane = |y: f64| 0.5 * lanes.width(lanes.index_of(y));
         let lengths: [f64; N_VEH] = std::array::from_fn(|i| scene.vehicles[i].map_or(0.0, |v| v.length_m));
         let mut x = scene.stacked_state();
         let mut x_prev = scene.stacked_prev_state();
@@ -104,7 +106,7 @@ impl PhysicsModel {
             let mut leader: Option<(f64, f64)> = None;
             for j in (0..N_VEH).filter(|&j| mask[j] && j != i) {
                 let (s_j, v_j, y_j) = (x[4 * j], x[4 * j + 1], x[4 * j + 2]);
-                if s_j <= s_i || (y_j - y_i).abs() >= half_lane {
+                if s_j <= s_i || (y_j - y_i).abs() >= half_lane(y_i) {
                     continue;
                 }
                 let gap = s_j - s_i - 0.5 * (lengths[i] + lengths[j]);
@@ -182,7 +184,6 @@ mod tests {
                 y_left_edge_m: 18.3,
                 speed_limit_mps: 30.0,
                 route_lane_y_m: 5.49,
-                lane_width_m: 3.66,
                 lanes: crate::scene::Lanes::uniform(0.0, 3.66, 5),
             },
         }

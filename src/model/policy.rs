@@ -33,7 +33,7 @@ use ort::value::{TensorElementType, TensorRef};
 
 use super::onnx::{check_session_io, open_session, show, unravel, OnnxError, TensorSpec, METADATA_KEY};
 use crate::dynamics::State;
-use crate::scene::Scene;
+use crate::scene::{slot, Scene};
 
 /// Features of the ego.
 pub const EGO_FEATURES: usize = 5;
@@ -73,7 +73,7 @@ impl PolicyObservation {
     /// The observation of a planning instant.
     pub fn observe(&self, scene: &Scene) -> [f32; OBS_LEN] {
         let mut obs = self.empty();
-        let Some(ego) = scene.vehicles[0].as_ref() else { return obs };
+        let Some(ego) = scene.vehicles[slot::EGO].as_ref() else { return obs };
         let (s, v, y, psi) = (ego.state[0], ego.state[1], ego.state[2], ego.state[3]);
         obs[0] = v as f32;
         obs[1] = psi as f32;

@@ -20,10 +20,8 @@ pub(crate) fn brake_in_lane(scene: &Scene, decel_mps2: f64, dt_s: f64, lateral: 
     let x = scene.ego().state;
     let v = x[V].max(0.0);
     let a = (-decel_mps2).max(-v / dt_s).min(0.0);
-    let lanes = &scene.road.lanes;
     // A scene without lanes (one that failed validation) keeps its lateral position.
-    let y_lane = if lanes.is_empty() { x[Y] } else { lanes.centre_y(lanes.index_of(x[Y])) };
-    Control::new(a, lateral.steer(x[Y], x[PSI], v, y_lane))
+    Control::new(a, lateral.steer(x[Y], x[PSI], v, scene.ego_lane_centre_y()))
 }
 
 /// The MPC planners' fallback: [`brake_in_lane`] at `fallback_decel`, the lateral controller

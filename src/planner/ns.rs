@@ -59,18 +59,12 @@ impl NsAction {
         }
     }
 
-    /// The target lateral position (Frenet y, m): the ego's lane centre (from its local map)
-    /// plus `lateral` lane widths, kept a half lane inside the road's edges.
+    /// The target lateral position (Frenet y, m): the centre of the ego's lane plus `lateral`
+    /// of its widths, kept between the centres of the road's outermost lanes (the scene's lane
+    /// queries).
     pub(crate) fn target_y_m(&self, scene: &Scene) -> f64 {
-        let w = scene.road.lane_width_m;
-        let lane_centre = scene.ego_lane_centre_y();
-        let (lo, hi) = (scene.road.y_right_edge_m + 0.5 * w, scene.road.y_left_edge_m - 0.5 * w);
-        let target = lane_centre + self.lateral * w;
-        if lo <= hi {
-            target.clamp(lo, hi)
-        } else {
-            target
-        }
+        let (lo, hi) = scene.outermost_lane_centres_y();
+        (scene.ego_lane_centre_y() + self.lateral * scene.ego_lane_width_m()).clamp(lo, hi.max(lo))
     }
 
     /// The acceleration (m/s^2) held for one decision of [`MODEL_STEP_S`] at speed `v_mps`:

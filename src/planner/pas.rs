@@ -130,7 +130,8 @@ impl Planner for PasPlanner {
     fn plan(&mut self, scene: &Scene) -> PlanOutcome {
         let ego = *scene.ego();
         let (y, v, psi) = (ego.state[2], ego.state[1], ego.state[3]);
-        let w = scene.road.lane_width_m;
+        // Half the ego's lane: "on" a lane, "across" its line.
+        let half_lane = 0.5 * scene.ego_lane_width_m();
         let v0 = scene.road.desired_speed_mps(self.desired_speed_mps);
         let lane_centre = scene.ego_lane_centre_y();
         let want = scene.road.route_lane_y_m - lane_centre;
@@ -138,7 +139,7 @@ impl Planner for PasPlanner {
         if let Some((t, origin)) = self.target_y {
             if (y - t).abs() < 0.3 {
                 self.target_y = None;
-            } else if (y - origin).abs() < 0.5 * w && !self.still_safe(scene, t < origin) {
+            } else if (y - origin).abs() < half_lane && !self.still_safe(scene, t < origin) {
                 // Not yet across the lane line and the gap has closed: back to the old lane.
                 self.target_y = None;
                 manoeuvre = "abort lane change";
@@ -147,23 +148,23 @@ impl Planner for PasPlanner {
             }
         }
         if self.target_y.is_none() {
-            if want.abs() < 0.5 * w {
+            if want.abs() < half_lane {
                 // On the route lane (or following it onto the ramp): track it.
                 if want.abs() > 0.3 {
                     manoeuvre = "follow route lane";
                 }
             } else {
                 let left = want > 0.0;
-                let ((front, rear), dir, exists) = (slot::beside(left), if left { 1.0 } else { -1.0 }, scene.has_lane_beside(left));
-                if exists && self.mobil_allows(scene, front, rear, v0) {
-                    self.target_y = Some((lane_centre + dir * w, lane_centre));
-                    manoeuvre = if dir < 0.0 { "change right (MOBIL)" } else { "change left (MOBIL)" };
+                let (front, rear) = slot::beside(left);
+                if scene.has_lane_beside(left) && self.mobil_allows(scene, front, rear, v0) {
+                    self.target_y = Some((scene.lane_centre_beside(left), lane_centre));
+                    manoeuvre = if left { "change left (MOBIL)" } else { "change right (MOBIL)" };
                 }
             }
         }
         let y_target = match self.target_y {
             Some((t, _)) => t,
-            None if want.abs() < 0.5 * w => scene.road.route_lane_y_m,
+            None if want.abs() < half_lane => scene.road.route_lane_y_m,
             None => lane_centre,
         };
         let leader = scene.vehicles[slot::FV].as_ref();

@@ -9,7 +9,7 @@
 
 use std::collections::{HashMap, VecDeque};
 
-use super::{History, Lanes, LocalMap, RoadFacts, Scene, SceneVehicle, F_MAP, F_VEH, MAP_LANES, MAP_POINTS, TH};
+use super::{slot, History, Lanes, LocalMap, RoadFacts, Scene, SceneVehicle, F_MAP, F_VEH, MAP_LANES, MAP_POINTS, TH};
 use crate::dynamics::N_VEH;
 use crate::road::{Corridor, CorridorLane};
 
@@ -160,7 +160,7 @@ impl<'c> SceneBuilder<'c> {
 
     /// The scene with the given slot assignment (slot 0 must be present at the latest step).
     pub(crate) fn scene_for_slots(&self, slots: &[Option<String>; N_VEH], route_lane_y_m: f64) -> Scene {
-        let ego_id = slots[0].as_deref().expect("slot 0 is the ego");
+        let ego_id = slots[slot::EGO].as_deref().expect("slot 0 is the ego");
         let e = self.observation(ego_id).expect("the ego is present").clone();
         let mut vehicles: [Option<SceneVehicle>; N_VEH] = [None; N_VEH];
         let mut history: [History; N_VEH] = [[[0.0; F_VEH]; TH]; N_VEH];
@@ -206,11 +206,11 @@ pub(crate) fn nearest_lane(corridor: &Corridor, s: f64, y: f64) -> Option<Corrid
 /// found in `others` by id; slot 0 is None if it is not there).
 pub(crate) fn assign_slots(corridor: &Corridor, ego: &Observation, others: &[Observation], range_m: f64) -> [Option<usize>; N_VEH] {
     let mut slots = [None; N_VEH];
-    slots[0] = others.iter().position(|o| o.id == ego.id);
+    slots[slot::EGO] = others.iter().position(|o| o.id == ego.id);
     let Some(ego_lane) = nearest_lane(corridor, ego.s, ego.y) else { return slots };
     let (left, right) = corridor.neighbours(ego_lane, ego.s);
     // (slot ahead, slot behind) per lane.
-    let lanes = [(Some(ego_lane), 1usize, 2usize), (left, 3, 4), (right, 5, 6)];
+    let lanes = [(Some(ego_lane), slot::FV, slot::RV), (left, slot::LFV, slot::LRV), (right, slot::RFV, slot::RRV)];
     let mut best: [f64; N_VEH] = [f64::INFINITY; N_VEH];
     for (k, o) in others.iter().enumerate() {
         if o.id == ego.id {
@@ -262,7 +262,7 @@ pub fn road_facts(corridor: &Corridor, s: f64, y: f64, route_lane_y_m: f64) -> R
     if speed_limit <= 0.0 {
         speed_limit = 30.0;
     }
-    RoadFacts { y_right_edge_m: lo, y_left_edge_m: hi, speed_limit_mps: speed_limit, route_lane_y_m, lane_width_m: width, lanes: Lanes::new(&lanes) }
+    RoadFacts { y_right_edge_m: lo, y_left_edge_m: hi, speed_limit_mps: speed_limit, route_lane_y_m, lanes: Lanes::new(&lanes) }
 }
 
 #[cfg(test)]

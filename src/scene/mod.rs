@@ -49,18 +49,6 @@ pub mod slot {
     }
 }
 
-/// Lanes of a local map ([`LocalMap`]'s first index) by meaning.
-mod map_lane {
-    pub const CURRENT: usize = 0;
-    pub const LEFT: usize = 1;
-    pub const RIGHT: usize = 2;
-}
-/// Features of a local-map waypoint by meaning.
-mod map_feature {
-    pub const DY: usize = 1;
-    pub const EXISTS: usize = 2;
-}
-
 /// History of one vehicle, [TH][F_VEH]: per step (oldest first, last = now)
 /// [s - s_ego_now (m), y - y_ego_now (m), v (m/s), psi (rad), a (m/s^2), valid (0/1)].
 pub type History = [[f64; F_VEH]; TH];
@@ -146,6 +134,19 @@ impl Lanes {
             as i32
     }
 
+    /// The width of lane `k` (m), virtual lanes included (the outermost lane's beyond it).
+    pub(crate) fn width(&self, k: i32) -> f64 {
+        match self.count {
+            0 => 0.0,
+            n => self.width_m[k.clamp(0, n as i32 - 1) as usize],
+        }
+    }
+
+    /// The index of the rightmost and of the leftmost lane held (`(0, len() - 1)`).
+    pub(crate) fn outermost(&self) -> (i32, i32) {
+        (0, self.count.max(1) as i32 - 1)
+    }
+
     /// The centre y of lane `k` (m), virtual lanes included (see [`Self::index_of`]).
     pub(crate) fn centre_y(&self, k: i32) -> f64 {
         let n = self.count as i32;
@@ -175,23 +176,51 @@ pub struct RoadFacts {
     /// Centre (Frenet y, m) of the lane the route wants the ego in: the off-ramp route lane, or
     /// the current lane once the ego is on it. The planner heads for the adjacent lane towards it.
     pub route_lane_y_m: f64,
-    /// Lane width (m), 3.66 on the study corridor.
-    pub lane_width_m: f64,
-    /// The lanes at the ego (from the road geometry).
+    /// The lanes at the ego (from the road geometry): every lane question of planners and
+    /// models goes through them ([`Scene`]'s lane queries, [`Lanes`]).
     pub lanes: Lanes,
 }
 
+/// The ego's lanes, from the lane table [`RoadFacts::lanes`] (the road geometry at the ego), the
+/// one lane model of every planner: a lane is [right edge, left edge) of the table, so the ego
+/// is in the next lane once its centre crosses the lane line.
 impl Scene {
-    /// The centre y (m) of the lane the ego is in, as its local map has it (the corridor lane
-    /// SUMO has the ego in; during a lane change it switches when SUMO moves the ego).
-    pub fn ego_lane_centre_y(&self) -> f64 {
-        self.ego().state[crate::dynamics::Y] + self.maps[slot::EGO][map_lane::CURRENT][0][map_feature::DY]
+    /// The index (in [`RoadFacts::lanes`]) of the lane the ego is in; beyond the outermost lanes
+    /// a virtual one (see [`Lanes::index_of`]).
+    pub fn ego_lane(&self) -> i32 {
+        self.road.lanes.index_of(self.ego().state[crate::dynamics::Y])
     }
 
-    /// Whether the ego's local map has a lane beside it on its left (`left`) or right, here.
+    /// The centre y (m) of the lane the ego is in (its own y in a scene without lanes).
+    pub fn ego_lane_centre_y(&self) -> f64 {
+        if self.road.lanes.is_empty() {
+            return self.ego().state[crate::dynamics::Y];
+        }
+        self.road.lanes.centre_y(self.ego_lane())
+    }
+
+    /// The width (m) of the lane the ego is in.
+    pub fn ego_lane_width_m(&self) -> f64 {
+        self.road.lanes.width(self.ego_lane())
+    }
+
+    /// Whether the road has a lane beside the ego's on its left (`left`) or right, here.
     pub fn has_lane_beside(&self, left: bool) -> bool {
-        let lane = if left { map_lane::LEFT } else { map_lane::RIGHT };
-        self.maps[slot::EGO][lane][0][map_feature::EXISTS] > 0.5
+        let (right_most, left_most) = self.road.lanes.outermost();
+        let k = self.ego_lane() + if left { 1 } else { -1 };
+        !self.road.lanes.is_empty() && (right_most..=left_most).contains(&k)
+    }
+
+    /// The centre y (m) of the lane beside the ego's on its left (`left`) or right (a virtual
+    /// lane's where the road has none: check [`Self::has_lane_beside`]).
+    pub fn lane_centre_beside(&self, left: bool) -> f64 {
+        self.road.lanes.centre_y(self.ego_lane() + if left { 1 } else { -1 })
+    }
+
+    /// The centre y (m) of the rightmost and of the leftmost lane of the road here.
+    pub fn outermost_lane_centres_y(&self) -> (f64, f64) {
+        let (r, l) = self.road.lanes.outermost();
+        (self.road.lanes.centre_y(r), self.road.lanes.centre_y(l))
     }
 }
 
@@ -241,7 +270,7 @@ impl Scene {
 
     /// The ego (slot 0). Panics if absent; call [`Scene::validate`] first.
     pub fn ego(&self) -> &SceneVehicle {
-        self.vehicles[0].as_ref().expect("scene without ego; validate() first")
+        self.vehicles[slot::EGO].as_ref().expect("scene without ego; validate() first")
     }
 
     /// Stacked current state X_t (eq. 10); entries of empty slots are zero.
@@ -267,7 +296,7 @@ impl Scene {
     /// Checks the invariants planners rely on.
     pub fn validate(&self) -> Result<(), SceneError> {
         let time_s = self.time_s;
-        if self.vehicles[0].is_none() {
+        if self.vehicles[slot::EGO].is_none() {
             return Err(SceneError::NoEgo { time_s });
         }
         for (slot, v) in self.vehicles.iter().enumerate() {
@@ -284,8 +313,8 @@ impl Scene {
         if !(r.y_right_edge_m < r.y_left_edge_m) {
             return Err(SceneError::BadRoad { time_s, what: "right edge must lie right of (below) the left edge" });
         }
-        if !(r.speed_limit_mps > 0.0 && r.lane_width_m > 0.0 && r.route_lane_y_m.is_finite()) {
-            return Err(SceneError::BadRoad { time_s, what: "speed limit, lane width and route lane must be finite and positive" });
+        if !(r.speed_limit_mps > 0.0 && r.route_lane_y_m.is_finite()) {
+            return Err(SceneError::BadRoad { time_s, what: "the speed limit must be positive and the route lane finite" });
         }
         let l = &r.lanes;
         if l.is_empty() || !(0..l.len()).all(|k| l.centre_y_m[k].is_finite() && l.width_m[k] > 0.0 && l.width_m[k].is_finite()) {
@@ -319,7 +348,6 @@ mod tests {
                 y_left_edge_m: 18.3,
                 speed_limit_mps: 29.0,
                 route_lane_y_m: 1.83,
-                lane_width_m: 3.66,
                 lanes: Lanes::uniform(0.0, 3.66, 5),
             },
         }
@@ -347,5 +375,21 @@ mod tests {
         assert!(x.rows(4, 24).iter().all(|v| *v == 0.0));
         assert_eq!(s.mask(), [true, false, false, false, false, false, false]);
         assert_eq!(s.stacked_prev_state()[0], 6.0);
+    }
+
+    #[test]
+    fn the_lane_queries_read_the_lane_table() {
+        let mut s = ego_only(); // five lanes of 3.66 m from y = 0, the ego at y = 5.49 (lane 1)
+        assert_eq!((s.ego_lane(), s.ego_lane_centre_y(), s.ego_lane_width_m()), (1, 5.49, 3.66));
+        assert!(s.has_lane_beside(true) && s.has_lane_beside(false));
+        assert!((s.lane_centre_beside(true) - 9.15).abs() < 1e-12 && (s.lane_centre_beside(false) - 1.83).abs() < 1e-12);
+        assert_eq!(s.outermost_lane_centres_y(), (1.83, 4.5 * 3.66));
+        // Across the lane line the ego is in the next lane: no lane to the right of lane 0.
+        s.vehicles[slot::EGO].as_mut().unwrap().state[crate::dynamics::Y] = 3.6;
+        assert_eq!((s.ego_lane(), s.ego_lane_centre_y()), (0, 1.83));
+        assert!(!s.has_lane_beside(false) && s.has_lane_beside(true));
+        // Lanes of other widths: each query answers with the lane's own.
+        s.road.lanes = Lanes::new(&[(1.5, 3.0), (4.75, 3.5)]);
+        assert_eq!((s.ego_lane(), s.ego_lane_width_m(), s.has_lane_beside(true)), (1, 3.5, false));
     }
 }

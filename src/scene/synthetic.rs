@@ -67,7 +67,6 @@ pub fn corridor_scene(vehicles: [Option<SceneVehicle>; N_VEH], route_lane_y_m: f
             y_left_edge_m: 5.0 * LANE_W,
             speed_limit_mps: SPEED_LIMIT,
             route_lane_y_m,
-            lane_width_m: LANE_W,
             lanes: if aux_lane { Lanes::uniform(-LANE_W, LANE_W, 6) } else { Lanes::uniform(0.0, LANE_W, 5) },
         },
     }
