@@ -4,16 +4,18 @@ change in a `mpcformer replay --trace` CSV of a `mpcformer` episode.
 
     python -m scripts.model.table10 --trace out/t10/trace.csv [--seconds 6] [--out out/t10/table10.md]
 
-The window starts `--before` seconds (default 1) before the first step at which the ego's lateral
-position has moved half a lane (1.83 m) from where it started; each row is the mean of the
-norms of the slots' occupants over that second ('-' where the slot was empty all second).
-Columns FV..RRV as in the paper; a slot's occupant can change within the window.
+The window starts `--before` seconds (default 1) before the first step at which the ego is in
+another lane than where it started (the trace's `lane` column, the lane Rust's metrics count lane
+changes by: no lane geometry here); each row is the mean of the norms of the slots' occupants over
+that second ('-' where the slot was empty all second). Columns FV..RRV as in the paper (the
+trace's `norm_<slot>` columns, in its order); a slot's occupant can change within the window.
 """
 
 import argparse
 import csv
 import math
 
+# The paper's columns; a trace's slots (its `norm_<slot>` columns) must be these, in this order.
 SLOTS = ["fv", "rv", "lfv", "lrv", "rfv", "rrv"]
 PAPER = [
     [1.05, 0.41, 0.33, None, None, 0.40],
@@ -26,14 +28,24 @@ PAPER = [
 
 
 def read(path):
+    """The trace's rows; a trace without the `lane` column or without the paper's slots is refused."""
     with open(path) as f:
-        return list(csv.DictReader(f))
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        header = reader.fieldnames or []
+    if "lane" not in header:
+        raise ValueError(f"{path}: no `lane` column (the ego's lane); write the trace with this version's `mpcformer replay --trace`")
+    slots = [c[len("norm_"):] for c in header if c.startswith("norm_")]
+    if slots != SLOTS:
+        raise ValueError(f"{path}: the trace's slots {slots} are not the paper's {SLOTS}")
+    return rows
 
 
-def first_lane_change(rows, half_lane=1.83):
-    y0 = float(rows[0]["y_m"])
+def first_lane_change(rows):
+    """The time (s) of the first row whose lane is not the first row's (None: no change)."""
+    lane0 = rows[0]["lane"]
     for r in rows:
-        if abs(float(r["y_m"]) - y0) >= half_lane:
+        if r["lane"] != lane0:
             return float(r["time_s"])
     return None
 
@@ -57,7 +69,7 @@ def markdown(rows_by_second, start_s, lane_change_s, trace):
     def cell(v):
         return "-" if v is None else f"{v:.2f}"
 
-    md = [f"Trace `{trace}`: the ego's first lane change (half a lane moved) at t = {lane_change_s:.1f} s; "
+    md = [f"Trace `{trace}`: the ego's first lane change (into the next lane) at t = {lane_change_s:.1f} s; "
           f"rows from t = {start_s:.1f} s.", "",
           "| | FV | RV | LFV | LRV | RFV | RRV | paper FV | RV | LFV | LRV | RFV | RRV |",
           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -78,7 +90,7 @@ def main(argv=None):
     rows = read(a.trace)
     lc = first_lane_change(rows)
     if lc is None:
-        raise SystemExit(f"{a.trace}: the ego never moves half a lane sideways; no lane change to explain")
+        raise SystemExit(f"{a.trace}: the ego never leaves its first lane; no lane change to explain")
     start = max(float(rows[0]["time_s"]), lc - a.before)
     md = markdown(table(rows, start, a.seconds), start, lc, a.trace)
     print(md, end="")

@@ -43,15 +43,32 @@ ROOT = Path(__file__).resolve().parents[2]
 TRAIN_SEED_BASE = 1_000_000
 HELD_OUT_SEED_BASE = 2_000_000
 # Observation scales (ns-obs-v1): ego v, psi, route dy, distance to the exit, height above the
-# right edge; per slot present, ds, dy, dv.
-EGO_SCALE = [30.0, 0.1, 3.66, 500.0, 10.0]
-SLOT_SCALE = [1.0, 100.0, 3.66, 10.0]
+# right edge; per slot present, ds, dy, dv. The lateral ones (LANE) are the road's lane width,
+# from Rust (EpisodeCore.lane_width_m), never a constant here.
+LANE = "lane width"
+EGO_SCALE = [30.0, 0.1, LANE, 500.0, 10.0]
+SLOT_SCALE = [1.0, 100.0, LANE, 10.0]
 
 
-def observation_scale() -> np.ndarray:
+def observation_scale(lane_width_m: float | None = None) -> np.ndarray:
+    """The observation's scales with the road's lane width (m) for the lateral entries. Without
+    one, those entries are unset (NaN): only for rebuilding a saved policy, whose checkpoint
+    holds its scales (older checkpoints' networks call this without arguments on load)."""
     from mpcformer._mpcformer import SLOTS
 
-    return np.array(EGO_SCALE + SLOT_SCALE * SLOTS, dtype=np.float32)
+    if lane_width_m is None:
+        lane_width_m = float("nan")
+    elif not (np.isfinite(lane_width_m) and lane_width_m > 0):
+        raise ValueError(f"observation_scale: the lane width must be a positive number of metres (EpisodeCore.lane_width_m), not {lane_width_m!r}")
+    return np.array([lane_width_m if s == LANE else s for s in EGO_SCALE + SLOT_SCALE * SLOTS], dtype=np.float32)
+
+
+def model_observation_scale(model) -> np.ndarray:
+    """The scales inside a loaded PPO model's network (what its ONNX export divides by)."""
+    scale = model.policy.pi_features_extractor.scale.detach().cpu().numpy().astype(np.float32)
+    if not np.isfinite(scale).all():
+        raise ValueError("the policy's observation scale is not set: build new policies with lane_width_m (EpisodeCore.lane_width_m)")
+    return scale
 
 
 def make_extractor_class():
@@ -60,9 +77,11 @@ def make_extractor_class():
     class ScaledObservation(BaseFeaturesExtractor):
         """Divides the raw observation by fixed scales (part of the exported graph)."""
 
-        def __init__(self, observation_space: gym.spaces.Box) -> None:
+        def __init__(self, observation_space: gym.spaces.Box, lane_width_m: float | None = None) -> None:
             super().__init__(observation_space, features_dim=int(observation_space.shape[0]))
-            self.register_buffer("scale", torch.from_numpy(observation_scale()))
+            # Without a lane width (rebuilding a saved policy) the lateral scales are unset until
+            # the checkpoint's saved buffer replaces them on load.
+            self.register_buffer("scale", torch.from_numpy(observation_scale(lane_width_m)))
 
         def forward(self, obs: torch.Tensor) -> torch.Tensor:
             return obs / self.scale
@@ -347,8 +366,9 @@ def train(args) -> None:
             "MlpPolicy", env, seed=args.seed, device=args.device, verbose=0, tensorboard_log=str(out / "tb"),
             learning_rate=args.lr, n_steps=n_steps, batch_size=args.batch_size, n_epochs=args.n_epochs,
             gamma=args.gamma, gae_lambda=0.95, clip_range=0.2, ent_coef=args.ent_coef,
-            policy_kwargs={"features_extractor_class": make_extractor_class(), "net_arch": {"pi": [64, 64], "vf": [64, 64]},
-                           "activation_fn": nn.Tanh},
+            policy_kwargs={"features_extractor_class": make_extractor_class(),
+                           "features_extractor_kwargs": {"lane_width_m": eval_env._core.lane_width_m},
+                           "net_arch": {"pi": [64, 64], "vf": [64, 64]}, "activation_fn": nn.Tanh},
         )
         runs = []
     runs.append(run)
@@ -403,7 +423,7 @@ def export(checkpoint: str, path: str, note: dict) -> dict:
     meta = {
         "schema": R.POLICY_SCHEMA, "schema_version": R.POLICY_SCHEMA_VERSION, "obs_len": R.OBS_LEN, "action_len": R.ACTION_LEN,
         "observation": R.OBSERVATION_LAYOUT, "action": R.ACTION_LAYOUT, "a_min": R.A_MIN_MPS2, "a_max": R.A_MAX_MPS2,
-        "observation_scale": observation_scale().tolist(), "timesteps": int(model.num_timesteps), **note,
+        "observation_scale": model_observation_scale(model).tolist(), "timesteps": int(model.num_timesteps), **note,
     }
     save_with_metadata(prog.model_proto, meta, path, "mpcformer scripts/model/train_ns.py")
     return meta

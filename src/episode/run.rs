@@ -46,6 +46,9 @@ pub struct TraceStep {
     /// The last decision's status ("solved", "deadline", "fallback") and planning time (ms).
     pub planner_status: &'static str,
     pub plan_ms: f64,
+    /// The ego's lane as the metrics count lane changes (0 the auxiliary lane, k + 1 main lane
+    /// k, -1 the off-ramp, -2 the on-ramp; `i32::MIN` off every lane).
+    pub lane: i32,
 }
 
 /// How an episode went.
@@ -674,6 +677,7 @@ impl<'s> EpisodeRunner<'s> {
                 }),
                 planner_status: e.last_status.0,
                 plan_ms: e.last_status.1,
+                lane: lane_index,
             });
         }
 

@@ -12,7 +12,9 @@ const SLOTS: [&str; 6] = ["fv", "rv", "lfv", "lrv", "rfv", "rrv"];
 
 /// The CSV text of `trace`: a header, then one line per step (`time_s,s_m,v_mps,y_m,psi_rad,
 /// a_mps2,delta_rad,planner_status,plan_ms`, the six slots' ids, `norm_<slot>`, and
-/// `<slot>_s_m,<slot>_v_mps,<slot>_y_m,<slot>_psi_rad` per slot, empty for an empty slot).
+/// `<slot>_s_m,<slot>_v_mps,<slot>_y_m,<slot>_psi_rad` per slot, empty for an empty slot, and
+/// last `lane`, the ego's lane as the metrics count lane changes ([`TraceStep::lane`]; empty off
+/// every lane), so that readers need no lane geometry of their own).
 pub fn trace_csv(trace: &[TraceStep]) -> String {
     let mut s = String::from(
         "time_s,s_m,v_mps,y_m,psi_rad,a_mps2,delta_rad,planner_status,plan_ms,fv,rv,lfv,lrv,rfv,rrv,norm_fv,norm_rv,norm_lfv,norm_lrv,norm_rfv,norm_rrv",
@@ -20,7 +22,7 @@ pub fn trace_csv(trace: &[TraceStep]) -> String {
     for slot in SLOTS {
         let _ = write!(s, ",{slot}_s_m,{slot}_v_mps,{slot}_y_m,{slot}_psi_rad");
     }
-    s.push('\n');
+    s.push_str(",lane\n");
     for t in trace {
         let _ = write!(
             s,
@@ -39,6 +41,11 @@ pub fn trace_csv(trace: &[TraceStep]) -> String {
                 None => write!(s, ",,,,"),
             }
             .expect("writing to a String");
+        }
+        if t.lane != i32::MIN {
+            let _ = write!(s, ",{}", t.lane);
+        } else {
+            s.push(',');
         }
         s.push('\n');
     }
@@ -66,12 +73,14 @@ mod tests {
             neighbour_states: [None, Some(State::new(40.0, 14.0, 1.83, 0.0)), None, None, None, None, None],
             planner_status: "solved",
             plan_ms: 12.5,
+            lane: 2,
         };
         let text = trace_csv(&[step]);
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 2);
         assert_eq!(lines[0].split(',').count(), lines[1].split(',').count());
-        assert!(lines[0].ends_with(",rrv_s_m,rrv_v_mps,rrv_y_m,rrv_psi_rad"), "{}", lines[0]);
+        assert!(lines[0].ends_with(",rrv_s_m,rrv_v_mps,rrv_y_m,rrv_psi_rad,lane"), "{}", lines[0]);
+        assert!(lines[1].ends_with(",,,,,2"), "{}", lines[1]);
         assert!(lines[1].starts_with("1.00,10.0000,15.0000,1.8300,0.00000,0.5000,-0.01000,solved,12.500,fv1,,,,,,0.2500,0.0000,"), "{}", lines[1]);
         assert!(lines[1].contains(",40.0000,14.0000,1.8300,0.00000,,,,"), "{}", lines[1]);
     }
