@@ -157,7 +157,7 @@ mod tests {
         let b = d.path().join("b.jsonl");
         write(&a, &[EpisodeRow::error(&ctx(0, 1.0), "died"), EpisodeRow::error(&ctx(1, 1.0), "died")]);
         let ok0 = EpisodeRow::ok(&ctx(0, 2.0), &steady_episode(10.0, 20, Outcome::Success), &PlannerStats::default());
-        write(&b, &[ok0.clone()]);
+        write(&b, std::slice::from_ref(&ok0));
         let out = d.path().join("merged.jsonl");
         assert_eq!(merge(&[a.clone(), b.clone()], &out).unwrap().rows, 2);
         let rows = read_rows(&out).unwrap();
