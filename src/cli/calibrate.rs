@@ -1,5 +1,7 @@
-//! `mpcformer calibrate`: runs the world's calibration case for K seeds in parallel and
-//! compares with NGSIM (Table 7 and the macro speed field); `--search` tunes the world's
+//! `mpcformer calibrate`: runs the world's calibration case (or `--case`) for K seeds in parallel
+//! and compares with NGSIM (its measured field and Table 7, the macro speed field, per-lane
+//! densities, net gaps); `--all-cases` runs every case of the world into OUT/<case>/ and writes
+//! OUT/cases.csv, cases.md and speed_sixths.png (resumable); `--search` tunes the world's
 //! `[search]` parameters with Nelder-Mead and writes the best to the calibrated file
 //! ([`crate::traffic::calibration_report`]).
 
@@ -8,7 +10,7 @@ use std::process::ExitCode;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::traffic::calibration_report::{calibration_report, calibration_search, CalibrateRequest};
+use crate::traffic::calibration_report::{all_cases_report, calibration_report, calibration_search, CalibrateRequest};
 use crate::traffic::search::Evaluation;
 
 /// Arguments of `mpcformer calibrate`.
@@ -17,7 +19,9 @@ pub struct CalibrateArgs {
     /// World scenario file.
     #[arg(long, default_value = "scenarios/us101_world.toml", value_parser = crate::tools::shipped_path)]
     pub world: PathBuf,
-    /// Output folder (calibration.csv, calibration.md, speed_field.csv, field.png; search/ for --search).
+    /// Output folder (calibration.csv, calibration.md, speed_field.csv, speed_by_time.csv,
+    /// lane_density.csv, case.csv, field.png, speed_sixths.png; search/ for --search; one folder
+    /// per case and cases.csv, cases.md, speed_sixths.png for --all-cases).
     #[arg(long)]
     pub out: PathBuf,
     /// Number of seeds (K), run in parallel.
@@ -39,8 +43,12 @@ pub struct CalibrateArgs {
     #[arg(long)]
     pub keep_runs: bool,
     /// Tune the [search] parameters (Nelder-Mead), resumable from OUT/search/evaluations.jsonl.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "all_cases")]
     pub search: bool,
+    /// Run every case of the world into OUT/<case>/ (a case whose outputs exist is skipped) and
+    /// write OUT/cases.csv, cases.md and speed_sixths.png.
+    #[arg(long, conflicts_with = "case")]
+    pub all_cases: bool,
     /// Nelder-Mead iterations for --search.
     #[arg(long, default_value_t = 30)]
     pub max_iters: u64,
@@ -79,6 +87,12 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             outcome.replayed,
             outcome.written.display()
         );
+        return Ok(ExitCode::SUCCESS);
+    }
+    if args.all_cases {
+        let bars = super::progress_bars("{bar:30} {pos}/{len} SUMO runs {elapsed_precise} (eta {eta})", true);
+        let md = all_cases_report(&req, &bars, &|line| eprintln!("{line}"))?;
+        print!("{md}");
         return Ok(ExitCode::SUCCESS);
     }
     let report = calibration_report(&req, &super::progress_bars("{bar:30} {pos}/{len} SUMO runs {elapsed_precise} (eta {eta})", true))?;

@@ -1,14 +1,17 @@
-//! Calibration against NGSIM: the targets file (Table 7 of the paper), the comparison table
-//! (mean +- sd over seeds, error %), its CSV/Markdown texts, and the
-//! comparison of the simulated space-time speed field with the NGSIM macro field.
+//! Calibration against NGSIM: the targets file (NGSIM's measured field and the paper's Table 7,
+//! each row naming its source), the comparison tables (mean +- sd over seeds, error %, GEH for
+//! flows) and their CSV/Markdown texts: `calibration.csv`, `speed_field.csv` (the simulated
+//! space-time speed field against NGSIM's macro field, and the net time gaps),
+//! `speed_by_time.csv` and `lane_density.csv`.
 
+use std::collections::HashSet;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::field::{as_field, field_measures, FieldMeasures};
-use super::sim::{RunMeasures, SpeedField, MACRO_ROWS};
+use super::field::{as_field, field_measures, space_mean_speed_kmh, window_means_kmh, FieldMeasures, SIXTHS, TIME_WINDOW_S};
+use super::sim::{RunMeasures, SpeedField, FCD_PERIOD_S, MACRO_ROWS, NGSIM_LANES};
 use crate::metrics::stats::{self, mean_sd};
 
 /// A calibration input could not be used.
@@ -39,14 +42,66 @@ pub(crate) const MEASURES: [(&str, MeasureOf); 6] = [
     ("lane_changes", |m| m.lane_changes_per_ngsim_period),
 ];
 
-/// One target row.
+/// Whether a measure is an hourly flow (veh/h): its rows get a GEH statistic.
+pub(crate) fn is_flow(key: &str) -> bool {
+    key.ends_with("_vph")
+}
+
+/// The GEH statistic of a modelled hourly flow `m` against a counted one `c` (veh/h):
+/// sqrt(2 (m - c)^2 / (m + c)); 0 when both are 0, NaN for a negative sum.
+pub(crate) fn geh(m: f64, c: f64) -> f64 {
+    if m + c == 0.0 {
+        return 0.0;
+    }
+    (2.0 * (m - c).powi(2) / (m + c)).sqrt()
+}
+
+/// Where a target comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum TargetSource {
+    /// NGSIM's measured field (scripts/ngsim_targets): the truth the world follows.
+    NgsimField,
+    /// The paper's Table 7, kept beside it.
+    PaperTable7,
+}
+
+impl TargetSource {
+    /// The name in the targets file and in `calibration.csv`.
+    pub fn name(self) -> &'static str {
+        match self {
+            TargetSource::NgsimField => "ngsim_field",
+            TargetSource::PaperTable7 => "paper_table7",
+        }
+    }
+
+    fn parse(name: &str) -> Option<Self> {
+        [TargetSource::NgsimField, TargetSource::PaperTable7].into_iter().find(|s| s.name() == name)
+    }
+}
+
+/// One target row as written in the targets file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
+struct TargetSpec {
+    key: String,
+    label: String,
+    target: f64,
+    target_source: String,
+    derivation: String,
+}
+
+/// One target row.
+#[derive(Debug, Clone)]
 pub struct Target {
+    /// A key of [`MEASURES`].
     pub key: String,
-    /// The row label in Table 7.
+    /// The row label (Table 7's wording).
     pub label: String,
-    pub ngsim: f64,
+    /// The target value, in the measure's unit.
+    pub target: f64,
+    pub source: TargetSource,
+    /// One sentence: how the target was obtained.
+    pub derivation: String,
 }
 
 /// The NGSIM macro field reference.
@@ -55,46 +110,134 @@ pub struct Target {
 pub struct MacroSpec {
     /// Velocity file, relative to the shared NGSIM folder.
     pub velocity_file: String,
-    /// Multiply the file's values by this to get m/s (ft/s -> m/s = 0.3048).
+    /// Metres per length unit of the files (ft: 0.3048): velocity x this = m/s, density / this = veh/m.
     pub to_mps: f64,
+    /// Flow file (veh/s), relative to the shared NGSIM folder; default `flow_vehps.txt` beside the velocity file.
+    #[serde(default)]
+    pub flow_file: Option<String>,
+    /// Density file (veh per length unit), relative to the shared NGSIM folder; default
+    /// `density_vehpft.txt` beside the velocity file.
+    #[serde(default)]
+    pub density_file: Option<String>,
 }
 
-/// The targets file.
+impl MacroSpec {
+    fn sibling(&self, name: &str) -> String {
+        match self.velocity_file.rsplit_once('/') {
+            Some((dir, _)) => format!("{dir}/{name}"),
+            None => name.to_string(),
+        }
+    }
+
+    /// The flow file (relative to the shared NGSIM folder).
+    pub fn flow_file(&self) -> String {
+        self.flow_file.clone().unwrap_or_else(|| self.sibling("flow_vehps.txt"))
+    }
+
+    /// The density file (relative to the shared NGSIM folder).
+    pub fn density_file(&self) -> String {
+        self.density_file.clone().unwrap_or_else(|| self.sibling("density_vehpft.txt"))
+    }
+}
+
+/// Targets that are not rows of `calibration.csv`.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
+pub struct FieldTargets {
+    /// NGSIM's median net time gap in congestion (s): (space headway - leader length) / speed.
+    pub net_gap_congested_median_s: f64,
+    /// One sentence: where it comes from.
+    pub net_gap_source: String,
+}
+
+/// One lane's density target.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaneDensityTarget {
+    /// "1".."5" (main lanes, 1 = leftmost) or "678" (auxiliary lane and ramps together).
+    pub ngsim_lane: String,
+    /// Mean over the section and the 45 minutes (veh per km of section length).
+    pub target_vpkm: f64,
+}
+
+/// The targets file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TargetsSpec {
+    source: String,
+    lane_change_note: String,
+    measures: Vec<TargetSpec>,
+    #[serde(rename = "macro")]
+    macro_field: MacroSpec,
+    field_targets: FieldTargets,
+    lane_densities: Vec<LaneDensityTarget>,
+}
+
+/// The targets file, checked.
+#[derive(Debug, Clone)]
 pub struct Targets {
     pub source: String,
     /// What the lane-change count means and how it is normalised.
     pub lane_change_note: String,
+    /// In file order; a key appears at most once per source.
     pub measures: Vec<Target>,
-    #[serde(rename = "macro")]
     pub macro_field: MacroSpec,
+    pub field_targets: FieldTargets,
+    /// In file order; each NGSIM lane at most once.
+    pub lane_densities: Vec<LaneDensityTarget>,
 }
 
 impl Targets {
+    /// Loads and checks a targets file: every key one of [`MEASURES`], every source
+    /// `ngsim_field` or `paper_table7`, no key twice for a source, every target positive; the
+    /// error names the file and the field.
     pub fn load(file: &Path) -> Result<Self, CalibrationError> {
         let text = std::fs::read_to_string(file).map_err(|source| CalibrationError::Io { file: file.to_path_buf(), source })?;
-        let t: Targets = toml::from_str(&text).map_err(|e| CalibrationError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
-        for (i, m) in t.measures.iter().enumerate() {
+        let spec: TargetsSpec = toml::from_str(&text).map_err(|e| CalibrationError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
+        let bad = |field: String, message: String| CalibrationError::Field { file: file.to_path_buf(), field, message };
+        let positive = |field: String, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(bad(field, format!("must be a positive number, got {v}"))) };
+        let mut seen = HashSet::new();
+        let mut measures = Vec::new();
+        for (i, m) in spec.measures.into_iter().enumerate() {
             if !MEASURES.iter().any(|(key, _)| *key == m.key) {
-                return Err(CalibrationError::Field {
-                    file: file.to_path_buf(),
-                    field: format!("measures[{i}].key"),
-                    message: format!("unknown measure `{}` (known: {})", m.key, MEASURES.map(|(key, _)| key).join(", ")),
-                });
+                return Err(bad(format!("measures[{i}].key"), format!("unknown measure `{}` (known: {})", m.key, MEASURES.map(|(key, _)| key).join(", "))));
             }
-            if !(m.ngsim.is_finite() && m.ngsim > 0.0) {
-                return Err(CalibrationError::Field {
-                    file: file.to_path_buf(),
-                    field: format!("measures[{i}].ngsim"),
-                    message: format!("must be a positive number, got {}", m.ngsim),
-                });
+            let source = TargetSource::parse(&m.target_source).ok_or_else(|| {
+                bad(format!("measures[{i}].target_source"), format!("unknown target source `{}` (known: ngsim_field, paper_table7)", m.target_source))
+            })?;
+            positive(format!("measures[{i}].target"), m.target)?;
+            if !seen.insert((m.key.clone(), source)) {
+                return Err(bad(format!("measures[{i}]"), format!("`{}` from `{}` appears twice", m.key, source.name())));
             }
+            measures.push(Target { key: m.key, label: m.label, target: m.target, source, derivation: m.derivation });
         }
-        if t.measures.is_empty() {
-            return Err(CalibrationError::Field { file: file.to_path_buf(), field: "measures".into(), message: "no targets".into() });
+        if measures.is_empty() {
+            return Err(bad("measures".into(), "no targets".into()));
         }
-        Ok(t)
+        positive("field_targets.net_gap_congested_median_s".into(), spec.field_targets.net_gap_congested_median_s)?;
+        let mut lanes = HashSet::new();
+        for (i, l) in spec.lane_densities.iter().enumerate() {
+            if !NGSIM_LANES.contains(&l.ngsim_lane.as_str()) {
+                return Err(bad(format!("lane_densities[{i}].ngsim_lane"), format!("unknown lane `{}` (known: {})", l.ngsim_lane, NGSIM_LANES.join(", "))));
+            }
+            if !lanes.insert(l.ngsim_lane.clone()) {
+                return Err(bad(format!("lane_densities[{i}].ngsim_lane"), format!("lane `{}` appears twice", l.ngsim_lane)));
+            }
+            positive(format!("lane_densities[{i}].target_vpkm"), l.target_vpkm)?;
+        }
+        Ok(Targets {
+            source: spec.source,
+            lane_change_note: spec.lane_change_note,
+            measures,
+            macro_field: spec.macro_field,
+            field_targets: spec.field_targets,
+            lane_densities: spec.lane_densities,
+        })
+    }
+
+    /// The target of `key` from `source`, if the file has one.
+    pub fn target(&self, key: &str, source: TargetSource) -> Option<&Target> {
+        self.measures.iter().find(|t| t.key == key && t.source == source)
     }
 }
 
@@ -104,20 +247,23 @@ pub(crate) fn measure_value(m: &RunMeasures, key: &str) -> f64 {
     MEASURES.iter().find(|(k, _)| *k == key).map_or(f64::NAN, |(_, value)| value(m))
 }
 
-/// One compared row.
+/// One compared row of `calibration.csv`.
 #[derive(Debug, Clone)]
 pub struct Row {
     pub key: String,
     pub label: String,
-    pub ngsim: f64,
+    pub target: f64,
+    pub source: TargetSource,
     pub sim_mean: f64,
     /// Sample standard deviation over seeds (0 for one seed).
     pub sim_sd: f64,
-    /// |sim_mean - ngsim| / ngsim * 100.
+    /// |sim_mean - target| / target * 100.
     pub error_pct: f64,
+    /// GEH of the seed-mean flow against the target ([`geh`]); flows only.
+    pub geh: Option<f64>,
 }
 
-/// The comparison table over runs.
+/// The comparison table over runs: one row per target row, in the file's order.
 pub fn compare(targets: &Targets, runs: &[RunMeasures]) -> Vec<Row> {
     targets
         .measures
@@ -128,22 +274,60 @@ pub fn compare(targets: &Targets, runs: &[RunMeasures]) -> Vec<Row> {
             Row {
                 key: t.key.clone(),
                 label: t.label.clone(),
-                ngsim: t.ngsim,
+                target: t.target,
+                source: t.source,
                 sim_mean: mean,
                 sim_sd: sd,
-                error_pct: (mean - t.ngsim).abs() / t.ngsim * 100.0,
+                error_pct: (mean - t.target).abs() / t.target * 100.0,
+                geh: is_flow(&t.key).then(|| geh(mean, t.target)),
             }
         })
         .collect()
 }
 
-/// `calibration.csv`: `measure,ngsim,sim_mean,sim_sd,error_pct`.
+/// `calibration.csv`: `measure,target,sim_mean,sim_sd,error_pct,target_source,geh` (`geh`
+/// empty for rows that are not hourly flows).
 pub fn csv(rows: &[Row]) -> String {
-    let mut s = String::from("measure,ngsim,sim_mean,sim_sd,error_pct\n");
+    let mut s = String::from("measure,target,sim_mean,sim_sd,error_pct,target_source,geh\n");
     for r in rows {
-        let _ = writeln!(s, "{},{},{:.3},{:.3},{:.3}", r.key, r.ngsim, r.sim_mean, r.sim_sd, r.error_pct);
+        let geh = r.geh.map_or(String::new(), |g| format!("{g:.3}"));
+        let _ = writeln!(s, "{},{},{:.3},{:.3},{:.3},{},{geh}", r.key, r.target, r.sim_mean, r.sim_sd, r.error_pct, r.source.name());
     }
     s
+}
+
+/// NGSIM's macro fields (104 x 540 cells of 20 ft x 5 s, upstream first), in SI units.
+#[derive(Debug, Clone)]
+pub struct NgsimMacro {
+    /// m/s.
+    pub speed: Vec<Vec<f64>>,
+    /// veh/s (all lanes).
+    pub flow: Vec<Vec<f64>>,
+    /// veh/m (all lanes).
+    pub density: Vec<Vec<f64>>,
+}
+
+impl NgsimMacro {
+    /// Loads the fields `spec` names under `shared_ngsim`; the three must have one shape.
+    pub(crate) fn load(spec: &MacroSpec, shared_ngsim: &Path) -> Result<Self, CalibrationError> {
+        let speed_file = shared_ngsim.join(&spec.velocity_file);
+        let speed = load_matrix(&speed_file, spec.to_mps)?;
+        let flow_file = shared_ngsim.join(spec.flow_file());
+        let flow = load_matrix(&flow_file, 1.0)?;
+        let density_file = shared_ngsim.join(spec.density_file());
+        let density = load_matrix(&density_file, 1.0 / spec.to_mps)?;
+        let shape = |m: &[Vec<f64>]| (m.len(), m.first().map_or(0, |r| r.len()));
+        for (file, m) in [(&flow_file, &flow), (&density_file, &density)] {
+            if shape(m) != shape(&speed) {
+                return Err(CalibrationError::Data {
+                    file: file.clone(),
+                    line: 1,
+                    message: format!("{:?} rows x columns, the velocity file has {:?}", shape(m), shape(&speed)),
+                });
+            }
+        }
+        Ok(NgsimMacro { speed, flow, density })
+    }
 }
 
 /// A whitespace-separated matrix (rows x columns), values times `scale`.
@@ -246,37 +430,75 @@ pub(crate) struct FieldRow {
     pub sim_sd: f64,
 }
 
-/// The field comparison rows: `cell_rmse_kmh` (the seed-mean field against NGSIM; sd over the
-/// per-seed RMSEs), `cell_rmse_per_seed_kmh`, and per seed (mean +- sd) `mean_speed_kmh`,
-/// `congested_share`, `wave_speed_kmh`, `wave_correlation`; the NGSIM column is the same
-/// function applied to the NGSIM field (its own RMSE 0).
-pub(crate) fn field_rows(ngsim: &[Vec<f64>], fields: &[&SpeedField]) -> Vec<FieldRow> {
-    let reference = as_field(ngsim);
-    let cols = fields.first().map_or(0, |f| f.cols).min(ngsim.first().map_or(0, |r| r.len()));
+/// The keys of the sixths' rows, upstream first.
+pub(crate) const SIXTH_KEYS: [&str; SIXTHS] =
+    ["speed_sixth_1_kmh", "speed_sixth_2_kmh", "speed_sixth_3_kmh", "speed_sixth_4_kmh", "speed_sixth_5_kmh", "speed_sixth_6_kmh"];
+
+/// Mean and sd over the finite values of `xs`; (NaN, NaN) without one.
+fn finite_mean_sd(xs: impl Iterator<Item = f64>) -> (f64, f64) {
+    let xs: Vec<f64> = xs.filter(|v| v.is_finite()).collect();
+    if xs.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        mean_sd(&xs)
+    }
+}
+
+/// The simulated cell flows and densities of `field` ([`SpeedField::flow_density`]).
+fn flow_density(field: &SpeedField) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let cell = |r, c| field.flow_density(r, c, FCD_PERIOD_S);
+    let grid = |pick: fn((f64, f64)) -> f64| (0..field.rows).map(|r| (0..field.cols).map(|c| pick(cell(r, c))).collect()).collect();
+    (grid(|(q, _)| q), grid(|(_, k)| k))
+}
+
+/// The field comparison rows of `speed_field.csv`; the NGSIM column is the same function applied
+/// to NGSIM's field (its own RMSEs 0):
+/// - `cell_rmse_kmh`: the seed-mean field (20 ft x 5 s) against NGSIM (sd: over the per-seed
+///   RMSEs); `cell_rmse_per_seed_kmh`: the per-seed RMSEs' mean;
+/// - `coarse_cell_rmse_kmh`: both fields averaged into 100 m x 60 s cells
+///   ([`super::field::coarse`]), the seed-mean field (sd over seeds); `coarse_cell_rmse_per_seed_kmh`;
+/// - per seed, mean +- sd: `mean_speed_kmh` (cells), `space_mean_speed_kmh` (Edie: total flow
+///   over total density, [`space_mean_speed_kmh`]), `congested_share`, `wave_speed_kmh`,
+///   `wave_correlation`, `speed_sixth_1_kmh`..`speed_sixth_6_kmh`;
+/// - `net_gap_congested_median_s`: the runs' medians (mean +- sd) against the targets file's.
+pub(crate) fn field_rows(ngsim: &NgsimMacro, runs: &[RunMeasures], targets: &Targets) -> Vec<FieldRow> {
+    let fields: Vec<&SpeedField> = runs.iter().filter_map(|r| r.speed_field.as_ref()).collect();
+    if fields.is_empty() {
+        return Vec::new();
+    }
+    let reference = as_field(&ngsim.speed);
+    let cols = fields[0].cols.min(ngsim.speed.first().map_or(0, |r| r.len()));
     let ng = field_measures(&reference, &reference, cols);
-    let seed_mean = field_measures(&mean_field(fields), &reference, cols);
+    let seed_mean = field_measures(&mean_field(&fields), &reference, cols);
     let per_seed: Vec<FieldMeasures> = fields.iter().map(|f| field_measures(&mean_field(&[*f]), &reference, cols)).collect();
-    let stat = |get: &dyn Fn(&FieldMeasures) -> f64| {
-        let xs: Vec<f64> = per_seed.iter().map(get).filter(|v| v.is_finite()).collect();
-        if xs.is_empty() {
-            (f64::NAN, f64::NAN)
-        } else {
-            mean_sd(&xs)
-        }
-    };
-    let (rmse_seed, rmse_seed_sd) = stat(&|m| m.cell_rmse_kmh);
+    let stat = |get: &dyn Fn(&FieldMeasures) -> f64| finite_mean_sd(per_seed.iter().map(get));
     let row = |key, get: &dyn Fn(&FieldMeasures) -> f64| {
         let (m, sd) = stat(get);
         FieldRow { key, ngsim: get(&ng), sim_mean: m, sim_sd: sd }
     };
-    vec![
+    let (rmse_seed, rmse_seed_sd) = stat(&|m| m.cell_rmse_kmh);
+    let (coarse_seed, coarse_seed_sd) = stat(&|m| m.coarse_cell_rmse_kmh);
+    let (sms, sms_sd) = finite_mean_sd(fields.iter().map(|f| {
+        let (q, k) = flow_density(f);
+        space_mean_speed_kmh(&q, &k, cols)
+    }));
+    let (gap, gap_sd) = finite_mean_sd(runs.iter().map(|r| r.fcd.net_gap_congested_median_s));
+    let mut rows = vec![
         FieldRow { key: "cell_rmse_kmh", ngsim: 0.0, sim_mean: seed_mean.cell_rmse_kmh, sim_sd: rmse_seed_sd },
         FieldRow { key: "cell_rmse_per_seed_kmh", ngsim: 0.0, sim_mean: rmse_seed, sim_sd: rmse_seed_sd },
+        FieldRow { key: "coarse_cell_rmse_kmh", ngsim: 0.0, sim_mean: seed_mean.coarse_cell_rmse_kmh, sim_sd: coarse_seed_sd },
+        FieldRow { key: "coarse_cell_rmse_per_seed_kmh", ngsim: 0.0, sim_mean: coarse_seed, sim_sd: coarse_seed_sd },
         row("mean_speed_kmh", &|m| m.mean_speed_kmh),
+        FieldRow { key: "space_mean_speed_kmh", ngsim: space_mean_speed_kmh(&ngsim.flow, &ngsim.density, cols), sim_mean: sms, sim_sd: sms_sd },
         row("congested_share", &|m| m.congested_share),
         row("wave_speed_kmh", &|m| m.wave_speed_kmh),
         row("wave_correlation", &|m| m.wave_correlation),
-    ]
+    ];
+    for (k, key) in SIXTH_KEYS.into_iter().enumerate() {
+        rows.push(row(key, &|m| m.sixths_kmh[k]));
+    }
+    rows.push(FieldRow { key: "net_gap_congested_median_s", ngsim: targets.field_targets.net_gap_congested_median_s, sim_mean: gap, sim_sd: gap_sd });
+    rows
 }
 
 /// `speed_field.csv`: `measure,ngsim,sim_mean,sim_sd`.
@@ -288,41 +510,178 @@ pub(crate) fn field_csv(rows: &[FieldRow]) -> String {
     s
 }
 
-/// Share of NGSIM's wave correlation below which the simulated waves count as incoherent: their
-/// estimated speed is then the best lag of noise, not a propagation speed.
-pub(crate) const COHERENT_WAVE_SHARE: f64 = 0.5;
-
-/// Whether the simulated field has coherent upstream waves: its mean wave correlation is at least
-/// [`COHERENT_WAVE_SHARE`] of NGSIM's (NGSIM over 45 minutes: 0.60, so 0.30).
-pub(crate) fn waves_coherent(rows: &[FieldRow]) -> bool {
-    rows.iter().find(|r| r.key == "wave_correlation").is_some_and(|r| r.sim_mean >= COHERENT_WAVE_SHARE * r.ngsim)
+/// One row of `speed_by_time.csv`: a [`TIME_WINDOW_S`] window from `minute_from`.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct TimeRow {
+    pub minute_from: f64,
+    pub ngsim_kmh: f64,
+    pub sim_mean_kmh: f64,
+    pub sim_sd_kmh: f64,
 }
 
-/// The goals of the field comparison (issue 13): the seed-mean cell RMSE at most 8 km/h, the
-/// congested share and the wave speed within 25 % of NGSIM's, the wave speed only where the waves
-/// are coherent ([`waves_coherent`]). Returns (row, met) for each.
+/// The mean cell speed of each 5-minute window ([`window_means_kmh`], all rows): NGSIM's and the
+/// simulation's per seed (mean +- sd), windows of the simulated duration.
+pub(crate) fn time_rows(ngsim: &NgsimMacro, runs: &[RunMeasures]) -> Vec<TimeRow> {
+    let fields: Vec<&SpeedField> = runs.iter().filter_map(|r| r.speed_field.as_ref()).collect();
+    let Some(first) = fields.first() else { return Vec::new() };
+    let cols = first.cols.min(ngsim.speed.first().map_or(0, |r| r.len()));
+    let ng = window_means_kmh(&as_field(&ngsim.speed), cols);
+    let per_seed: Vec<Vec<f64>> = fields.iter().map(|f| window_means_kmh(&mean_field(&[*f]), cols)).collect();
+    ng.iter()
+        .enumerate()
+        .map(|(w, &ngsim_kmh)| {
+            let (m, sd) = finite_mean_sd(per_seed.iter().map(|s| s[w]));
+            TimeRow { minute_from: w as f64 * TIME_WINDOW_S / 60.0, ngsim_kmh, sim_mean_kmh: m, sim_sd_kmh: sd }
+        })
+        .collect()
+}
+
+/// `speed_by_time.csv`: `minute_from,ngsim_kmh,sim_mean_kmh,sim_sd_kmh`.
+pub(crate) fn time_csv(rows: &[TimeRow]) -> String {
+    let mut s = String::from("minute_from,ngsim_kmh,sim_mean_kmh,sim_sd_kmh\n");
+    for r in rows {
+        let _ = writeln!(s, "{},{:.3},{:.3},{:.3}", r.minute_from, r.ngsim_kmh, r.sim_mean_kmh, r.sim_sd_kmh);
+    }
+    s
+}
+
+/// One row of `lane_density.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct LaneRow {
+    pub ngsim_lane: String,
+    pub target_vpkm: f64,
+    pub sim_mean: f64,
+    pub sim_sd: f64,
+    pub error_pct: f64,
+}
+
+/// The per-lane densities ([`super::sim::FcdMeasures::lane_density_vpkm`], mean +- sd over
+/// seeds) against the targets file's `[[lane_densities]]`, in its order.
+pub(crate) fn lane_rows(targets: &Targets, runs: &[RunMeasures]) -> Vec<LaneRow> {
+    targets
+        .lane_densities
+        .iter()
+        .filter_map(|t| {
+            let i = NGSIM_LANES.iter().position(|l| *l == t.ngsim_lane)?;
+            let (m, sd) = finite_mean_sd(runs.iter().map(|r| r.fcd.lane_density_vpkm[i]));
+            Some(LaneRow { ngsim_lane: t.ngsim_lane.clone(), target_vpkm: t.target_vpkm, sim_mean: m, sim_sd: sd, error_pct: (m - t.target_vpkm).abs() / t.target_vpkm * 100.0 })
+        })
+        .collect()
+}
+
+/// `lane_density.csv`: `ngsim_lane,target_vpkm,sim_mean,sim_sd,error_pct`.
+pub(crate) fn lane_csv(rows: &[LaneRow]) -> String {
+    let mut s = String::from("ngsim_lane,target_vpkm,sim_mean,sim_sd,error_pct\n");
+    for r in rows {
+        let _ = writeln!(s, "{},{},{:.3},{:.3},{:.3}", r.ngsim_lane, r.target_vpkm, r.sim_mean, r.sim_sd, r.error_pct);
+    }
+    s
+}
+
+/// The wave correlation at and above which the simulated waves count as coherent (issue 24's
+/// goal); below it the estimated wave speed is the best lag of noise, not a propagation speed.
+pub(crate) const WAVE_CORRELATION_GOAL: f64 = 0.3;
+/// Goal: the coarse-cell RMSE at most this (km/h).
+pub(crate) const COARSE_RMSE_GOAL_KMH: f64 = 10.0;
+/// Goal: the congested share and the wave speed within this share of NGSIM's.
+pub(crate) const RELATIVE_GOAL: f64 = 0.25;
+/// Goal: every sixth's speed within this of NGSIM's (km/h).
+pub(crate) const SIXTH_GOAL_KMH: f64 = 5.0;
+/// Goal: the median net gap in congestion within this of NGSIM's (s).
+pub(crate) const NET_GAP_GOAL_S: f64 = 0.2;
+/// Goal: every `ngsim_field` row within this (%), ...
+pub(crate) const ROW_GOAL_PCT: f64 = 5.0;
+/// ... and every flow's GEH below this.
+pub(crate) const GEH_GOAL: f64 = 5.0;
+
+/// Whether the simulated field has coherent upstream waves: its mean wave correlation is at
+/// least [`WAVE_CORRELATION_GOAL`].
+pub(crate) fn waves_coherent(rows: &[FieldRow]) -> bool {
+    rows.iter().find(|r| r.key == "wave_correlation").is_some_and(|r| r.sim_mean >= WAVE_CORRELATION_GOAL)
+}
+
+/// The goals of the field comparison (issue 24): the seed-mean coarse-cell RMSE at most 10 km/h;
+/// the congested share within 25 % of NGSIM's; the wave correlation at least 0.3 and the wave
+/// speed within 25 % of NGSIM's, the latter only with coherent waves ([`waves_coherent`]); every
+/// sixth within 5 km/h; the net gap within 0.2 s. Returns (row, met) for each.
 pub(crate) fn field_goals(rows: &[FieldRow]) -> Vec<(&'static str, bool)> {
     let coherent = waves_coherent(rows);
+    let relative = |r: &FieldRow| ((r.sim_mean - r.ngsim) / r.ngsim).abs();
     rows.iter()
         .filter_map(|r| match r.key {
-            "cell_rmse_kmh" => Some((r.key, r.sim_mean <= 8.0)),
-            "congested_share" => Some((r.key, ((r.sim_mean - r.ngsim) / r.ngsim).abs() <= 0.25)),
-            "wave_speed_kmh" => Some((r.key, coherent && ((r.sim_mean - r.ngsim) / r.ngsim).abs() <= 0.25)),
+            "coarse_cell_rmse_kmh" => Some((r.key, r.sim_mean <= COARSE_RMSE_GOAL_KMH)),
+            "congested_share" => Some((r.key, relative(r) <= RELATIVE_GOAL)),
+            "wave_correlation" => Some((r.key, coherent)),
+            "wave_speed_kmh" => Some((r.key, coherent && relative(r) <= RELATIVE_GOAL)),
+            "net_gap_congested_median_s" => Some((r.key, (r.sim_mean - r.ngsim).abs() <= NET_GAP_GOAL_S)),
+            k if SIXTH_KEYS.contains(&k) => Some((r.key, (r.sim_mean - r.ngsim).abs() <= SIXTH_GOAL_KMH)),
             _ => None,
         })
         .collect()
 }
 
-/// `calibration.md`: Table 7 layout plus run health and the field comparison.
-pub(crate) fn markdown(rows: &[Row], runs: &[RunMeasures], field: Option<&FieldComparison>, field_rows: &[FieldRow], header: &str) -> String {
+/// The comparison tables of one calibration report, as `calibration.md` shows them.
+pub(crate) struct Tables<'a> {
+    pub rows: &'a [Row],
+    pub runs: &'a [RunMeasures],
+    pub field: Option<&'a FieldComparison>,
+    pub field_rows: &'a [FieldRow],
+    pub time_rows: &'a [TimeRow],
+    pub lane_rows: &'a [LaneRow],
+}
+
+/// "met", "missed" or "-" (no goal) for `key` among `goals`.
+fn goal_mark(goals: &[(&str, bool)], key: &str) -> &'static str {
+    match goals.iter().find(|(k, _)| *k == key) {
+        Some((_, true)) => "met",
+        Some((_, false)) => "missed",
+        None => "-",
+    }
+}
+
+/// `calibration.md`: the Table 7 layout with NGSIM's field and Table 7 side by side, run health,
+/// the field comparison, the speed over time and the per-lane densities.
+pub(crate) fn markdown(t: &Tables, header: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Calibration against NGSIM US-101\n\n{header}\n");
-    let _ = writeln!(s, "| Comparison | NGSIM | The calibrated simulation platform | Error |");
-    let _ = writeln!(s, "|---|---|---|---|");
-    for r in rows {
-        let digits = if r.key == "avg_speed_kmh" { 2 } else { 0 };
-        let _ = writeln!(s, "| {} | {} | {:.*} ± {:.*} | {:.2}% |", r.label, r.ngsim, digits, r.sim_mean, digits, r.sim_sd, r.error_pct);
+    let _ = writeln!(
+        s,
+        "| Comparison | NGSIM field | Table 7 | The calibrated simulation platform | Error vs NGSIM field | GEH vs NGSIM field | Error vs Table 7 |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    let mut keys: Vec<&str> = Vec::new();
+    for r in t.rows {
+        if !keys.contains(&r.key.as_str()) {
+            keys.push(&r.key);
+        }
     }
+    for key in keys {
+        let of = |source| t.rows.iter().find(|r| r.key == key && r.source == source);
+        let (field, table7) = (of(TargetSource::NgsimField), of(TargetSource::PaperTable7));
+        let Some(any) = field.or(table7) else { continue };
+        let digits = if key == "avg_speed_kmh" { 2 } else { 0 };
+        let target = |r: Option<&Row>| r.map_or("-".to_string(), |r| format!("{}", r.target));
+        let error = |r: Option<&Row>| r.map_or("-".to_string(), |r| format!("{:.2}%", r.error_pct));
+        let geh = field.and_then(|r| r.geh).map_or("-".to_string(), |g| format!("{g:.2}"));
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.*} ± {:.*} | {} | {geh} | {} |",
+            any.label,
+            target(field),
+            target(table7),
+            digits,
+            any.sim_mean,
+            digits,
+            any.sim_sd,
+            error(field),
+            error(table7)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nThe flow rows differ between the two sources because Table 7's flows are less than half of NGSIM's measured field at the same speed: they cannot coexist with NGSIM's speeds and headways (scripts/ngsim_consistency), so the world follows the field (goals: every NGSIM-field row within {ROW_GOAL_PCT} %, flows with GEH < {GEH_GOAL}; GEH = sqrt(2 (m - c)^2 / (m + c)) of the hourly flows)."
+    );
+    let runs = t.runs;
     let teleports: f64 = runs.iter().map(|r| r.stats.teleports).sum();
     let collisions: f64 = runs.iter().map(|r| r.stats.collisions).sum();
     let backlog = runs.iter().map(|r| r.stats.waiting).fold(0.0, f64::max);
@@ -334,28 +693,38 @@ pub(crate) fn markdown(rows: &[Row], runs: &[RunMeasures], field: Option<&FieldC
         runs.iter().map(|r| r.seed.to_string()).collect::<Vec<_>>().join(", "),
         runs.first().map_or(0.0, |r| r.duration_s)
     );
-    if let Some(f) = field {
+    if let Some(f) = t.field {
         let _ = writeln!(
             s,
             "\nSpeed field vs NGSIM macro field (`field.png`, `speed_field.csv`; {} time cells of 5 s x 104 cells of 20 ft): seed-mean field: cell RMSE {:.2} km/h, time-mean profile RMSE {:.2} km/h; mean over compared cells NGSIM {:.2} km/h, simulation {:.2} km/h ({} cells).",
             f.cols, f.cell_rmse_kmh, f.profile_rmse_kmh, f.ngsim_mean_kmh, f.sim_mean_kmh, f.cells
         );
     }
-    if !field_rows.is_empty() {
-        let goals = field_goals(field_rows);
+    if !t.field_rows.is_empty() {
+        let goals = field_goals(t.field_rows);
         let _ = writeln!(s, "\n| Field measure | NGSIM | Simulation (mean ± sd over seeds) | Goal |\n|---|---|---|---|");
-        for r in field_rows {
-            let goal = match goals.iter().find(|(k, _)| *k == r.key) {
-                Some((_, true)) => "met",
-                Some((_, false)) => "missed",
-                None => "-",
-            };
-            let _ = writeln!(s, "| {} | {:.3} | {:.3} ± {:.3} | {goal} |", r.key, r.ngsim, r.sim_mean, r.sim_sd);
+        for r in t.field_rows {
+            let _ = writeln!(s, "| {} | {:.3} | {:.3} ± {:.3} | {} |", r.key, r.ngsim, r.sim_mean, r.sim_sd, goal_mark(&goals, r.key));
         }
         let _ = writeln!(
             s,
-            "\ncell_rmse_kmh: the seed-mean field against NGSIM (goal <= 8); congested_share: cells below 40 km/h; wave_speed_kmh: upstream propagation speed from the cross-correlation of the detrended speeds of the 8 most upstream and 8 most downstream cells (same estimator on both fields); goals for share and wave speed: within 25 % of NGSIM, the wave speed only with coherent waves (a wave correlation of at least half of NGSIM's; below it the estimate is the best lag of noise)."
+            "\ncell_rmse_kmh: the seed-mean field against NGSIM at 20 ft x 5 s; coarse_cell_rmse_kmh: both averaged into 100 m x 60 s cells first (goal <= {COARSE_RMSE_GOAL_KMH}; one realisation cannot reproduce every wave's phase cell by cell); mean_speed_kmh: mean over cells; space_mean_speed_kmh: total flow over total density (Edie; NGSIM from us101_macro's flow and density, the simulation from its 1 s samples: the mean of their speeds); congested_share: cells below 40 km/h (goal: within 25 %); wave_speed_kmh: upstream propagation speed from the cross-correlation of the detrended speeds of the 8 most upstream and 8 most downstream cells (same estimator on both fields; goal: within 25 %, only with coherent waves: wave_correlation >= {WAVE_CORRELATION_GOAL}); speed_sixth_k_kmh: mean cell speed over the k-th sixth of the 104 rows, upstream first (`speed_sixths.png`; goal: within {SIXTH_GOAL_KMH} km/h); net_gap_congested_median_s: median over samples on freeway lanes in the section between 0.5 m/s and 40 km/h of the bumper-to-bumper gap to the leader / own speed (per run; mean ± sd over seeds; goal: within {NET_GAP_GOAL_S} s)."
         );
+    }
+    if !t.time_rows.is_empty() {
+        let _ = writeln!(s, "\nSpeed over time (`speed_by_time.csv`: mean cell speed of each 5-minute window, all 104 rows):\n\n| Minutes | NGSIM (km/h) | Simulation (km/h, mean ± sd) |\n|---|---|---|");
+        for r in t.time_rows {
+            let _ = writeln!(s, "| {}-{} | {:.1} | {:.1} ± {:.1} |", r.minute_from, r.minute_from + TIME_WINDOW_S / 60.0, r.ngsim_kmh, r.sim_mean_kmh, r.sim_sd_kmh);
+        }
+    }
+    if !t.lane_rows.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nDensity per lane (`lane_density.csv`; veh per km of section length, mean over the section and the measured window; NGSIM lane 1 = leftmost = SUMO main lane 4, 678 = the auxiliary lane of `weave` and both ramps where they lie beside the section):\n\n| NGSIM lane | NGSIM (us101_lanes) | Simulation (mean ± sd) | Error |\n|---|---|---|---|"
+        );
+        for r in t.lane_rows {
+            let _ = writeln!(s, "| {} | {:.2} | {:.2} ± {:.2} | {:.1}% |", r.ngsim_lane, r.target_vpkm, r.sim_mean, r.sim_sd, r.error_pct);
+        }
     }
     s
 }

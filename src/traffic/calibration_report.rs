@@ -1,15 +1,22 @@
-//! `mpcformer calibrate`'s pipelines: the calibration report (the world's calibration case for
-//! K seeds in parallel compared with NGSIM: Table 7 and the macro speed field, written to
-//! OUT/calibration.csv, calibration.md, speed_field.csv and field.png) and the parameter search
+//! `mpcformer calibrate`'s pipelines: the calibration report (one case for K seeds in parallel
+//! compared with NGSIM: its measured field and Table 7, the macro speed field, the speed over
+//! time, per-lane densities and net gaps, written to OUT/calibration.csv, calibration.md,
+//! speed_field.csv, speed_by_time.csv, lane_density.csv, case.csv, field.png and
+//! speed_sixths.png), every case of the world ([`super::cases`]) and the parameter search
 //! ([`super::search`]: Nelder-Mead over the world's `[search]` parameters, the best written to
 //! the calibrated file).
 
 use std::path::{Path, PathBuf};
 
-use super::calibration::{compare, compare_fields, csv, field_csv, field_rows, load_matrix, markdown, mean_field, CalibrationError, Targets};
-use super::field::{as_field, diagram_png};
+use super::calibration::{
+    compare, compare_fields, csv, field_csv, field_rows, lane_csv, lane_rows, markdown, mean_field, time_csv, time_rows, CalibrationError, FieldRow,
+    NgsimMacro, Tables, Targets, SIXTH_KEYS,
+};
+use super::cases::{CaseFileError, CaseSummary, Cases, CASE_FILE};
+use super::field::{as_field, sixth_centres_m, sixths_kmh};
+use super::plots::{diagram_png, sixths_png, ProfileLine};
 use super::search::{search, search_dir, Evaluation, SearchError, SearchOutcome, SearchSettings};
-use super::sim::{run_seeds, RunRequest, SimError};
+use super::sim::{run_seeds, RunRequest, SimError, MACRO_CELL_S, MACRO_ROWS};
 use super::{CaseSpec, World, WorldError};
 use crate::metrics::stats::mean_sd;
 use crate::tools::Progress;
@@ -64,8 +71,10 @@ pub enum CalibrateError {
     Sim(#[from] SimError),
     #[error(transparent)]
     Search(#[from] SearchError),
-    #[error("drawing field.png: {0}")]
+    #[error("drawing a plot: {0}")]
     Drawing(String),
+    #[error(transparent)]
+    CaseFile(#[from] CaseFileError),
 }
 
 /// What both pipelines start from.
@@ -73,7 +82,7 @@ struct Setup {
     world: World,
     targets: Targets,
     case: CaseSpec,
-    ngsim_field: Vec<Vec<f64>>,
+    ngsim: NgsimMacro,
     pool: rayon::ThreadPool,
     seeds: Vec<u64>,
 }
@@ -90,8 +99,7 @@ fn setup(req: &CalibrateRequest) -> Result<Setup, CalibrateError> {
     let targets = Targets::load(&world.targets_file).map_err(CalibrateError::Targets)?;
     let case_name = req.case.clone().unwrap_or_else(|| world.spec.calibration_case.clone());
     let case = world.case(&case_name).map_err(CalibrateError::Case)?.clone();
-    let macro_file = crate::tools::shared_ngsim_dir().join(&targets.macro_field.velocity_file);
-    let ngsim_field = load_matrix(&macro_file, targets.macro_field.to_mps).map_err(CalibrateError::MacroField)?;
+    let ngsim = NgsimMacro::load(&targets.macro_field, &crate::tools::shared_ngsim_dir()).map_err(CalibrateError::MacroField)?;
     std::fs::create_dir_all(&req.out).map_err(|source| CalibrateError::Io { action: "creating", file: req.out.clone(), source })?;
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(j) = req.jobs {
@@ -99,7 +107,7 @@ fn setup(req: &CalibrateRequest) -> Result<Setup, CalibrateError> {
     }
     let pool = pool.build()?;
     let seeds: Vec<u64> = (req.first_seed..req.first_seed + req.seeds).collect();
-    Ok(Setup { world, targets, case, ngsim_field, pool, seeds })
+    Ok(Setup { world, targets, case, ngsim, pool, seeds })
 }
 
 /// Tunes the world's `[search]` parameters (resumable from OUT/search/evaluations.jsonl) for at
@@ -114,32 +122,42 @@ pub fn calibration_search(
 ) -> Result<SearchOutcome, CalibrateError> {
     let s = setup(req)?;
     let settings = SearchSettings { seeds: s.seeds.clone(), duration_s: req.duration_s, max_iters, out_dir: search_dir(&req.out), command };
-    Ok(s.pool.install(|| search(&s.world, &s.targets, &s.ngsim_field, &settings, progress))?)
+    Ok(s.pool.install(|| search(&s.world, &s.targets, &s.ngsim, &settings, progress))?)
 }
 
-/// Runs the calibration case of `req` for its seeds and writes the report (see the module
-/// docs). `progress` hears of the SUMO runs ([`Progress::Start`] with their number, a
-/// [`Progress::Step`] per finished run, [`Progress::Done`]).
+/// Runs the case of `req` (default: the world's calibration case) for its seeds and writes the
+/// report (see the module docs). `progress` hears of the SUMO runs ([`Progress::Start`] with
+/// their number, a [`Progress::Step`] per finished run, [`Progress::Done`]).
 pub fn calibration_report(req: &CalibrateRequest, progress: &(dyn Fn(Progress) + Sync)) -> Result<CalibrationReport, CalibrateError> {
-    let Setup { world, targets, case, ngsim_field, pool, seeds } = setup(req)?;
-    let template = RunRequest { flows: world.case_flows(&case), case: case.clone(), seed: 0, duration_s: req.duration_s, speed_field: true };
+    let s = setup(req)?;
+    report_case(&s, &s.case, req, progress)
+}
+
+/// Runs `case` for the seeds of `setup` and writes its report into `req.out` (created).
+fn report_case(setup: &Setup, case: &CaseSpec, req: &CalibrateRequest, progress: &(dyn Fn(Progress) + Sync)) -> Result<CalibrationReport, CalibrateError> {
+    let Setup { world, targets, ngsim, pool, seeds, .. } = setup;
+    std::fs::create_dir_all(&req.out).map_err(|source| CalibrateError::Io { action: "creating", file: req.out.clone(), source })?;
+    let template = RunRequest { flows: world.case_flows(case), case: case.clone(), seed: 0, duration_s: req.duration_s, speed_field: true };
     progress(Progress::Start { steps: seeds.len() as u64 });
     let runs_dir = req.out.join("runs");
     let done = || progress(Progress::Step);
-    let runs = pool.install(|| run_seeds(&world, &template, &seeds, &runs_dir, req.keep_runs, &done))?;
+    let runs = pool.install(|| run_seeds(world, &template, seeds, &runs_dir, req.keep_runs, &done))?;
     progress(Progress::Done);
     if !req.keep_runs {
         let _ = std::fs::remove_dir(&runs_dir);
     }
-    let rows = compare(&targets, &runs);
+    let rows = compare(targets, &runs);
     let fields: Vec<_> = runs.iter().filter_map(|r| r.speed_field.as_ref()).collect();
     // Per-seed comparisons (one realisation against NGSIM's one) and the seed-mean field.
-    let per_seed: Vec<_> = fields.iter().map(|f| compare_fields(&mean_field(&[*f]), &ngsim_field)).collect();
+    let per_seed: Vec<_> = fields.iter().map(|f| compare_fields(&mean_field(&[*f]), &ngsim.speed)).collect();
     let (seed_rmse, seed_rmse_sd) = mean_sd(&per_seed.iter().map(|c| c.cell_rmse_kmh).collect::<Vec<_>>());
     let sim_field = mean_field(&fields);
-    let field_cmp = compare_fields(&sim_field, &ngsim_field);
+    let field_cmp = compare_fields(&sim_field, &ngsim.speed);
     let first_seed_field = mean_field(&fields[..1]);
-    let frows = field_rows(&ngsim_field, &fields);
+    let frows = field_rows(ngsim, &runs, targets);
+    let trows = time_rows(ngsim, &runs);
+    let lrows = lane_rows(targets, &runs);
+    let summary = CaseSummary::of(case, &runs, &frows);
     let header = format!(
         "World `{}`, case `{}` (v/c {}), {} seeds, {} s measured after {} s warm-up. Targets: {}. Lane changes: {}. OD flows (veh/h): main->main {:.1}, main->off {:.1}, on->main {:.1}, on->off {:.1}; implied capacity {:.0} veh/h.",
         world.file.display(),
@@ -158,22 +176,74 @@ pub fn calibration_report(req: &CalibrateRequest, progress: &(dyn Fn(Progress) +
     );
     write(&req.out.join("calibration.csv"), csv(&rows).as_bytes())?;
     write(&req.out.join("speed_field.csv"), field_csv(&frows).as_bytes())?;
-    let mut md = markdown(&rows, &runs, Some(&field_cmp), &frows, &header);
+    write(&req.out.join("speed_by_time.csv"), time_csv(&trows).as_bytes())?;
+    write(&req.out.join("lane_density.csv"), lane_csv(&lrows).as_bytes())?;
+    let tables = Tables { rows: &rows, runs: &runs, field: Some(&field_cmp), field_rows: &frows, time_rows: &trows, lane_rows: &lrows };
+    let mut md = markdown(&tables, &header);
     md.push_str(&format!(
-        "Per seed (one simulated realisation against NGSIM's one): cell RMSE {seed_rmse:.2} ± {seed_rmse_sd:.2} km/h. `field.png` shows seed {}'s field.\n",
-        seeds[0]
+        "\nPer seed (one simulated realisation against NGSIM's one): cell RMSE {seed_rmse:.2} ± {seed_rmse_sd:.2} km/h. `field.png` shows seed {}'s field. Ego region (s = {} m to the off-ramp's diverge, freeway lanes): space-mean speed {:.1} ± {:.1} km/h.\n",
+        seeds[0], world.corridor.spec.ego_start.s_m, summary.ego_region_speed_kmh.0, summary.ego_region_speed_kmh.1
     ));
-    write(&req.out.join("calibration.md"), md.as_bytes())?;
     diagram_png(
         &req.out.join("field.png"),
-        &as_field(&ngsim_field),
+        &as_field(&ngsim.speed),
         "NGSIM US-101, 15 June 2005, 07:50-08:35",
         &first_seed_field,
         &format!("Simulation, {} seed {}", case.name, seeds[0]),
         field_cmp.cols,
     )
     .map_err(CalibrateError::Drawing)?;
+    let lines = [ngsim_sixths(&frows), ProfileLine { label: format!("simulation, {} (mean ± sd over {} seeds)", case.name, seeds.len()), points: summary.sixths.clone() }];
+    sixths_png(&req.out.join("speed_sixths.png"), "Speed by sixth of the study section", &lines).map_err(CalibrateError::Drawing)?;
+    // Written last: its presence marks the case as done for `--all-cases`.
+    write(&req.out.join("calibration.md"), md.as_bytes())?;
+    write(&req.out.join(CASE_FILE), summary.csv().as_bytes())?;
     Ok(CalibrationReport { markdown: md })
+}
+
+/// The label of NGSIM's line in `speed_sixths.png`.
+const NGSIM_LINE: &str = "NGSIM US-101 (us101_macro)";
+
+/// NGSIM's line of `speed_sixths.png` from the field rows.
+fn ngsim_sixths(frows: &[FieldRow]) -> ProfileLine {
+    let centres = sixth_centres_m(MACRO_ROWS);
+    let points = SIXTH_KEYS
+        .iter()
+        .zip(centres)
+        .map(|(key, x)| (x, frows.iter().find(|r| r.key == *key).map_or(f64::NAN, |r| r.ngsim), 0.0))
+        .collect();
+    ProfileLine { label: NGSIM_LINE.into(), points }
+}
+
+/// Runs every case of the world (each into OUT/<case>/, skipping a case whose report is complete)
+/// and writes OUT/cases.csv, cases.md and speed_sixths.png ([`super::cases`]). `progress` hears of
+/// each case's SUMO runs; `note` of each case started or skipped.
+pub fn all_cases_report(req: &CalibrateRequest, progress: &(dyn Fn(Progress) + Sync), note: &dyn Fn(&str)) -> Result<String, CalibrateError> {
+    let s = setup(req)?;
+    let mut summaries = Vec::new();
+    let n = s.world.spec.cases.len();
+    for (i, case) in s.world.spec.cases.iter().enumerate() {
+        let dir = req.out.join(&case.name);
+        let done = [CASE_FILE, "calibration.md", "speed_field.csv"].iter().all(|f| dir.join(f).exists());
+        if done {
+            note(&format!("case {}/{n} `{}`: outputs exist in {}, skipped", i + 1, case.name, dir.display()));
+        } else {
+            note(&format!("case {}/{n} `{}`: {} seeds x {} s", i + 1, case.name, s.seeds.len(), req.duration_s));
+            let case_req = CalibrateRequest { out: dir.clone(), case: Some(case.name.clone()), ..req.clone() };
+            report_case(&s, case, &case_req, progress)?;
+        }
+        summaries.push(CaseSummary::read(&dir.join(CASE_FILE)).map_err(CalibrateError::CaseFile)?);
+    }
+    let cols = ((req.duration_s / MACRO_CELL_S).ceil() as usize).min(s.ngsim.speed.first().map_or(0, |r| r.len()));
+    let ngsim = sixths_kmh(&as_field(&s.ngsim.speed), cols);
+    let centres = sixth_centres_m(MACRO_ROWS);
+    let ngsim = ProfileLine { label: NGSIM_LINE.into(), points: centres.iter().zip(ngsim).map(|(&x, v)| (x, v, 0.0)).collect() };
+    let table = Cases { summaries, ngsim };
+    write(&req.out.join("cases.csv"), table.csv().as_bytes())?;
+    let md = table.markdown(&format!("World `{}`, {} seeds x {} s per case.", s.world.file.display(), s.seeds.len(), req.duration_s));
+    write(&req.out.join("cases.md"), md.as_bytes())?;
+    sixths_png(&req.out.join("speed_sixths.png"), "Speed by sixth of the study section, every case", &table.lines()).map_err(CalibrateError::Drawing)?;
+    Ok(md)
 }
 
 /// Writes `bytes` to `file` atomically ([`crate::tools::write_atomic`]).

@@ -1,13 +1,10 @@
 //! The space-time speed field of the study section (rows = 20 ft cells from the upstream end,
 //! columns = 5 s cells; m/s, None where no vehicle was): the measures compared with NGSIM
-//! (`speed_field.csv`) and the side-by-side time-space diagram (`field.png`).
+//! (`speed_field.csv`, `speed_by_time.csv`): cell and coarse-cell RMSE, mean and space-mean
+//! speed, congested share, waves, the speed by sixth of the section and by 5-minute window.
 //!
 //! Every measure is computed by the same function on both fields, so the comparison does not
 //! depend on how a field was made.
-
-use std::path::Path;
-
-use plotters::prelude::*;
 
 use super::sim::{MACRO_CELL_M, MACRO_CELL_S};
 use crate::metrics::stats;
@@ -21,6 +18,15 @@ pub(crate) const WAVE_MAX_LAG: usize = 60;
 /// Moving-mean window removed before the cross-correlation (cells of 5 s: 300 s), so the slow
 /// trend of the morning does not dominate the waves.
 pub(crate) const WAVE_DETREND: usize = 60;
+
+/// Coarse cells of the smoothed comparison: 100 m ...
+pub(crate) const COARSE_CELL_M: f64 = 100.0;
+/// ... x 60 s.
+pub(crate) const COARSE_CELL_S: f64 = 60.0;
+/// Parts of the section the speed profile is cut into (by rows, upstream first).
+pub(crate) const SIXTHS: usize = 6;
+/// The window of the speed over time (s): 5 minutes.
+pub(crate) const TIME_WINDOW_S: f64 = 300.0;
 
 /// A field of optional speeds (m/s).
 pub type Field = [Vec<Option<f64>>];
@@ -39,6 +45,10 @@ pub(crate) struct FieldMeasures {
     pub wave_speed_kmh: f64,
     /// The cross-correlation at the chosen lag.
     pub wave_correlation: f64,
+    /// RMSE against the reference after both are averaged into [`coarse`] cells.
+    pub coarse_cell_rmse_kmh: f64,
+    /// Mean cell speed of each sixth of the rows ([`sixths_kmh`]).
+    pub sixths_kmh: [f64; SIXTHS],
 }
 
 /// A reference field (no gaps) as an optional field.
@@ -68,11 +78,111 @@ pub(crate) fn field_measures(field: &Field, reference: &Field, cols: usize) -> F
     }
     let (wave_speed_kmh, wave_correlation) = wave_speed(field, cols);
     FieldMeasures {
+        coarse_cell_rmse_kmh: rmse_kmh(&coarse(field, cols), &coarse(reference, cols)),
+        sixths_kmh: sixths_kmh(field, cols),
         cell_rmse_kmh: if n_both > 0 { (se / n_both as f64).sqrt() } else { f64::NAN },
         mean_speed_kmh: if n > 0 { sum / n as f64 * 3.6 } else { f64::NAN },
         congested_share: if n > 0 { slow as f64 / n as f64 } else { f64::NAN },
         wave_speed_kmh,
         wave_correlation,
+    }
+}
+
+/// RMSE (km/h) of `a` against `b` (m/s) over the cells both have; NaN without one.
+pub(crate) fn rmse_kmh(a: &Field, b: &Field) -> f64 {
+    let (mut se, mut n) = (0.0, 0usize);
+    for (ra, rb) in a.iter().zip(b) {
+        for (va, vb) in ra.iter().zip(rb) {
+            if let (Some(x), Some(y)) = (va, vb) {
+                se += ((x - y) * 3.6).powi(2);
+                n += 1;
+            }
+        }
+    }
+    if n > 0 {
+        (se / n as f64).sqrt()
+    } else {
+        f64::NAN
+    }
+}
+
+/// The mean over the cells with data of `field` (first `cols` columns) whose (row, column) `keep`
+/// accepts, in km/h; NaN without one.
+fn mean_where(field: &Field, cols: usize, keep: impl Fn(usize, usize) -> bool) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (r, row) in field.iter().enumerate() {
+        for (c, v) in row.iter().take(cols).enumerate() {
+            if let Some(v) = v.filter(|_| keep(r, c)) {
+                sum += v;
+                n += 1;
+            }
+        }
+    }
+    if n > 0 {
+        sum / n as f64 * 3.6
+    } else {
+        f64::NAN
+    }
+}
+
+/// `field` (first `cols` columns of 20 ft x 5 s cells) averaged into [`COARSE_CELL_M`] x
+/// [`COARSE_CELL_S`] cells: a fine cell belongs to the coarse cell holding its centre (position
+/// from the upstream end, time from the window's start); a coarse cell is the mean of its fine
+/// cells with data (None without one); the last, partial cells in space and time are kept.
+pub(crate) fn coarse(field: &Field, cols: usize) -> Vec<Vec<Option<f64>>> {
+    let coarse_of = |i: usize, cell: f64, coarse_cell: f64| ((i as f64 + 0.5) * cell / coarse_cell) as usize;
+    let (rows, cols) = (field.len(), cols.min(field.first().map_or(0, |r| r.len())));
+    if rows == 0 || cols == 0 {
+        return Vec::new();
+    }
+    let (n_rows, n_cols) = (coarse_of(rows - 1, MACRO_CELL_M, COARSE_CELL_M) + 1, coarse_of(cols - 1, MACRO_CELL_S, COARSE_CELL_S) + 1);
+    let mut sum = vec![vec![(0.0, 0usize); n_cols]; n_rows];
+    for (r, row) in field.iter().enumerate() {
+        for (c, v) in row.iter().take(cols).enumerate() {
+            if let Some(v) = v {
+                let cell = &mut sum[coarse_of(r, MACRO_CELL_M, COARSE_CELL_M)][coarse_of(c, MACRO_CELL_S, COARSE_CELL_S)];
+                cell.0 += v;
+                cell.1 += 1;
+            }
+        }
+    }
+    sum.into_iter().map(|row| row.into_iter().map(|(s, n)| (n > 0).then(|| s / n as f64)).collect()).collect()
+}
+
+/// The mean cell speed (km/h) of each sixth of the rows (upstream first; row r is in sixth
+/// floor(6 r / rows)), first `cols` columns, cells with data.
+pub(crate) fn sixths_kmh(field: &Field, cols: usize) -> [f64; SIXTHS] {
+    let rows = field.len().max(1);
+    std::array::from_fn(|k| mean_where(field, cols, |r, _| r * SIXTHS / rows == k))
+}
+
+/// The centre of each sixth of a field of `rows` rows (m from the upstream end).
+pub(crate) fn sixth_centres_m(rows: usize) -> [f64; SIXTHS] {
+    std::array::from_fn(|k| {
+        let members: Vec<f64> = (0..rows).filter(|r| r * SIXTHS / rows.max(1) == k).map(|r| (r as f64 + 0.5) * MACRO_CELL_M).collect();
+        stats::mean(&members)
+    })
+}
+
+/// The mean cell speed (km/h) over all rows of each [`TIME_WINDOW_S`] window of the first `cols`
+/// columns (the last, partial window kept), cells with data.
+pub(crate) fn window_means_kmh(field: &Field, cols: usize) -> Vec<f64> {
+    let per = (TIME_WINDOW_S / MACRO_CELL_S).round() as usize;
+    (0..cols.div_ceil(per)).map(|w| mean_where(field, cols, |_, c| c / per == w)).collect()
+}
+
+/// Edie's space-mean speed (km/h) of a region: total distance travelled over total time spent,
+/// i.e. the sum of the cells' flows (veh/s) over the sum of their densities (veh/m), first `cols`
+/// columns. The same estimator for NGSIM's flow and density fields and for the simulation's
+/// (whose cell flow and density come from its 1 s samples, [`super::sim::SpeedField::flow_density`]:
+/// there it is the mean of the samples' speeds).
+pub(crate) fn space_mean_speed_kmh(flow: &[Vec<f64>], density: &[Vec<f64>], cols: usize) -> f64 {
+    let total = |m: &[Vec<f64>]| m.iter().map(|r| r.iter().take(cols).sum::<f64>()).sum::<f64>();
+    let k = total(density);
+    if k > 0.0 {
+        total(flow) / k * 3.6
+    } else {
+        f64::NAN
     }
 }
 
@@ -143,94 +253,6 @@ pub(crate) fn wave_speed(field: &Field, cols: usize) -> (f64, f64) {
     let lag_s = (best as f64 + shift) * MACRO_CELL_S;
     let distance_m = (rows - WAVE_BAND_ROWS) as f64 * MACRO_CELL_M;
     (distance_m / lag_s * 3.6, c1)
-}
-
-/// Colour of a speed on the diagram's scale (red slow, yellow, green fast); grey for no data.
-fn colour(v_kmh: Option<f64>, max_kmh: f64) -> RGBColor {
-    let Some(v) = v_kmh else { return RGBColor(210, 210, 210) };
-    let t = (v / max_kmh).clamp(0.0, 1.0);
-    if t < 0.5 {
-        RGBColor(215, (30.0 + 400.0 * t) as u8, 30)
-    } else {
-        RGBColor((215.0 - 390.0 * (t - 0.5)) as u8, 230 - (60.0 * (t - 0.5)) as u8, 30)
-    }
-}
-
-/// Top of the colour scale of `field.png` (km/h).
-pub(crate) const DIAGRAM_MAX_KMH: f64 = 100.0;
-
-/// Writes the side-by-side time-space diagram to `file` (PNG, through a temporary file and a
-/// rename): `left` and `right` (m/s) with their titles, time in minutes to the right, position
-/// in metres up (the direction of travel), one colour bar in km/h for both panels.
-pub(crate) fn diagram_png(file: &Path, left: &Field, left_title: &str, right: &Field, right_title: &str, cols: usize) -> Result<(), String> {
-    crate::tools::register_plot_font()
-        .map_err(|looked| format!("no font for plot text (looked for {looked}); install fonts-dejavu-core or set MPCFORMER_FONT"))?;
-    let (w, h) = (1500u32, 620u32);
-    let draw = |tmp: &Path| -> Result<(), String> {
-        let root = BitMapBackend::new(tmp, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let (panels, bar) = root.split_horizontally(w - 130);
-        let halves = panels.split_evenly((1, 2));
-        let minutes = cols as f64 * MACRO_CELL_S / 60.0;
-        for (area, field, title) in [(&halves[0], left, left_title), (&halves[1], right, right_title)] {
-            let rows = field.len();
-            let length_m = rows as f64 * MACRO_CELL_M;
-            let mut chart = ChartBuilder::on(area)
-                .caption(title, ("sans-serif", 22))
-                .margin(12)
-                .x_label_area_size(48)
-                .y_label_area_size(70)
-                .build_cartesian_2d(0f64..minutes, 0f64..length_m)
-                .map_err(|e| e.to_string())?;
-            chart
-                .configure_mesh()
-                .disable_mesh()
-                .x_desc("time (min)")
-                .y_desc("position (m), direction of travel ↑")
-                .x_label_formatter(&|v| format!("{v:.0}"))
-                .y_label_formatter(&|v| format!("{v:.0}"))
-                .label_style(("sans-serif", 15))
-                .axis_desc_style(("sans-serif", 17))
-                .draw()
-                .map_err(|e| e.to_string())?;
-            let dt = MACRO_CELL_S / 60.0;
-            chart
-                .draw_series((0..rows).flat_map(|r| {
-                    (0..cols.min(field[r].len())).map(move |c| {
-                        let v = field[r][c].map(|v| v * 3.6);
-                        let (t0, s0) = (c as f64 * dt, r as f64 * MACRO_CELL_M);
-                        Rectangle::new([(t0, s0), (t0 + dt, s0 + MACRO_CELL_M)], colour(v, DIAGRAM_MAX_KMH).filled())
-                    })
-                }))
-                .map_err(|e| e.to_string())?;
-        }
-        let mut chart = ChartBuilder::on(&bar)
-            .caption("speed (km/h)", ("sans-serif", 15))
-            .margin_top(40)
-            .margin_bottom(60)
-            .margin_right(60)
-            .y_label_area_size(0)
-            .right_y_label_area_size(45)
-            .build_cartesian_2d(0f64..1.0, 0f64..DIAGRAM_MAX_KMH)
-            .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .disable_x_axis()
-            .y_label_formatter(&|v| format!("{v:.0}"))
-            .label_style(("sans-serif", 15))
-            .draw()
-            .map_err(|e| e.to_string())?;
-        let steps = 100;
-        chart
-            .draw_series((0..steps).map(|i| {
-                let (a, b) = (i as f64 * DIAGRAM_MAX_KMH / steps as f64, (i + 1) as f64 * DIAGRAM_MAX_KMH / steps as f64);
-                Rectangle::new([(0.0, a), (1.0, b)], colour(Some((a + b) / 2.0), DIAGRAM_MAX_KMH).filled())
-            }))
-            .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())
-    };
-    crate::tools::write_atomic_with(file, draw, |e| format!("renaming the drawing to {}: {e}", file.display()))
 }
 
 #[cfg(test)]

@@ -217,6 +217,11 @@ pub struct FcdSample {
     pub lane: String,
     /// Position along the lane (m).
     pub pos_m: f64,
+    /// Bumper-to-bumper gap to the leader (m): SUMO's `leaderGap`, which is the follower's
+    /// distance to the leader's back with the follower's minGap added back (SUMO 1.28
+    /// src/microsim/output/MSFCDExport.cpp: `leader.second + getMinGap()`); None without a leader
+    /// within `--fcd-output.max-leader-distance` (SUMO writes -1) or when not recorded.
+    pub leader_gap_m: Option<f64>,
 }
 
 /// Streams an FCD output to `visit`, one vehicle sample at a time.
@@ -234,6 +239,7 @@ pub fn parse_fcd(file: &Path, mut visit: impl FnMut(&FcdSample)) -> Result<(), X
                     speed_mps: e.f64("speed")?,
                     lane: e.get("lane").unwrap_or("").to_string(),
                     pos_m: e.opt_f64("pos")?.unwrap_or(0.0),
+                    leader_gap_m: e.opt_f64("leaderGap")?.filter(|&g| g >= 0.0),
                 }),
                 _ => {}
             }

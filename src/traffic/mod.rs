@@ -4,10 +4,12 @@
 
 pub mod calibration;
 pub mod calibration_report;
+pub mod cases;
 pub mod demand;
 pub mod field;
 pub mod grid;
 pub mod measure;
+pub mod plots;
 pub mod scenario;
 pub mod search;
 pub mod sim;

@@ -3,12 +3,24 @@
 //! to a JSON-lines log so a stopped search resumes by replaying it (Nelder-Mead is
 //! deterministic, so the replayed steps hit the log).
 //!
-//! Objective: the mean over the Table 7 rows and the field goals of the squared error in units
-//! of its goal (Table 7 rows: error_pct / 3 %; the seed-mean cell RMSE / 8 km/h; the congested
-//! share's and the wave speed's relative error / 25 %, the wave speed capped at, and without
-//! coherent waves counted as, missing by 100 %), so 1 means "on average at the goal";
-//! plus 10 per teleport and per vehicle still waiting to be inserted at the end (a world that
-//! jams is never "calibrated").
+//! Objective ([`objective`]): the mean over these terms of the squared error in units of its goal
+//! (issue 24), so 1 means "on average at the goal":
+//! - every `ngsim_field` row of `calibration.csv`: error_pct / 5 % (Table 7's rows are reported,
+//!   not tuned to);
+//! - `coarse_cell_rmse_kmh` (the seed-mean field at 100 m x 60 s) / 10 km/h;
+//! - `congested_share`: relative error / 25 %;
+//! - `wave_correlation`: its shortfall below 0.3, (0.3 - c) / 0.3 (0 at or above 0.3, 1 with no
+//!   correlation at all);
+//! - `wave_speed_kmh`: relative error / 25 %, capped at missing by 100 % (4), and 4 without
+//!   coherent waves (correlation below 0.3: the speed is then the best lag of noise);
+//! - each `speed_sixth_k_kmh`: |error| / 5 km/h;
+//! - `net_gap_congested_median_s`: |error| / 0.2 s;
+//!
+//! a term that cannot be estimated (NaN) counts 4; plus 10 per teleport and per vehicle still
+//! waiting to be inserted at the end (a world that jams is never "calibrated").
+//!
+//! The log's lines carry [`LOG_VERSION`]: a log written under another objective is refused
+//! (its objectives would be replayed as if they were this one's).
 
 use std::collections::HashMap;
 use std::io::Write as _;
@@ -19,7 +31,10 @@ use argmin::core::{CostFunction, Error as ArgminError, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 use serde::{Deserialize, Serialize};
 
-use super::calibration::{compare, field_rows, waves_coherent, FieldRow, Row, Targets};
+use super::calibration::{
+    compare, field_rows, waves_coherent, FieldRow, NgsimMacro, Row, TargetSource, Targets, COARSE_RMSE_GOAL_KMH, NET_GAP_GOAL_S, RELATIVE_GOAL,
+    ROW_GOAL_PCT, SIXTH_GOAL_KMH, SIXTH_KEYS, WAVE_CORRELATION_GOAL,
+};
 use super::scenario::{CalibratedSpec, OdFlows, SearchParam, World, WorldError};
 use super::sim::{run_seeds, RunRequest};
 use crate::metrics::stats;
@@ -49,9 +64,16 @@ pub struct SearchSettings {
     pub command: String,
 }
 
+/// The version of the evaluation log: the objective it was written under (1: issue 24's, against
+/// NGSIM's field). Logs without it were written under the Table-7 objective.
+pub const LOG_VERSION: u32 = 1;
+
 /// One logged evaluation.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Evaluation {
+    /// [`LOG_VERSION`] when written (0 when absent: an older log).
+    #[serde(default)]
+    pub version: u32,
     pub theta: Vec<f64>,
     pub objective: f64,
     /// key -> simulated mean; a measure that could not be estimated (e.g. no coherent waves for
@@ -138,8 +160,8 @@ struct Problem<'a> {
     targets: &'a Targets,
     params: &'a [SearchParam],
     settings: &'a SearchSettings,
-    /// The NGSIM macro speed field (m/s).
-    ngsim_field: &'a [Vec<f64>],
+    /// NGSIM's macro fields.
+    ngsim: &'a NgsimMacro,
     cache: Mutex<HashMap<String, f64>>,
     log: Mutex<std::fs::File>,
     log_file: PathBuf,
@@ -165,14 +187,14 @@ impl CostFunction for Problem<'_> {
         let runs_dir = self.settings.out_dir.join("runs");
         let runs = run_seeds(&world, &template, &self.settings.seeds, &runs_dir, false, &|| {}).map_err(|e| ArgminError::msg(e.to_string()))?;
         let rows = compare(self.targets, &runs);
-        let fields: Vec<_> = runs.iter().filter_map(|r| r.speed_field.as_ref()).collect();
-        let frows = field_rows(self.ngsim_field, &fields);
+        let frows = field_rows(self.ngsim, &runs, self.targets);
         let health: f64 = runs.iter().map(|r| r.stats.teleports + r.stats.waiting).sum();
         let objective = objective(&rows, &frows) + 10.0 * health + 1e4 * outside;
-        let mut means: HashMap<String, f64> = rows.iter().map(|r| (r.key.clone(), r.sim_mean)).collect();
+        let mut means: HashMap<String, f64> = rows.iter().filter(|r| r.source == TargetSource::NgsimField).map(|r| (r.key.clone(), r.sim_mean)).collect();
         means.extend(frows.iter().map(|r| (r.key.to_string(), r.sim_mean)));
         means.retain(|_, v| v.is_finite());
-        let eval = Evaluation { theta: theta.clone(), objective, means, error_pct: rows.iter().map(|r| (r.key.clone(), r.error_pct)).collect() };
+        let error_pct = rows.iter().filter(|r| r.source == TargetSource::NgsimField).map(|r| (r.key.clone(), r.error_pct)).collect();
+        let eval = Evaluation { version: LOG_VERSION, theta: theta.clone(), objective, means, error_pct };
         {
             let mut log = self.log.lock().unwrap();
             let line = serde_json::to_string(&eval).map_err(|e| ArgminError::msg(e.to_string()))?;
@@ -187,22 +209,26 @@ impl CostFunction for Problem<'_> {
     }
 }
 
-/// The wave term of a field without coherent waves: missing the goal by 100 % (in units of the
-/// 25 % goal).
+/// The term of a goal missed by 100 % of a 25 % goal, and of a measure that cannot be estimated
+/// (a field without coherent waves has no wave speed).
 const NO_WAVES_TERM: f64 = 4.0;
 
 /// The search objective (see the module doc): mean squared error in units of each goal.
 pub(crate) fn objective(rows: &[Row], field: &[FieldRow]) -> f64 {
-    let mut terms: Vec<f64> = rows.iter().map(|r| r.error_pct / 3.0).collect();
+    let mut terms: Vec<f64> = rows.iter().filter(|r| r.source == TargetSource::NgsimField).map(|r| r.error_pct / ROW_GOAL_PCT).collect();
     let coherent = waves_coherent(field);
     for r in field {
+        let relative = ((r.sim_mean - r.ngsim) / r.ngsim).abs() / RELATIVE_GOAL;
         let t = match r.key {
-            "cell_rmse_kmh" => r.sim_mean / 8.0,
-            "congested_share" => ((r.sim_mean - r.ngsim) / r.ngsim).abs() / 0.25,
+            "coarse_cell_rmse_kmh" => r.sim_mean / COARSE_RMSE_GOAL_KMH,
+            "congested_share" => relative,
+            "wave_correlation" => ((WAVE_CORRELATION_GOAL - r.sim_mean) / WAVE_CORRELATION_GOAL).max(0.0),
             // Without coherent waves the estimated speed is noise (hundreds of km/h at a
             // correlation of 0.1): it counts as no waves, and a wave speed is never worse than none.
-            "wave_speed_kmh" if coherent => (((r.sim_mean - r.ngsim) / r.ngsim).abs() / 0.25).min(NO_WAVES_TERM),
+            "wave_speed_kmh" if coherent => relative.min(NO_WAVES_TERM),
             "wave_speed_kmh" => NO_WAVES_TERM,
+            "net_gap_congested_median_s" => (r.sim_mean - r.ngsim).abs() / NET_GAP_GOAL_S,
+            k if SIXTH_KEYS.contains(&k) => (r.sim_mean - r.ngsim).abs() / SIXTH_GOAL_KMH,
             _ => continue,
         };
         terms.push(if t.is_finite() { t } else { NO_WAVES_TERM });
@@ -217,7 +243,7 @@ pub(crate) fn objective(rows: &[Row], field: &[FieldRow]) -> f64 {
 pub fn search(
     world: &World,
     targets: &Targets,
-    ngsim_field: &[Vec<f64>],
+    ngsim: &NgsimMacro,
     settings: &SearchSettings,
     progress: &(dyn Fn(&Evaluation, bool) + Sync),
 ) -> Result<SearchOutcome, SearchError> {
@@ -256,6 +282,16 @@ pub fn search(
         for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
             let e: Evaluation =
                 serde_json::from_str(line).map_err(|err| SearchError::Log { file: log_file.clone(), message: format!("line {}: {err}", i + 1) })?;
+            if e.version != LOG_VERSION {
+                return Err(SearchError::Log {
+                    file: log_file.clone(),
+                    message: format!(
+                        "line {}: written under objective version {} (this build's is {LOG_VERSION}: issue 24's, against NGSIM's field); its objectives cannot be replayed: use a new --out or delete the search folder",
+                        i + 1,
+                        e.version
+                    ),
+                });
+            }
             progress(&e, true);
             cache.insert(key(&e.theta), e.objective);
         }
@@ -276,7 +312,7 @@ pub fn search(
         targets,
         params: &spec.params,
         settings,
-        ngsim_field,
+        ngsim,
         cache: Mutex::new(cache),
         log: Mutex::new(log),
         log_file: log_file.clone(),

@@ -19,7 +19,8 @@ use crate::tools;
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum RunPurpose {
     /// `mpcformer calibrate`: a plain process to `end_s` with detector, edge, lane-change and
-    /// statistics outputs (and FCD every second of the study section for the speed field);
+    /// statistics outputs (and, with `speed_field`, FCD every second with the leader gap on the
+    /// edges of [`fcd_edges`]: the speed field, lane densities, net gaps, the ego region);
     /// SUMO's warnings are kept, in the run folder's `sumo.log`, for whoever inspects a run.
     Calibration { speed_field: bool },
     /// `mpcformer record`: a plain process to `end_s` with FCD every step from `fcd_begin_s`
@@ -60,6 +61,22 @@ pub(crate) const COMMON_ARGS: [&str; 18] = [
     "--xml-validation.routes",
     "never",
 ];
+
+/// Leaders farther than this are not written to a calibration run's FCD (m): the same bound as
+/// NGSIM's net-gap samples (space headway below 150 m).
+pub(crate) const FCD_MAX_LEADER_DISTANCE_M: f64 = 150.0;
+
+/// The edges a calibration run's FCD covers: the main edges from the ego's start (or the study
+/// section's start, whichever is further upstream) to the section's end, and both ramps (their
+/// samples count in the auxiliary-lane density, NGSIM's lanes 6-8).
+pub(crate) fn fcd_edges(world: &World) -> Vec<String> {
+    let corridor = &world.corridor;
+    let (s0, s1) = corridor.study_section();
+    let from = corridor.spec.ego_start.s_m.min(s0);
+    let mut edges: Vec<String> = corridor.main_edges_in(from, s1).into_iter().map(|(e, _, _)| e).collect();
+    edges.extend(corridor.spec.on_ramp_edges.iter().chain(&corridor.spec.off_ramp_edges).cloned());
+    edges
+}
 
 /// A run of the world could not be prepared or failed.
 #[derive(Debug, thiserror::Error)]
@@ -154,11 +171,11 @@ impl WorldRun<'_> {
                 push(&["--end", &self.end_s.to_string()]);
                 push(&["--lanechange-output", "lanechanges.xml", "--statistic-output", "statistics.xml"]);
                 if *speed_field {
-                    let (s0, s1) = world.corridor.study_section();
-                    let selection: String = world.corridor.main_edges_in(s0, s1).iter().map(|(e, _, _)| format!("edge:{e}\n")).collect();
-                    write(&dir.join("study_edges.txt"), &selection)?;
+                    let selection: String = fcd_edges(world).iter().map(|e| format!("edge:{e}\n")).collect();
+                    write(&dir.join("fcd_edges.txt"), &selection)?;
                     push(&["--fcd-output", "fcd.xml", "--device.fcd.period", "1", "--device.fcd.begin", &warmup.to_string()]);
-                    push(&["--fcd-output.filter-edges.input-file", "study_edges.txt", "--fcd-output.attributes", "id,x,y,speed,lane,pos"]);
+                    push(&["--fcd-output.filter-edges.input-file", "fcd_edges.txt", "--fcd-output.attributes", "id,x,y,speed,lane,pos,leaderGap"]);
+                    push(&["--fcd-output.max-leader-distance", &FCD_MAX_LEADER_DISTANCE_M.to_string()]);
                 }
             }
             RunPurpose::Recording { fcd_begin_s } => {
