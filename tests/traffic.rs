@@ -233,6 +233,11 @@ fn calibrate(args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_mpcformer")).arg("calibrate").args(args).output().unwrap()
 }
 
+/// The rows of a CSV text after its header, split at commas.
+fn csv_rows(text: &str) -> Vec<Vec<String>> {
+    text.lines().skip(1).map(|l| l.split(',').map(str::to_string).collect()).collect()
+}
+
 #[test]
 fn a_short_calibration_writes_the_table() {
     let out = tempfile::tempdir().unwrap();
@@ -241,30 +246,103 @@ fn a_short_calibration_writes_the_table() {
     let r = calibrate(&["--world", world.to_str().unwrap(), "--out", o.to_str().unwrap(), "--seeds", "2", "--duration-s", "120"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let csv = std::fs::read_to_string(o.join("calibration.csv")).unwrap();
-    let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines[0], "measure,ngsim,sim_mean,sim_sd,error_pct");
-    let keys: Vec<&str> = lines[1..].iter().map(|l| l.split(',').next().unwrap()).collect();
-    assert_eq!(keys, ["main_entrance_vph", "on_entrance_vph", "main_exit_vph", "off_exit_vph", "avg_speed_kmh", "lane_changes"]);
-    for l in &lines[1..] {
-        let v: Vec<f64> = l.split(',').skip(1).map(|x| x.parse().unwrap()).collect();
-        assert_eq!(v.len(), 4);
-        assert!((v[3] - (v[1] - v[0]).abs() / v[0] * 100.0).abs() < 0.01, "{l}");
+    assert_eq!(csv.lines().next().unwrap(), "measure,target,sim_mean,sim_sd,error_pct,target_source,geh");
+    let rows = csv_rows(&csv);
+    let keys = ["main_entrance_vph", "on_entrance_vph", "main_exit_vph", "off_exit_vph", "avg_speed_kmh", "lane_changes"];
+    // One row per target row: NGSIM's field, then Table 7 (the shipped file's order).
+    let listed: Vec<(&str, &str)> = rows.iter().map(|r| (r[0].as_str(), r[5].as_str())).collect();
+    let expected: Vec<(&str, &str)> = ["ngsim_field", "paper_table7"].iter().flat_map(|s| keys.iter().map(move |k| (*k, *s))).collect();
+    assert_eq!(listed, expected);
+    for r in &rows {
+        let v: Vec<f64> = r[1..5].iter().map(|x| x.parse().unwrap()).collect();
+        assert!((v[3] - (v[1] - v[0]).abs() / v[0] * 100.0).abs() < 0.01, "{r:?}");
         assert!(v[2] >= 0.0);
+        if r[0].ends_with("_vph") {
+            let geh: f64 = r[6].parse().unwrap();
+            assert!((geh - (2.0 * (v[1] - v[0]).powi(2) / (v[1] + v[0])).sqrt()).abs() < 0.01, "{r:?}");
+        } else {
+            assert_eq!(r[6], "", "GEH only for flows: {r:?}");
+        }
     }
     let md = std::fs::read_to_string(o.join("calibration.md")).unwrap();
-    assert!(md.contains("| Main-lane entrance (veh/h) | 3240 |") && md.contains("±") && md.contains("RMSE"), "{md}");
+    assert!(md.contains("| Main-lane entrance (veh/h) | 7566 | 3240 |") && md.contains("±") && md.contains("RMSE"), "{md}");
+    assert!(md.contains("less than half of NGSIM's measured field") && md.contains("| NGSIM lane |") && md.contains("| Minutes |"), "{md}");
     let field = std::fs::read_to_string(o.join("speed_field.csv")).unwrap();
-    let flines: Vec<&str> = field.lines().collect();
-    assert_eq!(flines[0], "measure,ngsim,sim_mean,sim_sd");
-    let fkeys: Vec<&str> = flines[1..].iter().map(|l| l.split(',').next().unwrap()).collect();
-    for k in ["cell_rmse_kmh", "mean_speed_kmh", "congested_share", "wave_speed_kmh"] {
-        assert!(fkeys.contains(&k), "{k} missing in {field}");
+    assert_eq!(field.lines().next().unwrap(), "measure,ngsim,sim_mean,sim_sd");
+    let frows = csv_rows(&field);
+    let value = |key: &str, col: usize| -> f64 {
+        frows.iter().find(|r| r[0] == key).unwrap_or_else(|| panic!("{key} missing in {field}"))[col].parse().unwrap()
+    };
+    let mut finite =
+        vec!["cell_rmse_kmh", "coarse_cell_rmse_kmh", "mean_speed_kmh", "space_mean_speed_kmh", "congested_share", "net_gap_congested_median_s"];
+    let sixths: Vec<String> = (1..=6).map(|k| format!("speed_sixth_{k}_kmh")).collect();
+    finite.extend(sixths.iter().map(String::as_str));
+    for k in &finite {
+        assert!(value(k, 1).is_finite() && value(k, 2).is_finite(), "{k} not finite in {field}");
     }
-    assert!(flines[1].starts_with("cell_rmse_kmh,0.0000,"), "NGSIM's own RMSE is 0: {field}");
-    let png = std::fs::read(o.join("field.png")).unwrap();
-    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    // Two minutes are too short for waves (the estimator needs 62 columns): the rows are there.
+    for k in ["wave_speed_kmh", "wave_correlation", "cell_rmse_per_seed_kmh"] {
+        let _ = value(k, 2);
+    }
+    assert!(field.lines().nth(1).unwrap().starts_with("cell_rmse_kmh,0.0000,"), "NGSIM's own RMSE is 0: {field}");
+    assert_eq!(value("coarse_cell_rmse_kmh", 1), 0.0);
+    assert_eq!(value("net_gap_congested_median_s", 1), 1.575, "NGSIM's net gap is the targets file's");
+    let gap = value("net_gap_congested_median_s", 2);
+    assert!(gap > 0.2 && gap < 10.0, "net gap {gap} s");
+    // NGSIM's speed rises downstream over its first two minutes too.
+    assert!(value("speed_sixth_6_kmh", 1) > value("speed_sixth_1_kmh", 1));
+    let by_time = std::fs::read_to_string(o.join("speed_by_time.csv")).unwrap();
+    assert_eq!(by_time.lines().next().unwrap(), "minute_from,ngsim_kmh,sim_mean_kmh,sim_sd_kmh");
+    let trows = csv_rows(&by_time);
+    assert_eq!(trows.len(), 1, "120 s is one (partial) 5-minute window: {by_time}");
+    assert!(trows[0][1..].iter().all(|x| x.parse::<f64>().unwrap().is_finite()) && trows[0][0] == "0");
+    let lanes = std::fs::read_to_string(o.join("lane_density.csv")).unwrap();
+    assert_eq!(lanes.lines().next().unwrap(), "ngsim_lane,target_vpkm,sim_mean,sim_sd,error_pct");
+    let lrows = csv_rows(&lanes);
+    assert_eq!(lrows.iter().map(|r| r[0].as_str()).collect::<Vec<_>>(), ["1", "2", "3", "4", "5", "678"]);
+    let densities: Vec<f64> = lrows.iter().map(|r| r[2].parse().unwrap()).collect();
+    assert!(densities[..5].iter().all(|&d| d > 0.0 && d < 200.0), "{lanes}");
+    // The lanes together carry about what the edge data count over the section (all lanes).
+    let total: f64 = densities.iter().sum();
+    let dens: f64 = md.split("Mean density in the section: ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    assert!((total - dens).abs() / dens < 0.25, "lanes {total} vs edges {dens} veh/km");
+    for png in ["field.png", "speed_sixths.png"] {
+        let bytes = std::fs::read(o.join(png)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{png}");
+    }
     assert!(!o.join("runs").exists(), "run folders are cleaned up");
     assert!(std::fs::read_dir(&o).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().ends_with(".tmp")));
+}
+
+#[test]
+fn all_cases_write_the_cases_table_and_resume() {
+    let out = tempfile::tempdir().unwrap();
+    let o = out.path().join("cases");
+    let world_file = us101_world_file();
+    let args = ["--world", world_file.to_str().unwrap(), "--out", o.to_str().unwrap(), "--seeds", "1", "--duration-s", "60", "--all-cases"];
+    let r = calibrate(&args);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let w = world();
+    let text = std::fs::read_to_string(o.join("cases.csv")).unwrap();
+    assert_eq!(text.lines().next().unwrap(), "case,vc,style,ego_region_speed_kmh,congested_share");
+    let rows = csv_rows(&text);
+    assert_eq!(rows.iter().map(|r| r[0].clone()).collect::<Vec<_>>(), w.spec.cases.iter().map(|c| c.name.clone()).collect::<Vec<_>>());
+    for (r, case) in rows.iter().zip(&w.spec.cases) {
+        assert_eq!(r[1].parse::<f64>().unwrap(), case.vc);
+        assert!(case.mix.contains_key(r[2].split(' ').next().unwrap()), "{r:?}");
+        let speed: f64 = r[3].parse().unwrap();
+        let share: f64 = r[4].parse().unwrap();
+        assert!(speed > 1.0 && speed < 130.0 && (0.0..=1.0).contains(&share), "{r:?}");
+        assert!(o.join(&case.name).join("calibration.csv").exists());
+    }
+    let md = std::fs::read_to_string(o.join("cases.md")).unwrap();
+    assert!(md.contains("| Case | v/c | Style |") && md.contains("goal <= 0.75"), "{md}");
+    assert_eq!(&std::fs::read(o.join("speed_sixths.png")).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+    // A second run finds every case's outputs and skips them: the same table, no SUMO run.
+    let r2 = calibrate(&args);
+    let err = String::from_utf8_lossy(&r2.stderr);
+    assert!(r2.status.success() && err.matches("skipped").count() == w.spec.cases.len(), "{err}");
+    assert_eq!(std::fs::read_to_string(o.join("cases.csv")).unwrap(), text);
 }
 
 #[test]
@@ -315,4 +393,13 @@ fn search_logs_resumes_and_writes_the_calibrated_file() {
     let stdout = String::from_utf8_lossy(&r2.stdout);
     assert!(r2.status.success() && stdout.contains("(0 new evaluations"), "{stdout}");
     assert_eq!(std::fs::read_to_string(out.join("search/evaluations.jsonl")).unwrap().lines().count(), n);
+    // A log written under the Table-7 objective (no version) is refused, not replayed.
+    let old = dir.path().join("old");
+    std::fs::create_dir_all(old.join("search")).unwrap();
+    std::fs::write(old.join("search/evaluations.jsonl"), "{\"theta\":[1.0],\"objective\":0.5,\"means\":{},\"error_pct\":{}}\n").unwrap();
+    let mut old_args = args.to_vec();
+    old_args[3] = old.to_str().unwrap();
+    let r3 = calibrate(&old_args);
+    let err = String::from_utf8_lossy(&r3.stderr);
+    assert!(!r3.status.success() && err.contains("evaluations.jsonl") && err.contains("objective version 0"), "{err}");
 }

@@ -195,12 +195,16 @@ impl Targets {
         let text = std::fs::read_to_string(file).map_err(|source| CalibrationError::Io { file: file.to_path_buf(), source })?;
         let spec: TargetsSpec = toml::from_str(&text).map_err(|e| CalibrationError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
         let bad = |field: String, message: String| CalibrationError::Field { file: file.to_path_buf(), field, message };
-        let positive = |field: String, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(bad(field, format!("must be a positive number, got {v}"))) };
+        let positive =
+            |field: String, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(bad(field, format!("must be a positive number, got {v}"))) };
         let mut seen = HashSet::new();
         let mut measures = Vec::new();
         for (i, m) in spec.measures.into_iter().enumerate() {
             if !MEASURES.iter().any(|(key, _)| *key == m.key) {
-                return Err(bad(format!("measures[{i}].key"), format!("unknown measure `{}` (known: {})", m.key, MEASURES.map(|(key, _)| key).join(", "))));
+                return Err(bad(
+                    format!("measures[{i}].key"),
+                    format!("unknown measure `{}` (known: {})", m.key, MEASURES.map(|(key, _)| key).join(", ")),
+                ));
             }
             let source = TargetSource::parse(&m.target_source).ok_or_else(|| {
                 bad(format!("measures[{i}].target_source"), format!("unknown target source `{}` (known: ngsim_field, paper_table7)", m.target_source))
@@ -218,7 +222,10 @@ impl Targets {
         let mut lanes = HashSet::new();
         for (i, l) in spec.lane_densities.iter().enumerate() {
             if !NGSIM_LANES.contains(&l.ngsim_lane.as_str()) {
-                return Err(bad(format!("lane_densities[{i}].ngsim_lane"), format!("unknown lane `{}` (known: {})", l.ngsim_lane, NGSIM_LANES.join(", "))));
+                return Err(bad(
+                    format!("lane_densities[{i}].ngsim_lane"),
+                    format!("unknown lane `{}` (known: {})", l.ngsim_lane, NGSIM_LANES.join(", ")),
+                ));
             }
             if !lanes.insert(l.ngsim_lane.clone()) {
                 return Err(bad(format!("lane_densities[{i}].ngsim_lane"), format!("lane `{}` appears twice", l.ngsim_lane)));
@@ -564,7 +571,13 @@ pub(crate) fn lane_rows(targets: &Targets, runs: &[RunMeasures]) -> Vec<LaneRow>
         .filter_map(|t| {
             let i = NGSIM_LANES.iter().position(|l| *l == t.ngsim_lane)?;
             let (m, sd) = finite_mean_sd(runs.iter().map(|r| r.fcd.lane_density_vpkm[i]));
-            Some(LaneRow { ngsim_lane: t.ngsim_lane.clone(), target_vpkm: t.target_vpkm, sim_mean: m, sim_sd: sd, error_pct: (m - t.target_vpkm).abs() / t.target_vpkm * 100.0 })
+            Some(LaneRow {
+                ngsim_lane: t.ngsim_lane.clone(),
+                target_vpkm: t.target_vpkm,
+                sim_mean: m,
+                sim_sd: sd,
+                error_pct: (m - t.target_vpkm).abs() / t.target_vpkm * 100.0,
+            })
         })
         .collect()
 }
@@ -714,7 +727,15 @@ pub(crate) fn markdown(t: &Tables, header: &str) -> String {
     if !t.time_rows.is_empty() {
         let _ = writeln!(s, "\nSpeed over time (`speed_by_time.csv`: mean cell speed of each 5-minute window, all 104 rows):\n\n| Minutes | NGSIM (km/h) | Simulation (km/h, mean ± sd) |\n|---|---|---|");
         for r in t.time_rows {
-            let _ = writeln!(s, "| {}-{} | {:.1} | {:.1} ± {:.1} |", r.minute_from, r.minute_from + TIME_WINDOW_S / 60.0, r.ngsim_kmh, r.sim_mean_kmh, r.sim_sd_kmh);
+            let _ = writeln!(
+                s,
+                "| {}-{} | {:.1} | {:.1} ± {:.1} |",
+                r.minute_from,
+                r.minute_from + TIME_WINDOW_S / 60.0,
+                r.ngsim_kmh,
+                r.sim_mean_kmh,
+                r.sim_sd_kmh
+            );
         }
     }
     if !t.lane_rows.is_empty() {
@@ -727,4 +748,87 @@ pub(crate) fn markdown(t: &Tables, header: &str) -> String {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn geh_of_known_flows() {
+        // sqrt(2 * 200^2 / 2000) = sqrt(40).
+        assert!((geh(1100.0, 900.0) - 40f64.sqrt()).abs() < 1e-12);
+        assert_eq!(geh(500.0, 500.0), 0.0);
+        assert_eq!(geh(0.0, 0.0), 0.0);
+        // Symmetric in model and count.
+        assert_eq!(geh(7566.0, 7200.0), geh(7200.0, 7566.0));
+        assert!(is_flow("main_entrance_vph") && !is_flow("avg_speed_kmh") && !is_flow("lane_changes"));
+    }
+
+    /// The shipped targets file with `edit` applied, loaded from a temporary copy.
+    fn load_edited(edit: impl Fn(String) -> String) -> Result<Targets, CalibrationError> {
+        let shipped = crate::tools::project_root().unwrap().join("scenarios/calibration_targets.toml");
+        let text = std::fs::read_to_string(&shipped).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("targets.toml");
+        std::fs::write(&file, edit(text)).unwrap();
+        Targets::load(&file)
+    }
+
+    #[test]
+    fn the_shipped_targets_load_with_both_sources() {
+        let t = load_edited(|t| t).unwrap();
+        assert_eq!(t.measures.len(), 12);
+        for (key, _) in MEASURES {
+            assert!(t.target(key, TargetSource::NgsimField).is_some() && t.target(key, TargetSource::PaperTable7).is_some(), "{key}");
+        }
+        assert_eq!(t.target("main_entrance_vph", TargetSource::PaperTable7).unwrap().target, 3240.0);
+        assert_eq!(t.lane_densities.iter().map(|l| l.ngsim_lane.as_str()).collect::<Vec<_>>(), NGSIM_LANES);
+        assert!(t.field_targets.net_gap_congested_median_s > 0.0);
+        assert_eq!(t.macro_field.flow_file(), "us101_macro/flow_vehps.txt");
+        assert_eq!(t.macro_field.density_file(), "us101_macro/density_vehpft.txt");
+    }
+
+    #[test]
+    fn bad_targets_name_the_file_and_the_field() {
+        let err = |edit: &dyn Fn(String) -> String| load_edited(edit).unwrap_err().to_string();
+        let e = err(&|t| t.replacen("target_source = \"ngsim_field\"", "target_source = \"ngsim_guess\"", 1));
+        assert!(e.contains("targets.toml") && e.contains("measures[0].target_source") && e.contains("ngsim_guess"), "{e}");
+        // The second row made a duplicate of the first (same key, same source).
+        let e = err(&|t| t.replacen("key = \"on_entrance_vph\"", "key = \"main_entrance_vph\"", 1));
+        assert!(e.contains("measures[1]") && e.contains("`main_entrance_vph` from `ngsim_field` appears twice"), "{e}");
+        let e = err(&|t| t.replacen("key = \"main_entrance_vph\"", "key = \"main_entrance\"", 1));
+        assert!(e.contains("measures[0].key") && e.contains("unknown measure `main_entrance`"), "{e}");
+        let e = err(&|t| t.replacen("target = 7566.0", "target = -1.0", 1));
+        assert!(e.contains("measures[0].target") && e.contains("positive"), "{e}");
+        let e = err(&|t| t.replacen("ngsim_lane = \"678\"", "ngsim_lane = \"6\"", 1));
+        assert!(e.contains("lane_densities[5].ngsim_lane") && e.contains("unknown lane `6`"), "{e}");
+        let e = err(&|t| t.replacen("ngsim_lane = \"2\"", "ngsim_lane = \"1\"", 1));
+        assert!(e.contains("lane_densities[1].ngsim_lane") && e.contains("appears twice"), "{e}");
+        let e = err(&|t| t.replace("net_gap_congested_median_s = 1.575", "net_gap_congested_median_s = 0.0"));
+        assert!(e.contains("field_targets.net_gap_congested_median_s"), "{e}");
+        // The old schema (`ngsim = ...`) is refused by name.
+        let e = err(&|t| t.replacen("target = 7566.0", "ngsim = 7566.0", 1));
+        assert!(e.contains("targets.toml") && e.contains("ngsim"), "{e}");
+    }
+
+    #[test]
+    fn csv_rows_carry_their_source_and_flows_their_geh() {
+        let row = |key: &str, source, target, sim_mean| Row {
+            key: key.into(),
+            label: key.into(),
+            target,
+            source,
+            sim_mean,
+            sim_sd: 1.0,
+            error_pct: (sim_mean - target) / target * 100.0,
+            geh: is_flow(key).then(|| geh(sim_mean, target)),
+        };
+        let text =
+            csv(&[row("main_entrance_vph", TargetSource::NgsimField, 900.0, 1100.0), row("avg_speed_kmh", TargetSource::PaperTable7, 34.23, 34.23)]);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], "measure,target,sim_mean,sim_sd,error_pct,target_source,geh");
+        assert_eq!(lines[1], "main_entrance_vph,900,1100.000,1.000,22.222,ngsim_field,6.325");
+        assert_eq!(lines[2], "avg_speed_kmh,34.23,34.230,1.000,0.000,paper_table7,");
+    }
 }

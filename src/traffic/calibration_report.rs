@@ -134,7 +134,12 @@ pub fn calibration_report(req: &CalibrateRequest, progress: &(dyn Fn(Progress) +
 }
 
 /// Runs `case` for the seeds of `setup` and writes its report into `req.out` (created).
-fn report_case(setup: &Setup, case: &CaseSpec, req: &CalibrateRequest, progress: &(dyn Fn(Progress) + Sync)) -> Result<CalibrationReport, CalibrateError> {
+fn report_case(
+    setup: &Setup,
+    case: &CaseSpec,
+    req: &CalibrateRequest,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<CalibrationReport, CalibrateError> {
     let Setup { world, targets, ngsim, pool, seeds, .. } = setup;
     std::fs::create_dir_all(&req.out).map_err(|source| CalibrateError::Io { action: "creating", file: req.out.clone(), source })?;
     let template = RunRequest { flows: world.case_flows(case), case: case.clone(), seed: 0, duration_s: req.duration_s, speed_field: true };
@@ -193,7 +198,10 @@ fn report_case(setup: &Setup, case: &CaseSpec, req: &CalibrateRequest, progress:
         field_cmp.cols,
     )
     .map_err(CalibrateError::Drawing)?;
-    let lines = [ngsim_sixths(&frows), ProfileLine { label: format!("simulation, {} (mean ± sd over {} seeds)", case.name, seeds.len()), points: summary.sixths.clone() }];
+    let lines = [
+        ngsim_sixths(&frows),
+        ProfileLine { label: format!("simulation, {} (mean ± sd over {} seeds)", case.name, seeds.len()), points: summary.sixths.clone() },
+    ];
     sixths_png(&req.out.join("speed_sixths.png"), "Speed by sixth of the study section", &lines).map_err(CalibrateError::Drawing)?;
     // Written last: its presence marks the case as done for `--all-cases`.
     write(&req.out.join("calibration.md"), md.as_bytes())?;
@@ -207,11 +215,8 @@ const NGSIM_LINE: &str = "NGSIM US-101 (us101_macro)";
 /// NGSIM's line of `speed_sixths.png` from the field rows.
 fn ngsim_sixths(frows: &[FieldRow]) -> ProfileLine {
     let centres = sixth_centres_m(MACRO_ROWS);
-    let points = SIXTH_KEYS
-        .iter()
-        .zip(centres)
-        .map(|(key, x)| (x, frows.iter().find(|r| r.key == *key).map_or(f64::NAN, |r| r.ngsim), 0.0))
-        .collect();
+    let points =
+        SIXTH_KEYS.iter().zip(centres).map(|(key, x)| (x, frows.iter().find(|r| r.key == *key).map_or(f64::NAN, |r| r.ngsim), 0.0)).collect();
     ProfileLine { label: NGSIM_LINE.into(), points }
 }
 
@@ -242,7 +247,8 @@ pub fn all_cases_report(req: &CalibrateRequest, progress: &(dyn Fn(Progress) + S
     write(&req.out.join("cases.csv"), table.csv().as_bytes())?;
     let md = table.markdown(&format!("World `{}`, {} seeds x {} s per case.", s.world.file.display(), s.seeds.len(), req.duration_s));
     write(&req.out.join("cases.md"), md.as_bytes())?;
-    sixths_png(&req.out.join("speed_sixths.png"), "Speed by sixth of the study section, every case", &table.lines()).map_err(CalibrateError::Drawing)?;
+    sixths_png(&req.out.join("speed_sixths.png"), "Speed by sixth of the study section, every case", &table.lines())
+        .map_err(CalibrateError::Drawing)?;
     Ok(md)
 }
 

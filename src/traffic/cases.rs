@@ -57,7 +57,14 @@ impl CaseSummary {
         let row = |key: &str| frows.iter().find(|r| r.key == key).map_or((f64::NAN, f64::NAN), |r| (r.sim_mean, r.sim_sd));
         let centres = sixth_centres_m(MACRO_ROWS);
         let sixths = SIXTH_KEYS.iter().zip(centres).map(|(k, x)| (x, row(k).0, row(k).1)).collect();
-        CaseSummary { case: case.name.clone(), vc: case.vc, style: style_label(case), ego_region_speed_kmh: ego, congested_share: row("congested_share"), sixths }
+        CaseSummary {
+            case: case.name.clone(),
+            vc: case.vc,
+            style: style_label(case),
+            ego_region_speed_kmh: ego,
+            congested_share: row("congested_share"),
+            sixths,
+        }
     }
 
     /// `case.csv`: `case,vc,style,ego_region_speed_kmh,ego_region_speed_sd_kmh,congested_share,
@@ -165,7 +172,9 @@ impl Cases {
     /// The lines of `speed_sixths.png`: NGSIM, then each case (with its sd bars).
     pub(crate) fn lines(&self) -> Vec<ProfileLine> {
         let mut lines = vec![self.ngsim.clone()];
-        lines.extend(self.summaries.iter().map(|c| ProfileLine { label: format!("{} (v/c {}, {})", c.case, c.vc, c.style), points: c.sixths.clone() }));
+        lines.extend(
+            self.summaries.iter().map(|c| ProfileLine { label: format!("{} (v/c {}, {})", c.case, c.vc, c.style), points: c.sixths.clone() }),
+        );
         lines
     }
 }

@@ -295,4 +295,77 @@ mod tests {
         assert!((m.mean_speed_kmh - m2.mean_speed_kmh - 3.6).abs() < 1e-9);
         assert!(m2.congested_share >= m.congested_share);
     }
+
+    fn constant(rows: usize, cols: usize, v: impl Fn(usize, usize) -> Option<f64>) -> Vec<Vec<Option<f64>>> {
+        (0..rows).map(|r| (0..cols).map(|c| v(r, c)).collect()).collect()
+    }
+
+    #[test]
+    fn coarse_cells_average_by_centre_and_keep_the_partial_last_cells() {
+        // 104 rows of 6.096 m -> 7 coarse rows (the 7th partial: 600-634 m); 24 columns of 5 s ->
+        // 2 coarse columns. Coarse cell (0, 0) holds rows 0..=15 ((15.5 x 6.096) < 100 m) and
+        // columns 0..=11.
+        let a = constant(104, 24, |_, _| Some(10.0));
+        let b = constant(104, 24, |r, c| Some(if r <= 15 && c <= 11 { 11.0 } else { 10.0 }));
+        let (ca, cb) = (coarse(&a, 24), coarse(&b, 24));
+        assert_eq!((cb.len(), cb[0].len()), (7, 2));
+        assert_eq!(cb[0][0], Some(11.0));
+        assert_eq!(cb[1][0], Some(10.0));
+        assert!((rmse_kmh(&cb, &ca) - 3.6 / 14f64.sqrt()).abs() < 1e-12);
+        assert!((rmse_kmh(&b, &a) - 3.6 * (192.0f64 / 2496.0).sqrt()).abs() < 1e-12);
+        let m = field_measures(&b, &a, 24);
+        assert!((m.coarse_cell_rmse_kmh - 3.6 / 14f64.sqrt()).abs() < 1e-12);
+        // +-1 m/s alternating by column averages out in a coarse cell: the fine RMSE is 3.6 km/h, the coarse 0.
+        let alternating = constant(104, 24, |_, c| Some(if c % 2 == 0 { 11.0 } else { 9.0 }));
+        assert!((rmse_kmh(&alternating, &a) - 3.6).abs() < 1e-12);
+        assert!(rmse_kmh(&coarse(&alternating, 24), &ca).abs() < 1e-12);
+        // A 25th column is a partial coarse column of its own; a cell without data is left out.
+        let partial = constant(104, 25, |r, c| {
+            if c == 24 {
+                Some(20.0)
+            } else if r == 0 {
+                None
+            } else {
+                Some(10.0)
+            }
+        });
+        let cp = coarse(&partial, 25);
+        assert_eq!(cp[0].len(), 3);
+        assert_eq!(cp[0][2], Some(20.0));
+        assert_eq!(cp[0][0], Some(10.0));
+        assert_eq!(coarse(&constant(2, 3, |_, _| None), 3), vec![vec![None]]);
+    }
+
+    #[test]
+    fn sixths_and_five_minute_windows_are_means_over_their_cells() {
+        // Speed = row index (m/s): sixth 1 holds rows 0..=17 (17 x 6 / 104 < 1), sixth 6 rows 87..=103.
+        let by_row = constant(104, 10, |r, _| Some(r as f64));
+        let six = sixths_kmh(&by_row, 10);
+        assert!((six[0] - 8.5 * 3.6).abs() < 1e-9 && (six[5] - 95.0 * 3.6).abs() < 1e-9, "{six:?}");
+        assert!(six.windows(2).all(|w| w[0] < w[1]));
+        let centres = sixth_centres_m(104);
+        assert!((centres[0] - 9.0 * MACRO_CELL_M).abs() < 1e-9 && centres.windows(2).all(|w| w[0] < w[1]));
+        // Speed = column index (m/s), 130 columns of 5 s: windows of 60 columns, the third partial.
+        let by_col = constant(104, 130, |r, c| (r != 3).then_some(c as f64));
+        let w = window_means_kmh(&by_col, 130);
+        assert_eq!(w.len(), 3);
+        assert!((w[0] - 29.5 * 3.6).abs() < 1e-9 && (w[2] - 124.5 * 3.6).abs() < 1e-9, "{w:?}");
+        // Only the first `cols` columns count.
+        assert_eq!(window_means_kmh(&by_col, 60).len(), 1);
+    }
+
+    #[test]
+    fn space_mean_speed_is_distance_over_time_for_both_kinds_of_field() {
+        // NGSIM-like cells: total flow over total density, not the mean of the cells' speeds.
+        let (q, k) = (vec![vec![1.0, 1.0]], vec![vec![0.1, 0.01]]);
+        assert!((space_mean_speed_kmh(&q, &k, 2) - 2.0 / 0.11 * 3.6).abs() < 1e-9);
+        assert!((space_mean_speed_kmh(&q, &k, 1) - 10.0 * 3.6).abs() < 1e-9);
+        // Simulated samples: the mean of the 1 s samples' speeds.
+        let mut f = super::super::sim::SpeedField::new(2, 1, MACRO_CELL_M, MACRO_CELL_S);
+        f.add(1.0, 1.0, 10.0);
+        f.add(1.0, 2.0, 20.0);
+        f.add(7.0, 2.0, 30.0);
+        let (q, k): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (0..2).map(|r| (vec![f.flow_density(r, 0, 1.0).0], vec![f.flow_density(r, 0, 1.0).1])).unzip();
+        assert!((space_mean_speed_kmh(&q, &k, 1) - 20.0 * 3.6).abs() < 1e-9);
+    }
 }

@@ -190,7 +190,8 @@ impl CostFunction for Problem<'_> {
         let frows = field_rows(self.ngsim, &runs, self.targets);
         let health: f64 = runs.iter().map(|r| r.stats.teleports + r.stats.waiting).sum();
         let objective = objective(&rows, &frows) + 10.0 * health + 1e4 * outside;
-        let mut means: HashMap<String, f64> = rows.iter().filter(|r| r.source == TargetSource::NgsimField).map(|r| (r.key.clone(), r.sim_mean)).collect();
+        let mut means: HashMap<String, f64> =
+            rows.iter().filter(|r| r.source == TargetSource::NgsimField).map(|r| (r.key.clone(), r.sim_mean)).collect();
         means.extend(frows.iter().map(|r| (r.key.to_string(), r.sim_mean)));
         means.retain(|_, v| v.is_finite());
         let error_pct = rows.iter().filter(|r| r.source == TargetSource::NgsimField).map(|r| (r.key.clone(), r.error_pct)).collect();
@@ -222,6 +223,8 @@ pub(crate) fn objective(rows: &[Row], field: &[FieldRow]) -> f64 {
         let t = match r.key {
             "coarse_cell_rmse_kmh" => r.sim_mean / COARSE_RMSE_GOAL_KMH,
             "congested_share" => relative,
+            // (f64::max would turn a NaN correlation into "at the goal".)
+            "wave_correlation" if r.sim_mean.is_nan() => f64::NAN,
             "wave_correlation" => ((WAVE_CORRELATION_GOAL - r.sim_mean) / WAVE_CORRELATION_GOAL).max(0.0),
             // Without coherent waves the estimated speed is noise (hundreds of km/h at a
             // correlation of 0.1): it counts as no waves, and a wave speed is never worse than none.
@@ -356,36 +359,55 @@ mod tests {
     fn field(wave_kmh: f64, correlation: f64) -> Vec<FieldRow> {
         let row = |key, ngsim, sim_mean| FieldRow { key, ngsim, sim_mean, sim_sd: 0.0 };
         vec![
-            row("cell_rmse_kmh", 0.0, 8.0),
+            row("cell_rmse_kmh", 0.0, 30.0),
+            row("coarse_cell_rmse_kmh", 0.0, 10.0),
             row("congested_share", 0.58, 0.58),
             row("wave_speed_kmh", 21.2, wave_kmh),
             row("wave_correlation", 0.6, correlation),
         ]
     }
 
-    fn table7(error_pct: f64) -> Vec<Row> {
-        vec![Row { key: "avg_speed_kmh".into(), label: "speed".into(), ngsim: 34.23, sim_mean: 34.23, sim_sd: 0.0, error_pct }]
+    fn row(source: TargetSource, error_pct: f64) -> Row {
+        Row { key: "avg_speed_kmh".into(), label: "speed".into(), target: 33.4, source, sim_mean: 33.4, sim_sd: 0.0, error_pct, geh: None }
+    }
+
+    /// One NGSIM-field row at the goal (5 %) and a Table 7 row far off, which is not tuned to.
+    fn rows() -> Vec<Row> {
+        vec![row(TargetSource::NgsimField, 5.0), row(TargetSource::PaperTable7, 50.0)]
     }
 
     #[test]
     fn incoherent_waves_count_as_none_whatever_speed_they_give() {
-        // Terms: Table 7 row 1, RMSE 1, share 0, wave t: objective (1 + 1 + 0 + t^2) / 4.
-        let coherent_at_goal = objective(&table7(3.0), &field(21.2, 0.6));
-        assert!((coherent_at_goal - 0.5).abs() < 1e-12, "{coherent_at_goal}");
-        let none = (2.0 + NO_WAVES_TERM * NO_WAVES_TERM) / 4.0;
-        // A noise lag of 178 km/h at correlation 0.10 (measured at speed_scale 0.172) and one that
-        // happens to hit 21 km/h both count as no waves.
-        assert!((objective(&table7(3.0), &field(178.0, 0.10)) - none).abs() < 1e-12);
-        assert!((objective(&table7(3.0), &field(21.2, 0.10)) - none).abs() < 1e-12);
-        assert!((objective(&table7(3.0), &field(f64::NAN, f64::NAN)) - none).abs() < 1e-12);
+        // Terms: the field row 1, coarse RMSE 1, share 0, correlation shortfall c, wave t:
+        // objective (2 + c^2 + t^2) / 5 (the cell RMSE and Table 7 are not terms).
+        let coherent_at_goal = objective(&rows(), &field(21.2, 0.6));
+        assert!((coherent_at_goal - 0.4).abs() < 1e-12, "{coherent_at_goal}");
+        let four = NO_WAVES_TERM * NO_WAVES_TERM;
+        // A noise lag of 178 km/h at correlation 0.10 and one that happens to hit 21 km/h both count
+        // as no waves; the correlation's shortfall is (0.3 - 0.1) / 0.3.
+        let weak = (2.0 + (2.0f64 / 3.0).powi(2) + four) / 5.0;
+        assert!((objective(&rows(), &field(178.0, 0.10)) - weak).abs() < 1e-12);
+        assert!((objective(&rows(), &field(21.2, 0.10)) - weak).abs() < 1e-12);
+        assert!((objective(&rows(), &field(f64::NAN, f64::NAN)) - (2.0 + 2.0 * four) / 5.0).abs() < 1e-12);
         // Coherent but far off: capped at missing by 100 %.
-        assert!((objective(&table7(3.0), &field(178.0, 0.5)) - none).abs() < 1e-12);
+        assert!((objective(&rows(), &field(178.0, 0.5)) - (2.0 + four) / 5.0).abs() < 1e-12);
         // Coherent and 10 % off: t = 0.4.
-        let near = objective(&table7(3.0), &field(21.2 * 1.1, 0.5));
-        assert!((near - (2.0 + 0.16) / 4.0).abs() < 1e-9, "{near}");
-        // The goal marks agree: the wave speed is met only with coherent waves.
-        let met = |f: &[FieldRow]| field_goals(f).into_iter().find(|g| g.0 == "wave_speed_kmh").unwrap().1;
-        assert!(met(&field(21.2, 0.6)) && met(&field(21.2 * 1.2, 0.3)));
-        assert!(!met(&field(21.2, 0.29)) && !met(&field(21.2 * 1.3, 0.6)));
+        let near = objective(&rows(), &field(21.2 * 1.1, 0.5));
+        assert!((near - (2.0 + 0.16) / 5.0).abs() < 1e-9, "{near}");
+        // The goal marks agree: the wave speed is met only with coherent waves (correlation >= 0.3).
+        let met = |f: &[FieldRow], key| field_goals(f).into_iter().find(|g| g.0 == key).unwrap().1;
+        assert!(met(&field(21.2, 0.6), "wave_speed_kmh") && met(&field(21.2 * 1.2, 0.3), "wave_speed_kmh"));
+        assert!(!met(&field(21.2, 0.29), "wave_speed_kmh") && !met(&field(21.2 * 1.3, 0.6), "wave_speed_kmh"));
+        assert!(met(&field(21.2, 0.3), "wave_correlation") && !met(&field(21.2, 0.29), "wave_correlation"));
+    }
+
+    #[test]
+    fn sixths_and_the_net_gap_count_in_their_goals_units() {
+        let r = |key, ngsim, sim_mean| FieldRow { key, ngsim, sim_mean, sim_sd: 0.0 };
+        // A sixth 2.5 km/h off (0.5 of its 5 km/h goal), the net gap 0.1 s off (0.5 of 0.2 s),
+        // one field row 10 % off (2): (0.25 + 0.25 + 4) / 3.
+        let field = [r("speed_sixth_1_kmh", 30.0, 32.5), r("net_gap_congested_median_s", 1.575, 1.475)];
+        let o = objective(&[row(TargetSource::NgsimField, 10.0)], &field);
+        assert!((o - 4.5 / 3.0).abs() < 1e-12, "{o}");
     }
 }
