@@ -186,8 +186,12 @@ fn report_case(
     let tables = Tables { rows: &rows, runs: &runs, field: Some(&field_cmp), field_rows: &frows, time_rows: &trows, lane_rows: &lrows };
     let mut md = markdown(&tables, &header);
     md.push_str(&format!(
-        "\nPer seed (one simulated realisation against NGSIM's one): cell RMSE {seed_rmse:.2} ± {seed_rmse_sd:.2} km/h. `field.png` shows seed {}'s field. Ego region (s = {} m to the off-ramp's diverge, freeway lanes): space-mean speed {:.1} ± {:.1} km/h.\n",
-        seeds[0], world.corridor.spec.ego_start.s_m, summary.ego_region_speed_kmh.0, summary.ego_region_speed_kmh.1
+        "\nPer seed (one simulated realisation against NGSIM's one): cell RMSE {seed_rmse:.2} ± {seed_rmse_sd:.2} km/h. `field.png` shows seed {}'s field. Ego region (freeway lanes from the ego's start, s = {} m, to the off-ramp's diverge, s = {:.1} m): space-mean speed {:.1} ± {:.1} km/h.\n",
+        seeds[0],
+        world.corridor.spec.ego_start.s_m,
+        super::sim::off_ramp_diverge_s(&world.corridor).unwrap_or(f64::NAN),
+        summary.ego_region_speed_kmh.0,
+        summary.ego_region_speed_kmh.1
     ));
     diagram_png(
         &req.out.join("field.png"),

@@ -109,8 +109,8 @@ pub(crate) struct ProfileLine {
 const LINE_COLOURS: [RGBColor; 6] =
     [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(255, 127, 14), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
 
-/// Top of the speed axis of `speed_sixths.png` (km/h).
-const PROFILE_MAX_KMH: f64 = 100.0;
+/// Top of the speed axis of `speed_sixths.png` (km/h): room above the freeway's speeds for the legend.
+const PROFILE_MAX_KMH: f64 = 140.0;
 
 /// Writes the speed-by-sixth plot to `file` (PNG, through a temporary file and a rename): x the
 /// position along the section (m), y the mean cell speed (km/h), one line per `lines` (the first
@@ -158,7 +158,7 @@ pub(crate) fn sixths_png(file: &Path, title: &str, lines: &[ProfileLine]) -> Res
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
+            .position(SeriesLabelPosition::UpperRight)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 15))
