@@ -3,12 +3,24 @@
 //! to a JSON-lines log so a stopped search resumes by replaying it (Nelder-Mead is
 //! deterministic, so the replayed steps hit the log).
 //!
-//! Objective: the mean over the Table 7 rows and the field goals of the squared error in units
-//! of its goal (Table 7 rows: error_pct / 3 %; the seed-mean cell RMSE / 8 km/h; the congested
-//! share's and the wave speed's relative error / 25 %, the wave speed capped at, and without
-//! coherent waves counted as, missing by 100 %), so 1 means "on average at the goal";
-//! plus 10 per teleport and per vehicle still waiting to be inserted at the end (a world that
-//! jams is never "calibrated").
+//! Objective ([`objective`]): the mean over these terms of the squared error in units of its goal
+//! (issue 24), so 1 means "on average at the goal":
+//! - every `ngsim_field` row of `calibration.csv`: error_pct / 5 % (Table 7's rows are reported,
+//!   not tuned to);
+//! - `coarse_cell_rmse_kmh` (the seed-mean field at 100 m x 60 s) / 10 km/h;
+//! - `congested_share`: relative error / 25 %;
+//! - `wave_correlation`: its shortfall below 0.3, (0.3 - c) / 0.3 (0 at or above 0.3, 1 with no
+//!   correlation at all);
+//! - `wave_speed_kmh`: relative error / 25 %, capped at missing by 100 % (4), and 4 without
+//!   coherent waves (correlation below 0.3: the speed is then the best lag of noise);
+//! - each `speed_sixth_k_kmh`: |error| / 5 km/h;
+//! - `net_gap_congested_median_s`: |error| / 0.2 s;
+//!
+//! a term that cannot be estimated (NaN) counts 4; plus 10 per teleport and per vehicle still
+//! waiting to be inserted at the end (a world that jams is never "calibrated").
+//!
+//! The log's lines carry [`LOG_VERSION`]: a log written under another objective is refused
+//! (its objectives would be replayed as if they were this one's).
 
 use std::collections::HashMap;
 use std::io::Write as _;
@@ -19,7 +31,10 @@ use argmin::core::{CostFunction, Error as ArgminError, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 use serde::{Deserialize, Serialize};
 
-use super::calibration::{compare, field_rows, waves_coherent, FieldRow, Row, Targets};
+use super::calibration::{
+    compare, field_rows, waves_coherent, FieldRow, NgsimMacro, Row, TargetSource, Targets, COARSE_RMSE_GOAL_KMH, NET_GAP_GOAL_S, RELATIVE_GOAL,
+    ROW_GOAL_PCT, SIXTH_GOAL_KMH, SIXTH_KEYS, WAVE_CORRELATION_GOAL,
+};
 use super::scenario::{CalibratedSpec, OdFlows, SearchParam, World, WorldError};
 use super::sim::{run_seeds, RunRequest};
 use crate::metrics::stats;
@@ -49,9 +64,16 @@ pub struct SearchSettings {
     pub command: String,
 }
 
+/// The version of the evaluation log: the objective it was written under (1: issue 24's, against
+/// NGSIM's field). Logs without it were written under the Table-7 objective.
+pub const LOG_VERSION: u32 = 1;
+
 /// One logged evaluation.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Evaluation {
+    /// [`LOG_VERSION`] when written (0 when absent: an older log).
+    #[serde(default)]
+    pub version: u32,
     pub theta: Vec<f64>,
     pub objective: f64,
     /// key -> simulated mean; a measure that could not be estimated (e.g. no coherent waves for
@@ -138,8 +160,8 @@ struct Problem<'a> {
     targets: &'a Targets,
     params: &'a [SearchParam],
     settings: &'a SearchSettings,
-    /// The NGSIM macro speed field (m/s).
-    ngsim_field: &'a [Vec<f64>],
+    /// NGSIM's macro fields.
+    ngsim: &'a NgsimMacro,
     cache: Mutex<HashMap<String, f64>>,
     log: Mutex<std::fs::File>,
     log_file: PathBuf,
@@ -165,14 +187,15 @@ impl CostFunction for Problem<'_> {
         let runs_dir = self.settings.out_dir.join("runs");
         let runs = run_seeds(&world, &template, &self.settings.seeds, &runs_dir, false, &|| {}).map_err(|e| ArgminError::msg(e.to_string()))?;
         let rows = compare(self.targets, &runs);
-        let fields: Vec<_> = runs.iter().filter_map(|r| r.speed_field.as_ref()).collect();
-        let frows = field_rows(self.ngsim_field, &fields);
+        let frows = field_rows(self.ngsim, &runs, self.targets);
         let health: f64 = runs.iter().map(|r| r.stats.teleports + r.stats.waiting).sum();
         let objective = objective(&rows, &frows) + 10.0 * health + 1e4 * outside;
-        let mut means: HashMap<String, f64> = rows.iter().map(|r| (r.key.clone(), r.sim_mean)).collect();
+        let mut means: HashMap<String, f64> =
+            rows.iter().filter(|r| r.source == TargetSource::NgsimField).map(|r| (r.key.clone(), r.sim_mean)).collect();
         means.extend(frows.iter().map(|r| (r.key.to_string(), r.sim_mean)));
         means.retain(|_, v| v.is_finite());
-        let eval = Evaluation { theta: theta.clone(), objective, means, error_pct: rows.iter().map(|r| (r.key.clone(), r.error_pct)).collect() };
+        let error_pct = rows.iter().filter(|r| r.source == TargetSource::NgsimField).map(|r| (r.key.clone(), r.error_pct)).collect();
+        let eval = Evaluation { version: LOG_VERSION, theta: theta.clone(), objective, means, error_pct };
         {
             let mut log = self.log.lock().unwrap();
             let line = serde_json::to_string(&eval).map_err(|e| ArgminError::msg(e.to_string()))?;
@@ -187,22 +210,28 @@ impl CostFunction for Problem<'_> {
     }
 }
 
-/// The wave term of a field without coherent waves: missing the goal by 100 % (in units of the
-/// 25 % goal).
+/// The term of a goal missed by 100 % of a 25 % goal, and of a measure that cannot be estimated
+/// (a field without coherent waves has no wave speed).
 const NO_WAVES_TERM: f64 = 4.0;
 
 /// The search objective (see the module doc): mean squared error in units of each goal.
 pub(crate) fn objective(rows: &[Row], field: &[FieldRow]) -> f64 {
-    let mut terms: Vec<f64> = rows.iter().map(|r| r.error_pct / 3.0).collect();
+    let mut terms: Vec<f64> = rows.iter().filter(|r| r.source == TargetSource::NgsimField).map(|r| r.error_pct / ROW_GOAL_PCT).collect();
     let coherent = waves_coherent(field);
     for r in field {
+        let relative = ((r.sim_mean - r.ngsim) / r.ngsim).abs() / RELATIVE_GOAL;
         let t = match r.key {
-            "cell_rmse_kmh" => r.sim_mean / 8.0,
-            "congested_share" => ((r.sim_mean - r.ngsim) / r.ngsim).abs() / 0.25,
+            "coarse_cell_rmse_kmh" => r.sim_mean / COARSE_RMSE_GOAL_KMH,
+            "congested_share" => relative,
+            // (f64::max would turn a NaN correlation into "at the goal".)
+            "wave_correlation" if r.sim_mean.is_nan() => f64::NAN,
+            "wave_correlation" => ((WAVE_CORRELATION_GOAL - r.sim_mean) / WAVE_CORRELATION_GOAL).max(0.0),
             // Without coherent waves the estimated speed is noise (hundreds of km/h at a
             // correlation of 0.1): it counts as no waves, and a wave speed is never worse than none.
-            "wave_speed_kmh" if coherent => (((r.sim_mean - r.ngsim) / r.ngsim).abs() / 0.25).min(NO_WAVES_TERM),
+            "wave_speed_kmh" if coherent => relative.min(NO_WAVES_TERM),
             "wave_speed_kmh" => NO_WAVES_TERM,
+            "net_gap_congested_median_s" => (r.sim_mean - r.ngsim).abs() / NET_GAP_GOAL_S,
+            k if SIXTH_KEYS.contains(&k) => (r.sim_mean - r.ngsim).abs() / SIXTH_GOAL_KMH,
             _ => continue,
         };
         terms.push(if t.is_finite() { t } else { NO_WAVES_TERM });
@@ -217,7 +246,7 @@ pub(crate) fn objective(rows: &[Row], field: &[FieldRow]) -> f64 {
 pub fn search(
     world: &World,
     targets: &Targets,
-    ngsim_field: &[Vec<f64>],
+    ngsim: &NgsimMacro,
     settings: &SearchSettings,
     progress: &(dyn Fn(&Evaluation, bool) + Sync),
 ) -> Result<SearchOutcome, SearchError> {
@@ -256,6 +285,16 @@ pub fn search(
         for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
             let e: Evaluation =
                 serde_json::from_str(line).map_err(|err| SearchError::Log { file: log_file.clone(), message: format!("line {}: {err}", i + 1) })?;
+            if e.version != LOG_VERSION {
+                return Err(SearchError::Log {
+                    file: log_file.clone(),
+                    message: format!(
+                        "line {}: written under objective version {} (this build's is {LOG_VERSION}: issue 24's, against NGSIM's field); its objectives cannot be replayed: use a new --out or delete the search folder",
+                        i + 1,
+                        e.version
+                    ),
+                });
+            }
             progress(&e, true);
             cache.insert(key(&e.theta), e.objective);
         }
@@ -276,7 +315,7 @@ pub fn search(
         targets,
         params: &spec.params,
         settings,
-        ngsim_field,
+        ngsim,
         cache: Mutex::new(cache),
         log: Mutex::new(log),
         log_file: log_file.clone(),
@@ -320,36 +359,55 @@ mod tests {
     fn field(wave_kmh: f64, correlation: f64) -> Vec<FieldRow> {
         let row = |key, ngsim, sim_mean| FieldRow { key, ngsim, sim_mean, sim_sd: 0.0 };
         vec![
-            row("cell_rmse_kmh", 0.0, 8.0),
+            row("cell_rmse_kmh", 0.0, 30.0),
+            row("coarse_cell_rmse_kmh", 0.0, 10.0),
             row("congested_share", 0.58, 0.58),
             row("wave_speed_kmh", 21.2, wave_kmh),
             row("wave_correlation", 0.6, correlation),
         ]
     }
 
-    fn table7(error_pct: f64) -> Vec<Row> {
-        vec![Row { key: "avg_speed_kmh".into(), label: "speed".into(), ngsim: 34.23, sim_mean: 34.23, sim_sd: 0.0, error_pct }]
+    fn row(source: TargetSource, error_pct: f64) -> Row {
+        Row { key: "avg_speed_kmh".into(), label: "speed".into(), target: 33.4, source, sim_mean: 33.4, sim_sd: 0.0, error_pct, geh: None }
+    }
+
+    /// One NGSIM-field row at the goal (5 %) and a Table 7 row far off, which is not tuned to.
+    fn rows() -> Vec<Row> {
+        vec![row(TargetSource::NgsimField, 5.0), row(TargetSource::PaperTable7, 50.0)]
     }
 
     #[test]
     fn incoherent_waves_count_as_none_whatever_speed_they_give() {
-        // Terms: Table 7 row 1, RMSE 1, share 0, wave t: objective (1 + 1 + 0 + t^2) / 4.
-        let coherent_at_goal = objective(&table7(3.0), &field(21.2, 0.6));
-        assert!((coherent_at_goal - 0.5).abs() < 1e-12, "{coherent_at_goal}");
-        let none = (2.0 + NO_WAVES_TERM * NO_WAVES_TERM) / 4.0;
-        // A noise lag of 178 km/h at correlation 0.10 (measured at speed_scale 0.172) and one that
-        // happens to hit 21 km/h both count as no waves.
-        assert!((objective(&table7(3.0), &field(178.0, 0.10)) - none).abs() < 1e-12);
-        assert!((objective(&table7(3.0), &field(21.2, 0.10)) - none).abs() < 1e-12);
-        assert!((objective(&table7(3.0), &field(f64::NAN, f64::NAN)) - none).abs() < 1e-12);
+        // Terms: the field row 1, coarse RMSE 1, share 0, correlation shortfall c, wave t:
+        // objective (2 + c^2 + t^2) / 5 (the cell RMSE and Table 7 are not terms).
+        let coherent_at_goal = objective(&rows(), &field(21.2, 0.6));
+        assert!((coherent_at_goal - 0.4).abs() < 1e-12, "{coherent_at_goal}");
+        let four = NO_WAVES_TERM * NO_WAVES_TERM;
+        // A noise lag of 178 km/h at correlation 0.10 and one that happens to hit 21 km/h both count
+        // as no waves; the correlation's shortfall is (0.3 - 0.1) / 0.3.
+        let weak = (2.0 + (2.0f64 / 3.0).powi(2) + four) / 5.0;
+        assert!((objective(&rows(), &field(178.0, 0.10)) - weak).abs() < 1e-12);
+        assert!((objective(&rows(), &field(21.2, 0.10)) - weak).abs() < 1e-12);
+        assert!((objective(&rows(), &field(f64::NAN, f64::NAN)) - (2.0 + 2.0 * four) / 5.0).abs() < 1e-12);
         // Coherent but far off: capped at missing by 100 %.
-        assert!((objective(&table7(3.0), &field(178.0, 0.5)) - none).abs() < 1e-12);
+        assert!((objective(&rows(), &field(178.0, 0.5)) - (2.0 + four) / 5.0).abs() < 1e-12);
         // Coherent and 10 % off: t = 0.4.
-        let near = objective(&table7(3.0), &field(21.2 * 1.1, 0.5));
-        assert!((near - (2.0 + 0.16) / 4.0).abs() < 1e-9, "{near}");
-        // The goal marks agree: the wave speed is met only with coherent waves.
-        let met = |f: &[FieldRow]| field_goals(f).into_iter().find(|g| g.0 == "wave_speed_kmh").unwrap().1;
-        assert!(met(&field(21.2, 0.6)) && met(&field(21.2 * 1.2, 0.3)));
-        assert!(!met(&field(21.2, 0.29)) && !met(&field(21.2 * 1.3, 0.6)));
+        let near = objective(&rows(), &field(21.2 * 1.1, 0.5));
+        assert!((near - (2.0 + 0.16) / 5.0).abs() < 1e-9, "{near}");
+        // The goal marks agree: the wave speed is met only with coherent waves (correlation >= 0.3).
+        let met = |f: &[FieldRow], key| field_goals(f).into_iter().find(|g| g.0 == key).unwrap().1;
+        assert!(met(&field(21.2, 0.6), "wave_speed_kmh") && met(&field(21.2 * 1.2, 0.3), "wave_speed_kmh"));
+        assert!(!met(&field(21.2, 0.29), "wave_speed_kmh") && !met(&field(21.2 * 1.3, 0.6), "wave_speed_kmh"));
+        assert!(met(&field(21.2, 0.3), "wave_correlation") && !met(&field(21.2, 0.29), "wave_correlation"));
+    }
+
+    #[test]
+    fn sixths_and_the_net_gap_count_in_their_goals_units() {
+        let r = |key, ngsim, sim_mean| FieldRow { key, ngsim, sim_mean, sim_sd: 0.0 };
+        // A sixth 2.5 km/h off (0.5 of its 5 km/h goal), the net gap 0.1 s off (0.5 of 0.2 s),
+        // one field row 10 % off (2): (0.25 + 0.25 + 4) / 3.
+        let field = [r("speed_sixth_1_kmh", 30.0, 32.5), r("net_gap_congested_median_s", 1.575, 1.475)];
+        let o = objective(&[row(TargetSource::NgsimField, 10.0)], &field);
+        assert!((o - 4.5 / 3.0).abs() < 1e-12, "{o}");
     }
 }
