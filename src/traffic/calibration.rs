@@ -799,7 +799,7 @@ mod tests {
         assert!(e.contains("measures[1]") && e.contains("`main_entrance_vph` from `ngsim_field` appears twice"), "{e}");
         let e = err(&|t| t.replacen("key = \"main_entrance_vph\"", "key = \"main_entrance\"", 1));
         assert!(e.contains("measures[0].key") && e.contains("unknown measure `main_entrance`"), "{e}");
-        let e = err(&|t| t.replacen("target = 7566.0", "target = -1.0", 1));
+        let e = err(&|t| t.replacen("\ntarget = ", "\ntarget = -", 1));
         assert!(e.contains("measures[0].target") && e.contains("positive"), "{e}");
         let e = err(&|t| t.replacen("ngsim_lane = \"678\"", "ngsim_lane = \"6\"", 1));
         assert!(e.contains("lane_densities[5].ngsim_lane") && e.contains("unknown lane `6`"), "{e}");
@@ -808,7 +808,7 @@ mod tests {
         let e = err(&|t| t.replace("net_gap_congested_median_s = 1.575", "net_gap_congested_median_s = 0.0"));
         assert!(e.contains("field_targets.net_gap_congested_median_s"), "{e}");
         // The old schema (`ngsim = ...`) is refused by name.
-        let e = err(&|t| t.replacen("target = 7566.0", "ngsim = 7566.0", 1));
+        let e = err(&|t| t.replacen("\ntarget = ", "\nngsim = ", 1));
         assert!(e.contains("targets.toml") && e.contains("ngsim"), "{e}");
     }
 
