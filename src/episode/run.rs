@@ -426,12 +426,12 @@ impl<'s> EpisodeRunner<'s> {
     }
 
     /// Inserts the ego at its start and returns its initial centre state. Where SUMO finds no
-    /// room there (in a queue no gap is as long as SUMO's insertion check asks), the ego takes
-    /// the place of the background vehicle nearest to the start on its lane (within
-    /// [`REPLACE_WITHIN_M`]), which is removed: the ego's rear where that vehicle's was, at its
-    /// speed, or a little faster ([`REPLACE_EXTRA_MPS`]) (a faster leader asks less gap of the
-    /// follower). Only where the lane has no vehicle near the start does the start move
-    /// upstream, in 20 m steps.
+    /// room there within a quarter of the insertion time-out (in a queue no gap is as long as
+    /// SUMO's insertion check asks), the ego takes the place of the background vehicle nearest to
+    /// the start on its lane (within [`REPLACE_WITHIN_M`]), which is removed: the ego's rear
+    /// where that vehicle's was, at its speed or a little faster ([`REPLACE_EXTRA_MPS`]; a faster
+    /// leader asks less gap of the follower), never above the lane's limit. If that fails too,
+    /// the start moves 20 m upstream and both are tried again, up to four times.
     fn insert_ego(&mut self) -> Result<State, EpisodeError> {
         let corridor = &self.scenario.world.corridor;
         let start = corridor.spec.ego_start;
@@ -442,7 +442,7 @@ impl<'s> EpisodeRunner<'s> {
         let tries = 4;
         let wait_steps = ((ep.insert_timeout_s / tries as f64) / step).ceil() as usize;
         let mut upstream_m = 0.0;
-        for attempt in 0..tries {
+        for _ in 0..tries {
             let s0 = start.s_m - upstream_m;
             let sumo_lane = corridor
                 .sumo_lane_at(lane, s0)
@@ -457,16 +457,15 @@ impl<'s> EpisodeRunner<'s> {
             let mut v = NewVehicle::on_route("main_off");
             v.depart_lane = index.to_string();
             let pos = (s0 - s_begin).max(0.0);
-            if attempt == 0 {
-                v.depart_pos = format!("{pos:.2}");
-                // The mean speed on the lane: the ego joins the traffic's flow.
-                v.depart_speed = "avg".into();
-                if let Some(x) = try_insert(client, corridor, &v, wait_steps)? {
-                    return Ok(x);
-                }
-                continue;
+            v.depart_pos = format!("{pos:.2}");
+            // The mean speed on the lane: the ego joins the traffic's flow.
+            v.depart_speed = "avg".into();
+            if let Some(x) = try_insert(client, corridor, &v, wait_steps)? {
+                return Ok(x);
             }
             let ego_length = client.vehicle_type_param(&v.type_id, TypeParam::Length)?;
+            // SUMO refuses a departure faster than the lane allows the ego.
+            let limit = client.lane_max_speed(&sumo_lane)?;
             for _ in 0..REPLACE_MAX_VEHICLES {
                 let Some((id, their_pos, their_speed)) = nearest_on_lane(client, &sumo_lane, pos)? else {
                     break;
@@ -475,7 +474,7 @@ impl<'s> EpisodeRunner<'s> {
                 client.remove_vehicle(&id)?;
                 v.depart_pos = format!("{:.2}", their_pos + (ego_length - their_length).max(0.0));
                 for extra in REPLACE_EXTRA_MPS {
-                    v.depart_speed = format!("{:.3}", their_speed + extra);
+                    v.depart_speed = format!("{:.3}", (their_speed + extra).min(limit));
                     if let Some(x) = try_insert(client, corridor, &v, REPLACE_WAIT_STEPS)? {
                         return Ok(x);
                     }
