@@ -46,10 +46,11 @@ fn demand_scales_with_vc_and_routes_are_deterministic() {
     let c4 = w.case("case1").unwrap();
     let c8 = w.case("case3").unwrap();
     assert!((w.case_flows(c8).total() / w.case_flows(c4).total() - 2.0).abs() < 1e-12);
-    // The reference case carries the documented NGSIM OD split.
+    // The reference case carries NGSIM's measured field flows (scenarios/calibration_targets.toml,
+    // ngsim_field rows: main in 7572.0, on-ramp 513.2 veh/h).
     let c2 = w.case("case2").unwrap();
     let f2 = w.case_flows(c2);
-    assert!((f2.main_main + f2.main_off - 3166.9).abs() < 0.5 && (f2.on_main + f2.on_off - 498.2).abs() < 0.5);
+    assert!((f2.main_main + f2.main_off - 7572.0).abs() < 0.5 && (f2.on_main + f2.on_off - 513.2).abs() < 0.5, "{f2:?}");
     assert!((w.implied_capacity_vph() - f2.total() / 0.6).abs() < 1e-9);
 
     let routes = od_routes(&w).unwrap();
@@ -124,10 +125,11 @@ fn parsers_read_real_sumo_output() {
     assert!(!lc.is_empty());
     assert!(lc.iter().all(|c| w.corridor.corridor_lane_of(&c.from_lane).is_some() && (c.dir == 1 || c.dir == -1)));
     assert!(m.lane_changes > 0 && m.lane_changes <= lc.len());
-    // Statistics: everything demanded was inserted, no teleports, no collisions.
+    // Statistics: what was demanded was inserted (at NGSIM's flows a few vehicles may be waiting
+    // at the entrance at the last step), no teleports, no collisions.
     let st = parse_statistics(&dir.path().join("statistics.xml")).unwrap();
     assert_eq!(st, m.stats);
-    assert!(st.inserted > 100.0 && st.waiting == 0.0 && st.teleports == 0.0 && st.collisions == 0.0, "{st:?}");
+    assert!(st.inserted > 100.0 && st.waiting <= 0.01 * st.loaded && st.teleports == 0.0 && st.collisions == 0.0, "{st:?}");
     // The speed field summarised the FCD (then removed); free flow at freeway speeds leaves some
     // 20 ft x 5 s cells without a vehicle, so most but not all cells have data.
     let field = m.speed_field.as_ref().unwrap();
@@ -187,12 +189,35 @@ fn six_cases_run_without_teleports_and_density_grows_with_vc() {
         let m = short_run(&case.name, 11, 240.0, &dir.path().join(&case.name));
         assert_eq!(m.stats.teleports, 0.0, "{}", case.name);
         assert_eq!(m.stats.collisions, 0.0, "{}", case.name);
-        assert_eq!(m.stats.waiting, 0.0, "{}: insertion backlog", case.name);
+        // v/c 0.8 is oversaturated by design (NGSIM's demand x 4/3, scenarios/README.md "The
+        // NGSIM world"): a backlog there is measured, not an error; below v/c 0.6 there is none.
+        if case.vc < 0.6 {
+            assert_eq!(m.stats.waiting, 0.0, "{}: insertion backlog", case.name);
+        }
         density.insert(case.name.clone(), m.density_vpkm);
     }
     for (lo, mid, hi) in [("case1", "case2", "case3"), ("case4", "case5", "case6")] {
         assert!(density[lo] < density[mid] && density[mid] < density[hi], "{density:?}");
     }
+}
+
+/// `text` with the first line `key = ...` set to `key = value` (whatever the shipped value is).
+fn with_value(text: &str, key: &str, value: &str) -> String {
+    let prefix = format!("{key} = ");
+    let mut done = false;
+    let lines: Vec<String> = text
+        .lines()
+        .map(|l| {
+            if !done && l.starts_with(&prefix) {
+                done = true;
+                format!("{prefix}{value}")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    assert!(done, "no line `{prefix}...`");
+    lines.join("\n") + "\n"
 }
 
 fn load_err(edit: impl Fn(String) -> String) -> String {
@@ -202,18 +227,18 @@ fn load_err(edit: impl Fn(String) -> String) -> String {
 
 #[test]
 fn bad_world_files_name_the_field() {
-    let e = load_err(|t| t.replace("main_off = 200.8", "main_off = -3.0"));
+    let e = load_err(|t| with_value(&t, "main_off", "-3.0"));
     assert!(e.contains("demand.od_vph.main_off") && e.contains("us101_world.toml"), "{e}");
-    let e = load_err(|t| t.replace("on_off = 79.0", "on_off = 0.0"));
+    let e = load_err(|t| with_value(&t, "on_off", "0.0"));
     assert!(e.contains("demand.od_vph.on_off"), "{e}");
     let e = load_err(|t| t.replacen("vc = 0.4", "vc = 0.0", 1));
     assert!(e.contains("cases[0] (case1).vc") && e.contains("v/c must be > 0"), "{e}");
     let e = load_err(|t| t.replacen("mix = { normal = 1.0 }", "mix = { sporty = 1.0 }", 1));
     assert!(e.contains("mix.sporty") && e.contains("unknown style"), "{e}");
-    let e = load_err(|t| t.replace("lcAssertive = { mean = 1.5", "lcAggressive = { mean = 1.5"));
+    let e = load_err(|t| t.replacen("lcAssertive = {", "lcAggressive = {", 1));
     assert!(e.contains("styles.aggressive.params.lcAggressive"), "{e}");
     // The calibrated overrides must match the world's styles.
-    let (_dcal, file) = edited_world(|t| t.replace("lcKeepRight = { mean = 0.3", "lcKeepLeft = { mean = 0.3"));
+    let (_dcal, file) = edited_world(|t| t.replacen("lcKeepRight = {", "lcKeepLeft = {", 1));
     std::fs::write(file.with_file_name("us101_calibrated.toml"), "[style_means.aggressive]\nlcKeepRight = 0.2\n").unwrap();
     let e = World::load(&file).unwrap_err().to_string();
     assert!(e.contains("us101_calibrated.toml") && e.contains("style_means.aggressive.lcKeepRight"), "{e}");
@@ -265,7 +290,8 @@ fn a_short_calibration_writes_the_table() {
         }
     }
     let md = std::fs::read_to_string(o.join("calibration.md")).unwrap();
-    assert!(md.contains("| Main-lane entrance (veh/h) | 7566 | 3240 |") && md.contains("±") && md.contains("RMSE"), "{md}");
+    let entrance = md.lines().find(|l| l.starts_with("| Main-lane entrance (veh/h) | ")).unwrap_or_default();
+    assert!(entrance.contains(" | 3240 | ") && md.contains("±") && md.contains("RMSE"), "{md}");
     assert!(md.contains("less than half of NGSIM's measured field") && md.contains("| NGSIM lane |") && md.contains("| Minutes |"), "{md}");
     let field = std::fs::read_to_string(o.join("speed_field.csv")).unwrap();
     assert_eq!(field.lines().next().unwrap(), "measure,ngsim,sim_mean,sim_sd");
@@ -360,7 +386,7 @@ fn calibrate_rejects_bad_input_and_writes_nothing() {
     };
     let (_d1, missing_targets) = edited_world(|t| t.replace("calibration_targets.toml", "no_targets.toml"));
     check(&missing_targets, &[], "no_targets.toml");
-    let (_d2, neg) = edited_world(|t| t.replace("main_main = 2966.1", "main_main = -1.0"));
+    let (_d2, neg) = edited_world(|t| with_value(&t, "main_main", "-1.0"));
     check(&neg, &[], "demand.od_vph.main_main");
     check(&us101_world_file(), &["--case", "case9"], "no case named `case9`");
     check(&us101_world_file(), &["--duration-s", "0"], "--duration-s");
@@ -375,6 +401,7 @@ fn search_logs_resumes_and_writes_the_calibrated_file() {
     let (dir, world) = edited_world(|t| t);
     let calibrated = world.with_file_name("us101_calibrated.toml");
     let _ = std::fs::remove_file(&calibrated);
+    let w0 = World::load(&world).unwrap();
     let out = dir.path().join("out");
     let args =
         ["--world", world.to_str().unwrap(), "--out", out.to_str().unwrap(), "--seeds", "1", "--duration-s", "60", "--search", "--max-iters", "1"];
@@ -382,9 +409,9 @@ fn search_logs_resumes_and_writes_the_calibrated_file() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let log = std::fs::read_to_string(out.join("search/evaluations.jsonl")).unwrap();
     let n = log.lines().count();
-    assert!(n >= 4, "the 3-parameter simplex needs 4 evaluations, got {n}");
+    assert!(n > w0.spec.search.as_ref().map_or(0, |s| s.params.len()), "an n-parameter simplex needs n + 1 evaluations, got {n}");
     let cal = std::fs::read_to_string(&calibrated).expect("the best parameters are written");
-    assert!(cal.contains("[style_means.aggressive]") && cal.contains("lcSpeedGain") && cal.contains("boundary_speed_scale"), "{cal}");
+    assert!(cal.contains("[style_means.aggressive]") && cal.contains("tau") && cal.contains("boundary_speed_scale"), "{cal}");
     // The written overrides are applied by the world loader.
     let w = World::load(&world).unwrap();
     assert!(w.calibrated_applied);
