@@ -214,3 +214,17 @@ fn a_forced_collision_is_recorded_with_its_forensics() {
     assert!(fv[0] > last.ego[0] && fv[1] >= 0.0);
     runner.close();
 }
+
+#[test]
+fn the_ego_takes_a_background_vehicles_place_in_a_queue() {
+    // Normal drivers at v/c 0.6: the queue leaves no gap at the ego's start that SUMO's insertion
+    // check accepts (this seed fails with the replacement switched off); the ego takes a
+    // background vehicle's place instead (`EpisodeRunner::insert_ego`). Not every seed of the
+    // oversaturated cases is served yet (case6 seed 781787966 is not).
+    let sc = scenario();
+    let dir = tempfile::tempdir().unwrap();
+    let mut runner = EpisodeRunner::new(&sc, dir.path());
+    runner.reset("case5", 935661882).unwrap();
+    assert!(runner.scene().is_some(), "the episode runs");
+    runner.close();
+}

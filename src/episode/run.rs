@@ -441,9 +441,8 @@ impl<'s> EpisodeRunner<'s> {
         let client = self.client.as_mut().expect("client started");
         let tries = 4;
         let wait_steps = ((ep.insert_timeout_s / tries as f64) / step).ceil() as usize;
-        let mut upstream_m = 0.0;
-        for _ in 0..tries {
-            let s0 = start.s_m - upstream_m;
+        for attempt in 0..tries {
+            let s0 = start.s_m - 20.0 * attempt as f64;
             let sumo_lane = corridor
                 .sumo_lane_at(lane, s0)
                 .ok_or_else(|| EpisodeError::EgoStart(format!("the corridor has no {lane} at the ego start s = {s0} m")))?
@@ -480,7 +479,6 @@ impl<'s> EpisodeRunner<'s> {
                     }
                 }
             }
-            upstream_m += 20.0;
         }
         Err(EpisodeError::NoRoomForEgo { s_m: start.s_m, lane: start.main_lane, waited_s: ep.insert_timeout_s })
     }

@@ -23,10 +23,12 @@ def warm(tmp_path):
 
 def test_each_environment_equals_the_single_environment_step_by_step(warm):
     v = mpcformer.OffRampVectorEnv(2, warm_states=warm)
-    singles = [mpcformer.OffRampEnv(case=c, warm_states=warm) for c in ("case2", "case6")]
+    # Cases whose ego insertion succeeds for these seeds (case 6, v/c 0.8, does not always
+    # find one yet: issue 24 note), so the comparison tests the vector env, not insertion.
+    singles = [mpcformer.OffRampEnv(case=c, warm_states=warm) for c in ("case2", "case4")]
     try:
-        obs, info = v.reset(options={"cases": ["case2", "case6"], "seeds": [21, 22]})
-        assert list(info["case"]) == ["case2", "case6"] and obs.shape == (2, 29) and obs.dtype == np.float32
+        obs, info = v.reset(options={"cases": ["case2", "case4"], "seeds": [21, 22]})
+        assert list(info["case"]) == ["case2", "case4"] and obs.shape == (2, 29) and obs.dtype == np.float32
         for i, (e, seed) in enumerate(zip(singles, (21, 22))):
             assert np.array_equal(obs[i], e.reset(seed=seed)[0])
         live = [True, True]
