@@ -217,14 +217,26 @@ fn a_forced_collision_is_recorded_with_its_forensics() {
 
 #[test]
 fn the_ego_takes_a_background_vehicles_place_in_a_queue() {
-    // Normal drivers at v/c 0.6: the queue leaves no gap at the ego's start that SUMO's insertion
-    // check accepts (this seed fails with the replacement switched off); the ego takes a
-    // background vehicle's place instead (`EpisodeRunner::insert_ego`). Not every seed of the
-    // oversaturated cases is served yet (case6 seed 781787966 is not).
+    // Queues that leave no gap at the ego's start that SUMO's insertion check accepts: normal
+    // drivers at v/c 0.6 (this seed fails with the replacement switched off) and at v/c 0.8
+    // (seeds that failed even with the replacement by SUMO's own insertion). The ego takes a
+    // background vehicle's place (`EpisodeRunner::insert_ego`), and the place it takes is one
+    // nobody is changing lanes into: PAS, which brakes for what is on its lane, drives the
+    // first 3 s without a collision (with warm states, the case3 seeds collided 1.4 s after
+    // the start when the ego was not watched for a lane change into its place).
     let sc = scenario();
     let dir = tempfile::tempdir().unwrap();
     let mut runner = EpisodeRunner::new(&sc, dir.path());
-    runner.reset("case5", 935661882).unwrap();
-    assert!(runner.scene().is_some(), "the episode runs");
+    // PAS as the sweep builds it (the scenario's desired speed).
+    let mut pas = PasPlanner::default();
+    pas.desired_speed_mps = Some(sc.spec.episode.ego_desired_speed_mps);
+    for (case, seed) in [("case5", 935661882), ("case6", 781787966), ("case6", 1944989851), ("case3", 627041159), ("case3", 748223405)] {
+        let r = runner.run(case, seed, &mut pas).unwrap_or_else(|e| panic!("{case} seed {seed}: {e}"));
+        assert!(
+            r.metrics.outcome != Outcome::Collision || r.metrics.duration_s > 3.0,
+            "{case} seed {seed}: a collision {:.1} s after the start",
+            r.metrics.duration_s
+        );
+    }
     runner.close();
 }

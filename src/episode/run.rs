@@ -238,42 +238,59 @@ const RAMP_APPROACH_M: f64 = 80.0;
 const REPLACE_WITHIN_M: f64 = 60.0;
 /// The ego's SUMO minimum gap (m), for its insertion only.
 const EGO_INSERTION_MIN_GAP_M: f64 = 0.5;
-/// The speeds the ego tries, above that of the vehicle whose place it takes (m/s): a faster
-/// leader asks less gap of the follower in SUMO's insertion check.
-const REPLACE_EXTRA_MPS: [f64; 4] = [0.0, 1.0, 2.0, 3.0];
-/// Background vehicles whose place the ego tries before its start moves upstream.
-const REPLACE_MAX_VEHICLES: usize = 3;
-/// Steps a replacing insertion waits before the next speed is tried (the gap closes behind).
+/// Clearance (m) the ego's place keeps to vehicles beside it, beyond the half widths.
+const REPLACE_LATERAL_MARGIN_M: f64 = 0.3;
+/// Clearance (m) the ego's place keeps, beyond the half lengths, to a vehicle that overlaps it
+/// laterally (one changing lanes, or the leader and follower on its lane).
+const REPLACE_LONGITUDINAL_MARGIN_M: f64 = 1.0;
+/// How long (steps of 0.1 s) the ego, once in a vacated place, is watched for a lane change
+/// into it before the episode starts.
+const CUT_IN_WATCH_STEPS: usize = 10;
+/// A vehicle this far (m) from its lane's centre is changing lanes.
+const CUT_IN_OFFSET_M: f64 = 0.1;
+/// Longitudinal window (m, beyond the half lengths) in which a lane change beside the ego counts.
+const CUT_IN_LONGITUDINAL_M: f64 = 5.0;
+/// Background vehicles whose place is checked, nearest first, before the start moves upstream.
+const REPLACE_CANDIDATES: usize = 5;
+/// Steps a replacing insertion waits for SUMO to insert the ego at the vacated place.
 const REPLACE_WAIT_STEPS: usize = 1;
 
-/// Adds the ego as `v` and steps up to `wait_steps` until SUMO has inserted it: its initial
-/// centre state, or None (the ego removed again, one step later) if SUMO did not.
-fn try_insert(client: &mut Client, corridor: &Corridor, v: &NewVehicle, wait_steps: usize) -> Result<Option<State>, EpisodeError> {
+/// Where to put the ego at once, bypassing SUMO's insertion check: SUMO position of its front
+/// bumper (x, y, m), its angle (deg, SUMO's convention), and the edge and lane index as hints.
+struct Placement<'a> {
+    front_xy: (f64, f64),
+    angle_deg: f64,
+    edge: &'a str,
+    lane_index: i32,
+}
+
+/// Adds the ego as `v` (at `placement` if given: moveToXY inserts a vehicle that has not
+/// departed yet at that pose, without SUMO's gap check) and steps up to `wait_steps` until SUMO
+/// has inserted it: its initial centre state, or None (the ego removed again, one step later) if
+/// SUMO did not.
+fn try_insert(
+    client: &mut Client,
+    corridor: &Corridor,
+    v: &NewVehicle,
+    placement: Option<&Placement>,
+    wait_steps: usize,
+) -> Result<Option<State>, EpisodeError> {
     client.add_vehicle(EGO_ID, v)?;
     // The ego is driven by the planner, not by SUMO's car-following: a small minimum gap only
     // lets SUMO insert it into a queue (SUMO counts collisions on contact, `collision.mingap-factor 0`).
     client.set_vehicle_min_gap(EGO_ID, EGO_INSERTION_MIN_GAP_M)?;
+    if let Some(p) = placement {
+        let (x, y) = p.front_xy;
+        client.move_to_xy(EGO_ID, p.edge, p.lane_index, x, y, p.angle_deg, move_to_xy::KEEP_ROUTE, move_to_xy::DEFAULT_MATCH_RADIUS_M)?;
+    }
     for _ in 0..wait_steps {
         client.step()?;
         // A vehicle still waiting for insertion answers getters with invalid values: the ego is
         // in only once it is in the network's vehicle list.
         if client.vehicle_ids()?.iter().any(|id| id == EGO_ID) {
-            let speed = client.vehicle_speed(EGO_ID)?;
             client.set_vehicle_speed_mode(EGO_ID, speed_mode::ALL_CHECKS_OFF)?;
             client.set_vehicle_lane_change_mode(EGO_ID, lane_change_mode::NONE)?;
-            let (px, py) = client.vehicle_position(EGO_ID)?;
-            let rec = VehicleRecord {
-                id: EGO_ID.into(),
-                x: px,
-                y: py,
-                speed,
-                angle: client.vehicle_angle(EGO_ID)?,
-                length: client.vehicle_length(EGO_ID)?,
-                width: client.vehicle_width(EGO_ID)?,
-                ..VehicleRecord::default()
-            };
-            let o = observation(corridor, &rec);
-            return Ok(Some(State::new(o.s, o.v, o.y, 0.0)));
+            return Ok(Some(ego_state_now(client, corridor)?));
         }
     }
     client.remove_vehicle(EGO_ID)?;
@@ -281,21 +298,99 @@ fn try_insert(client: &mut Client, corridor: &Corridor, v: &NewVehicle, wait_ste
     Ok(None)
 }
 
-/// The background vehicle on `lane` whose position (m along the lane) is nearest to `pos_m`,
-/// within [`REPLACE_WITHIN_M`]: (id, position, speed m/s).
-fn nearest_on_lane(client: &mut Client, lane: &str, pos_m: f64) -> Result<Option<(String, f64, f64)>, EpisodeError> {
-    let mut best: Option<(String, f64, f64)> = None;
+/// The ego's centre state (s, v, y, psi 0) as SUMO has it now.
+fn ego_state_now(client: &mut Client, corridor: &Corridor) -> Result<State, EpisodeError> {
+    let (px, py) = client.vehicle_position(EGO_ID)?;
+    let rec = VehicleRecord {
+        id: EGO_ID.into(),
+        x: px,
+        y: py,
+        speed: client.vehicle_speed(EGO_ID)?,
+        angle: client.vehicle_angle(EGO_ID)?,
+        length: client.vehicle_length(EGO_ID)?,
+        width: client.vehicle_width(EGO_ID)?,
+        ..VehicleRecord::default()
+    };
+    let o = observation(corridor, &rec);
+    Ok(State::new(o.s, o.v, o.y, 0.0))
+}
+
+/// Whether a vehicle on `lanes` within [`REPLACE_WITHIN_M`] of the ego is changing lanes
+/// (SUMO's lateral offset from its lane's centre above [`CUT_IN_OFFSET_M`]) while it overlaps
+/// the ego's place longitudinally: one that began a change into the place the ego took (the
+/// vacated gap invited it) completes it whatever is there.
+fn lane_change_beside_ego(client: &mut Client, corridor: &Corridor, lanes: &[String]) -> Result<bool, EpisodeError> {
+    let (s0, _, ego_length, _) = frenet_box(client, corridor, EGO_ID)?;
+    for lane in lanes {
+        for id in client.lane_vehicle_ids(lane)? {
+            if id == EGO_ID || client.vehicle_lateral_lane_position(&id)?.abs() <= CUT_IN_OFFSET_M {
+                continue;
+            }
+            let (s, _, length, _) = frenet_box(client, corridor, &id)?;
+            if (s - s0).abs() < 0.5 * (ego_length + length) + CUT_IN_LONGITUDINAL_M {
+                return Ok(true);
+            }
+        }
+    }
+    Ok(false)
+}
+
+/// The background vehicles on `lane` within [`REPLACE_WITHIN_M`] of `pos_m` (m along the
+/// lane), nearest first: (id, position m, speed m/s).
+fn nearest_on_lane(client: &mut Client, lane: &str, pos_m: f64) -> Result<Vec<(String, f64, f64)>, EpisodeError> {
+    let mut near = Vec::new();
     for id in client.lane_vehicle_ids(lane)? {
         if id == EGO_ID {
             continue;
         }
         let pos = client.vehicle_lane_position(&id)?;
-        if (pos - pos_m).abs() <= REPLACE_WITHIN_M && best.as_ref().is_none_or(|b| (pos - pos_m).abs() < (b.1 - pos_m).abs()) {
+        if (pos - pos_m).abs() <= REPLACE_WITHIN_M {
             let speed = client.vehicle_speed(&id)?;
-            best = Some((id, pos, speed));
+            near.push((id, pos, speed));
         }
     }
-    Ok(best)
+    near.sort_by(|a, b| (a.1 - pos_m).abs().total_cmp(&(b.1 - pos_m).abs()).then_with(|| a.0.cmp(&b.0)));
+    Ok(near)
+}
+
+/// A vehicle's centre in the corridor's frame: (s, y, length, width), m.
+fn frenet_box(client: &mut Client, corridor: &Corridor, id: &str) -> Result<(f64, f64, f64, f64), EpisodeError> {
+    let (x, y) = client.vehicle_position(id)?;
+    let rec = VehicleRecord {
+        id: id.into(),
+        x,
+        y,
+        angle: client.vehicle_angle(id)?,
+        length: client.vehicle_length(id)?,
+        width: client.vehicle_width(id)?,
+        ..VehicleRecord::default()
+    };
+    let o = observation(corridor, &rec);
+    Ok((o.s, o.y, rec.length, rec.width))
+}
+
+/// Whether the ego (length, width m) can take `taken`'s place: no other vehicle on `lanes`
+/// (the lane and those beside it) overlaps that place laterally with [`REPLACE_LATERAL_MARGIN_M`]
+/// or longitudinally with [`REPLACE_LONGITUDINAL_MARGIN_M`]. A vehicle changing lanes into or out of
+/// the place (SUMO completes a started change whatever is beside it) makes it unclear.
+fn place_is_clear(client: &mut Client, corridor: &Corridor, lanes: &[String], taken: &str, ego: (f64, f64)) -> Result<bool, EpisodeError> {
+    let (s0, y0, _, _) = frenet_box(client, corridor, taken)?;
+    let (ego_length, ego_width) = ego;
+    let taken_pos = client.vehicle_lane_position(taken)?;
+    for lane in lanes {
+        for id in client.lane_vehicle_ids(lane)? {
+            if id == taken || id == EGO_ID || (client.vehicle_lane_position(&id)? - taken_pos).abs() > REPLACE_WITHIN_M {
+                continue;
+            }
+            let (s, y, length, width) = frenet_box(client, corridor, &id)?;
+            let overlaps_s = (s - s0).abs() < 0.5 * (ego_length + length) + REPLACE_LONGITUDINAL_MARGIN_M;
+            let overlaps_y = (y - y0).abs() < 0.5 * (ego_width + width) + REPLACE_LATERAL_MARGIN_M;
+            if overlaps_s && overlaps_y {
+                return Ok(false);
+            }
+        }
+    }
+    Ok(true)
 }
 
 /// The centre (Frenet y) of the lane the route wants at (s, y): approaching the off-ramp on a
@@ -428,10 +523,10 @@ impl<'s> EpisodeRunner<'s> {
     /// Inserts the ego at its start and returns its initial centre state. Where SUMO finds no
     /// room there within a quarter of the insertion time-out (in a queue no gap is as long as
     /// SUMO's insertion check asks), the ego takes the place of the background vehicle nearest to
-    /// the start on its lane (within [`REPLACE_WITHIN_M`]), which is removed: the ego's rear
-    /// where that vehicle's was, at its speed or a little faster ([`REPLACE_EXTRA_MPS`]; a faster
-    /// leader asks less gap of the follower), never above the lane's limit. If that fails too,
-    /// the start moves 20 m upstream and both are tried again, up to four times.
+    /// the start on its lane (within [`REPLACE_WITHIN_M`]), which is removed: the ego is put
+    /// there by moveToXY (no gap check), its centre where that vehicle's was, at its speed (never
+    /// above the lane's limit). If there is none, the start moves 20 m upstream and both are
+    /// tried again, up to four times.
     fn insert_ego(&mut self) -> Result<State, EpisodeError> {
         let corridor = &self.scenario.world.corridor;
         let start = corridor.spec.ego_start;
@@ -459,25 +554,60 @@ impl<'s> EpisodeRunner<'s> {
             v.depart_pos = format!("{pos:.2}");
             // The mean speed on the lane: the ego joins the traffic's flow.
             v.depart_speed = "avg".into();
-            if let Some(x) = try_insert(client, corridor, &v, wait_steps)? {
+            if let Some(x) = try_insert(client, corridor, &v, None, wait_steps)? {
                 return Ok(x);
             }
             let ego_length = client.vehicle_type_param(&v.type_id, TypeParam::Length)?;
-            // SUMO refuses a departure faster than the lane allows the ego.
-            let limit = client.lane_max_speed(&sumo_lane)?;
-            for _ in 0..REPLACE_MAX_VEHICLES {
-                let Some((id, their_pos, their_speed)) = nearest_on_lane(client, &sumo_lane, pos)? else {
+            let ego_width = client.vehicle_type_param(&v.type_id, TypeParam::Width)?;
+            let lanes: Vec<String> = [start.main_lane.checked_sub(1), Some(start.main_lane), start.main_lane.checked_add(1)]
+                .into_iter()
+                .flatten()
+                .filter_map(|l| corridor.sumo_lane_at(CorridorLane::Main(l), s0).map(str::to_string))
+                .collect();
+            // Each candidate taken is removed; a place that a lane change then cuts into is
+            // given up (the ego removed again) and the next nearest tried.
+            for _ in 0..REPLACE_CANDIDATES {
+                let mut chosen = None;
+                for (id, their_pos, their_speed) in nearest_on_lane(client, &sumo_lane, pos)?.into_iter().take(REPLACE_CANDIDATES) {
+                    if place_is_clear(client, corridor, &lanes, &id, (ego_length, ego_width))? {
+                        chosen = Some((id, their_pos, their_speed));
+                        break;
+                    }
+                }
+                let Some((id, their_pos, their_speed)) = chosen else {
                     break;
                 };
                 let their_length = client.vehicle_length(&id)?;
+                let (fx, fy) = client.vehicle_position(&id)?;
+                let angle_deg = client.vehicle_angle(&id)?;
                 client.remove_vehicle(&id)?;
-                v.depart_pos = format!("{:.2}", their_pos + (ego_length - their_length).max(0.0));
-                for extra in REPLACE_EXTRA_MPS {
-                    v.depart_speed = format!("{:.3}", (their_speed + extra).min(limit));
-                    if let Some(x) = try_insert(client, corridor, &v, REPLACE_WAIT_STEPS)? {
-                        return Ok(x);
-                    }
+                // The ego's centre where that vehicle's was: its front moves by half the length
+                // difference along the heading (SUMO's angle: clockwise from north).
+                let shift = 0.5 * (ego_length - their_length);
+                let heading = angle_deg.to_radians();
+                let front_xy = (fx + shift * heading.sin(), fy + shift * heading.cos());
+                v.depart_pos = format!("{:.2}", (their_pos + shift).max(0.0));
+                // SUMO refuses a departure faster than the lane allows the ego.
+                let limit = client.lane_max_speed(&sumo_lane)?;
+                v.depart_speed = format!("{:.3}", their_speed.min(limit));
+                let lane_index: i32 = index.parse().map_err(|_| EpisodeError::EgoStart(format!("odd lane id {sumo_lane}")))?;
+                let placement = Placement { front_xy, angle_deg, edge, lane_index };
+                if try_insert(client, corridor, &v, Some(&placement), REPLACE_WAIT_STEPS)?.is_none() {
+                    continue;
                 }
+                let mut cut_in = false;
+                for _ in 0..CUT_IN_WATCH_STEPS {
+                    if lane_change_beside_ego(client, corridor, &lanes)? {
+                        cut_in = true;
+                        break;
+                    }
+                    client.step()?;
+                }
+                if !cut_in && !lane_change_beside_ego(client, corridor, &lanes)? {
+                    return ego_state_now(client, corridor);
+                }
+                client.remove_vehicle(EGO_ID)?;
+                client.step()?;
             }
         }
         Err(EpisodeError::NoRoomForEgo { s_m: start.s_m, lane: start.main_lane, waited_s: ep.insert_timeout_s })
