@@ -163,9 +163,9 @@ fn warm_states_give_the_same_episode_from_the_cache_as_when_computed() {
     let cache = tempfile::tempdir().unwrap();
     let mut runner = EpisodeRunner::new(&sc, dir.path());
     let mut pas = PasPlanner::default();
-    // Against the uninterrupted warm-up the continuation is not exact in general (SUMO's state
-    // file does not carry every internal variable of the drivers; see episode::warm), so only
-    // what holds by construction is asserted: cache hit == computed, and cold runs repeat.
+    // SUMO's state file does not carry lane changes in progress, so a run continued from a state
+    // differs from one that ran on; a run without warm states makes the same round trip through
+    // a state, so cold == computed == cached.
     let cold = runner.run("case3", 3, &mut pas).unwrap();
     runner.warm_states = Some(WarmStates::new(cache.path()));
     let computed = runner.run("case3", 3, &mut pas).unwrap();
@@ -173,6 +173,7 @@ fn warm_states_give_the_same_episode_from_the_cache_as_when_computed() {
     assert_eq!(states.iter().filter(|n| n.ends_with(".state.xml.gz")).count(), 1, "one state saved: {states:?}");
     let cached = runner.run("case3", 3, &mut pas).unwrap();
     assert_eq!(format!("{:?}", computed.metrics), format!("{:?}", cached.metrics), "the cache is not a source of truth");
+    assert_eq!(format!("{:?}", cold.metrics), format!("{:?}", computed.metrics), "the same traffic with or without warm states");
     // Another seed is another state; back to cold runs in the same runner (a fresh SUMO: loads
     // keep an earlier --load-state otherwise).
     runner.run("case3", 4, &mut pas).unwrap();

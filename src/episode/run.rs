@@ -489,9 +489,21 @@ impl<'s> EpisodeRunner<'s> {
     /// warm-up, or, with warm states, from the state of (case, seed), saved first if missing.
     fn warm_up(&mut self, case: &str, seed: u64, args: &[String]) -> Result<(), EpisodeError> {
         let warmup_s = self.scenario.spec.episode.warmup_s;
+        let io = |file: PathBuf| move |source| EpisodeError::Io { file, source };
         let Some(cache) = self.warm_states.clone() else {
-            let client = self.client(args)?;
+            // Without a cache the warm-up still goes through a saved state: SUMO's state does not
+            // keep lane changes in progress (`--lanechange.duration`), so a simulation continued
+            // from its state differs from one that ran on; the same round trip in both paths
+            // gives the same traffic with or without warm states.
+            let mut warm_args = args.to_vec();
+            warm_args.extend(warm::SAVE_ARGS.iter().map(|s| s.to_string()));
+            let state = self.dir.join("warm_up.state.xml.gz");
+            let client = self.client(&warm_args)?;
             client.step_into(warmup_s, &mut StepResults::new())?;
+            client.save_state(&state)?;
+            let client = self.client(&warm::load_args(args, &state, warmup_s))?;
+            client.step_into(warmup_s, &mut StepResults::new())?;
+            std::fs::remove_file(&state).map_err(io(state.clone()))?;
             return Ok(());
         };
         if self.sumo_version.is_none() {
@@ -499,7 +511,6 @@ impl<'s> EpisodeRunner<'s> {
             self.sumo_version = Some(v.sumo);
         }
         let version = self.sumo_version.clone().unwrap_or_default();
-        let io = |file: PathBuf| move |source| EpisodeError::Io { file, source };
         let key = WarmKey::new(&version, case, seed, warmup_s, args).map_err(io(cache.dir().to_path_buf()))?;
         let state = match cache.lookup(&key) {
             Some(state) => state,

@@ -5,10 +5,13 @@
 //! An episode with warm states always starts from the loaded state, also the first time (warm
 //! up, save, then load the file just written): a (case, seed) therefore gives the same traffic
 //! whether its state came from the cache or was computed now, and the cache is never a source
-//! of truth. Against the uninterrupted warm-up (no warm states) the continuation is exact for
-//! some seeds and differs in the 5th-6th significant digit for others: SUMO's state file
-//! (positions and speeds at 17 decimals, the random number generators) does not carry every
-//! internal variable of the drivers' models. A state is found by its key, everything SUMO is given: the SUMO version, the case,
+//! of truth. SUMO's state file (positions and speeds at 17 decimals, the random number
+//! generators) does not carry lane changes in progress (`--lanechange.duration`): a simulation
+//! continued from its state differs from one that ran on within a second. So an episode without
+//! warm states makes the same round trip through a state file (`EpisodeRunner::warm_up`), and the
+//! traffic is the same with or without warm states.
+//!
+//! A state is found by its key, everything SUMO is given: the SUMO version, the case,
 //! the seed, the warm-up time and the command line with every file in it (network, routes, the
 //! world's additional files) replaced by a hash of its contents. The key is stored beside the
 //! state and compared in full on lookup, so a changed world, a different SUMO or a hash collision
