@@ -3,119 +3,266 @@
 its own thread with the GIL released (``mpcformer._mpcformer.VecEpisodeCore``), so the SUMOs
 compute at the same time, with no worker processes and no pipes (what keeps
 ``gymnasium.vector.AsyncVectorEnv`` over ``OffRampEnv`` from scaling: a Python process per
-environment, each decision pickled through a pipe). Observation, action and reward are
-``OffRampEnv``'s (``mpcformer.env``, the same functions), per environment.
+environment, each decision pickled through a pipe). Observation, action, reward and ``info``
+are ``OffRampEnv``'s (``mpcformer.env``, the same functions), per environment; environment i
+reset with seed s_i gives the episodes ``OffRampEnv`` reset with s_i gives.
 
-Autoreset is ``SAME_STEP``: when an episode ends, ``step`` resets that environment at once (all
-ended ones together, in parallel) and returns the new episode's first observation; the ended
-episode's last observation and info are in ``infos["final_obs"]`` / ``infos["final_info"]``
-(masked by ``infos["_final_obs"]``). Each reset draws the case (``case="all"``: one of the
-scenario's, uniformly) and the seed (from ``seed_pool`` when given, else any) from the vector
-env's generator, seeded by ``reset(seed=...)``: the same seed gives the same episodes.
+Seeds: ``reset(seed=s)`` seeds environment i with s + i (Gymnasium's vector convention),
+``reset(seed=[s0, s1, ...])`` with its own seed each (None: unseeded). Each environment has its
+own generator, which draws its later episodes (case for ``case="all"``, seed from
+``seed_pool`` or any): the same seeds give the same episodes.
+
+Autoreset (``autoreset_mode``): ``"same_step"`` (default; what ``mpcformer.sb3`` and SB3 use):
+when an episode ends, ``step`` resets that environment at once (all ended ones together, in
+parallel) and returns the new episode's first observation; the ended episode's last observation
+and info are in ``infos["final_obs"]`` / ``infos["final_info"]`` (masked by
+``infos["_final_obs"]``). ``"next_step"`` (Gymnasium's default, what its vector wrappers such as
+``NormalizeObservation`` ask for): the ended episode's last observation is returned as is, and
+the next ``step`` resets that environment instead of stepping it (its action ignored, reward 0,
+not terminated).
 """
 
 from __future__ import annotations
 
-from typing import Any, Optional, Sequence
+from typing import Any, Optional, Sequence, Union
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from mpcformer._mpcformer import VecEpisodeCore
-from mpcformer.env import OBS_LEN, _default_scenario, _default_warm_states, lanes_to_go, step_reward
+from mpcformer.env import (
+    OBS_LEN,
+    OBSERVATION_NAMES,
+    WarmCache,
+    _default_scenario,
+    _default_warm_states,
+    check_action,
+    check_reward_weights,
+    check_seed_pool,
+    default_cache_max_mb,
+    draw_episode,
+    lanes_to_go,
+    observation_scale,
+    step_reward,
+    style_of,
+    sumo_seed,
+)
+
+ZERO_TERMS = {"progress": 0.0, "speed": 0.0, "comfort": 0.0, "terminal": 0.0}
 
 
 class OffRampVectorEnv(VectorEnv):
-    """``num_envs`` off-ramp episodes stepped together in Rust threads (see the module docs)."""
+    """``num_envs`` off-ramp episodes stepped together in Rust threads (see the module docs).
+    Options as ``OffRampEnv``'s (no rendering), plus `autoreset_mode` ("same_step" or
+    "next_step") and `max_episode_steps` (``gym.make_vec`` passes the registered one: it must
+    equal the scenario's time limit in decisions, which is where the limit lives)."""
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 2, case: str = "all", scenario: Optional[str] = None, warm_states: Optional[str] = "default",
-                 seed_pool: Optional[Sequence[int]] = None) -> None:
+                 seed_pool: Optional[Sequence[int]] = None, reward_weights: Optional[dict] = None,
+                 desired_speed_mps: Optional[float] = None, normalize_obs: bool = False,
+                 autoreset_mode: Union[str, AutoresetMode] = AutoresetMode.SAME_STEP, max_episode_steps: Optional[int] = None,
+                 cache_max_mb: Optional[float] = None, render_mode: Optional[str] = None) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode {render_mode!r}: OffRampVectorEnv does not render (OffRampEnv does)")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode {autoreset_mode!r}: expected 'same_step' or 'next_step'") from None
+        if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
+            raise ValueError(f"autoreset_mode {autoreset_mode!r}: expected 'same_step' or 'next_step'")
+        if desired_speed_mps is not None and not (isinstance(desired_speed_mps, (int, float)) and np.isfinite(desired_speed_mps)
+                                                  and desired_speed_mps > 0):
+            raise ValueError(f"desired_speed_mps = {desired_speed_mps!r}: expected a positive number of m/s (or None for the scenario's rule)")
+        self.reward_weights = check_reward_weights(reward_weights)
+        self.seed_pool = check_seed_pool(seed_pool)
         ws = _default_warm_states() if warm_states == "default" else warm_states
+        self._cache = WarmCache(ws, default_cache_max_mb() if cache_max_mb is None else float(cache_max_mb))
         self._core = VecEpisodeCore(str(scenario or _default_scenario()), int(num_envs), ws)
         self.cases = list(self._core.cases)
         if case != "all" and case not in self.cases:
             raise ValueError(f"unknown case {case!r} (the scenario has: {', '.join(self.cases)})")
-        if seed_pool is not None and len(seed_pool) == 0:
-            raise ValueError("seed_pool is empty")
+        if max_episode_steps is not None and int(max_episode_steps) != self._core.max_decisions:
+            raise ValueError(f"max_episode_steps = {max_episode_steps}: the scenario's time limit is {self._core.max_decisions} "
+                             "decisions (change it in the scenario file, episode.time_limit_s)")
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.autoreset_mode = mode
         self.case = case
-        self.seed_pool = None if seed_pool is None else [int(s) for s in seed_pool]
+        self.desired_speed_setting_mps = None if desired_speed_mps is None else float(desired_speed_mps)
+        self.normalize_obs = bool(normalize_obs)
+        self._scale = observation_scale(self._core.lane_width_m)
         self.num_envs = int(num_envs)
         self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBS_LEN,), dtype=np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
         self._lanes_to_go = np.zeros(self.num_envs)
+        self._v = np.zeros(self.num_envs)
+        self._decision = np.zeros(self.num_envs, dtype=int)
         self._episodes: list[dict] = [{} for _ in range(self.num_envs)]
+        self._rngs: list[Optional[np.random.Generator]] = [None] * self.num_envs
+        self._pending_reset = np.zeros(self.num_envs, dtype=bool)
         self._started = False
 
-    def _draw(self) -> tuple[str, int]:
-        case = self.cases[int(self.np_random.integers(len(self.cases)))] if self.case == "all" else self.case
-        if self.seed_pool is not None:
-            seed = self.seed_pool[int(self.np_random.integers(len(self.seed_pool)))]
-        else:
-            seed = int(self.np_random.integers(0, 2**31 - 1))
-        return case, seed
+    observation_names = OBSERVATION_NAMES
 
-    def _reset_envs(self, indices: list[int], cases: list[str], seeds: list[int]) -> np.ndarray:
-        obs, outcomes = self._core.reset(indices, cases, seeds)
+    @property
+    def max_episode_steps(self) -> int:
+        """Decisions of the time limit (the scenario's)."""
+        return self._core.max_decisions
+
+    def _rng(self, i: int) -> np.random.Generator:
+        if self._rngs[i] is None:
+            self._rngs[i], _ = gym.utils.seeding.np_random(None)
+        return self._rngs[i]
+
+    def _v_des(self) -> list[float]:
+        rule = self._core.desired_speed_mps
+        if self.desired_speed_setting_mps is None:
+            return list(rule)
+        return [min(self.desired_speed_setting_mps, lim) if np.isfinite(lim) else self.desired_speed_setting_mps
+                for lim in self._core.speed_limit_mps]
+
+    def _observe(self, obs: np.ndarray) -> np.ndarray:
+        return obs / self._scale if self.normalize_obs else obs
+
+    def _info(self, i: int, outcome: Optional[str], terms: Optional[dict], v_des: float) -> dict:
+        return {**self._episodes[i], "elapsed_s": self._elapsed[i], "decision": int(self._decision[i]), "outcome": outcome,
+                "is_success": outcome == "success", "crashed": outcome == "collision", "rewards": terms or dict(ZERO_TERMS),
+                "v_des": v_des}
+
+    def _reset_envs(self, indices: list[int], cases: list[str], seeds: list[int]) -> tuple[np.ndarray, list]:
+        facts = {c: self._core.case_facts(c) for c in set(cases)}
+        obs, outcomes = self._core.reset(indices, cases, [sumo_seed(s) for s in seeds])
+        for _ in indices:
+            self._cache.after_reset()
         for k, i in enumerate(indices):
+            f = facts[cases[k]]
             self._lanes_to_go[i] = lanes_to_go(obs[k], self._core.lane_width_m)
-            self._episodes[i] = {"case": cases[k], "seed": seeds[k], "outcome": outcomes[k]}
-        return obs
+            self._v[i] = float(obs[k][0])
+            self._decision[i] = 0
+            self._episodes[i] = {"case": cases[k], "seed": seeds[k], "sumo_seed": sumo_seed(seeds[k]), "vc": f["vc"],
+                                 "mix": dict(f["mix"]), "style": style_of(f["mix"])}
+        return obs, outcomes
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> tuple[np.ndarray, dict]:
-        """Resets every environment: ``options={"cases": [...], "seeds": [...]}`` (one each per
-        environment) sets them, otherwise they are drawn (module docs)."""
-        super().reset(seed=seed)
+    def _draw(self, i: int, seed: Optional[int] = None) -> tuple[str, int]:
+        return draw_episode(self._rng(i), self.case, self.cases, self.seed_pool, seed)
+
+    def reset(self, *, seed: Optional[Union[int, Sequence[Optional[int]]]] = None, options: Optional[dict] = None) -> tuple[np.ndarray, dict]:
+        """Resets every environment. `seed` an int (environment i gets seed + i) or one seed (or
+        None) per environment; ``options={"cases": [...], "seeds": [...]}`` (one each per
+        environment) sets the episodes directly, otherwise they are drawn (module docs)."""
+        if seed is None:
+            seeds: list[Optional[int]] = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = [None if s is None else int(s) for s in seed]
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} environments")
+        for i, s in enumerate(seeds):
+            if s is not None:
+                self._rngs[i], _ = gym.utils.seeding.np_random(s)
         options = options or {}
-        drawn = [self._draw() for _ in range(self.num_envs)]
+        drawn = [self._draw(i, None if self.seed_pool is not None else s) for i, s in enumerate(seeds)]
         cases = list(options.get("cases") or [c for c, _ in drawn])
-        seeds = [int(s) for s in (options.get("seeds") or [s for _, s in drawn])]
-        if len(cases) != self.num_envs or len(seeds) != self.num_envs:
-            raise ValueError(f"reset options: {len(cases)} cases and {len(seeds)} seeds for {self.num_envs} environments")
-        obs = self._reset_envs(list(range(self.num_envs)), cases, seeds)
+        episode_seeds = [int(s) for s in (options.get("seeds") or [s for _, s in drawn])]
+        if len(cases) != self.num_envs or len(episode_seeds) != self.num_envs:
+            raise ValueError(f"reset options: {len(cases)} cases and {len(episode_seeds)} seeds for {self.num_envs} environments")
+        for c in cases:
+            if c not in self.cases:
+                raise ValueError(f"unknown case {c!r} (the scenario has: {', '.join(self.cases)})")
+        obs, outcomes = self._reset_envs(list(range(self.num_envs)), cases, episode_seeds)
+        self._elapsed = list(self._core.elapsed_s)
+        self._pending_reset[:] = False
         self._started = True
-        return obs, {"case": np.array(cases, dtype=object), "seed": np.array(seeds)}
+        v_des = self._v_des()
+        infos = [self._info(i, outcomes[i], None, v_des[i]) for i in range(self.num_envs)]
+        return self._observe(obs), self._batch_infos(infos)
+
+    def _batch_infos(self, infos: list[dict]) -> dict:
+        """Gymnasium's vector info layout: each key an array over environments, with its
+        ``_key`` mask."""
+        out: dict = {}
+        for i, info in enumerate(infos):
+            out = self._add_info(out, info, i)
+        return out
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        if not self._started:
-            raise RuntimeError("call reset before step")
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 2) or not (np.isfinite(a).all() and (np.abs(a) <= 1.0).all()):
-            raise ValueError(f"actions {actions!r} are outside the action space {self.action_space}")
-        # Each environment's desired speed where its decision is made (the planners' rule).
-        v_des = self._core.desired_speed_mps
-        obs, outcomes = self._core.step(np.ascontiguousarray(a))
-        rewards = np.zeros(self.num_envs)
-        terminated = np.zeros(self.num_envs, dtype=bool)
-        truncated = np.zeros(self.num_envs, dtype=bool)
-        infos: dict = {}
-        ended = []
-        for i, outcome in enumerate(outcomes):
-            detail = None
-            info: dict = {"outcome": outcome}
-            if outcome is not None:
-                metrics = self._core.finish(i)
-                info["metrics"] = metrics
-                info |= {"case": self._episodes[i]["case"], "seed": self._episodes[i]["seed"]}
-                detail = metrics["outcome"] if metrics else outcome
-                ended.append((i, info))
-            rewards[i], self._lanes_to_go[i], terminated[i], truncated[i] = step_reward(
-                self._lanes_to_go[i], obs[i], outcome, detail, float(a[i, 0]), v_des[i], self._core.lane_width_m)
-        if ended:
-            indices = [i for i, _ in ended]
+        obs, rewards, terminated, truncated, infos, finals = self.step_lists(actions)
+        out = self._batch_infos(infos)
+        if any(f is not None for f in finals):
             final_obs = np.full(self.num_envs, None, dtype=object)
             final_info = np.full(self.num_envs, None, dtype=object)
             mask = np.zeros(self.num_envs, dtype=bool)
-            for i, info in ended:
-                final_obs[i], final_info[i], mask[i] = obs[i].copy(), info, True
-            drawn = [self._draw() for _ in indices]
-            obs[indices] = self._reset_envs(indices, [c for c, _ in drawn], [s for _, s in drawn])
-            infos |= {"final_obs": final_obs, "_final_obs": mask, "final_info": final_info, "_final_info": mask}
-        return obs, rewards, terminated, truncated, infos
+            for i, f in enumerate(finals):
+                if f is not None:
+                    final_obs[i], final_info[i], mask[i] = f[0], f[1], True
+            out |= {"final_obs": final_obs, "_final_obs": mask, "final_info": final_info, "_final_info": mask}
+        return obs, rewards, terminated, truncated, out
+
+    def step_lists(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[dict], list[Optional[tuple]]]:
+        """``step`` with the infos as one dict per environment and, for same-step autoreset,
+        each ended episode's (last observation, info) (None for the others): what
+        ``mpcformer.sb3`` hands to stable-baselines3 without Gymnasium's batching."""
+        if not self._started:
+            raise RuntimeError("call reset before step")
+        raw = np.asarray(actions)
+        if raw.dtype.kind not in "fiu":
+            raise ValueError(f"actions {actions!r} ({raw.dtype}) are outside the action space {self.action_space}: real numbers only")
+        a = raw.astype(np.float64)
+        if a.shape != (self.num_envs, 2) or not (np.isfinite(a).all() and (np.abs(a) <= 1.0).all()):
+            raise ValueError(f"actions {actions!r} are outside the action space {self.action_space}")
+        pending = np.flatnonzero(self._pending_reset).tolist()
+        # Each environment's desired speed where its decision is made (the planners' rule).
+        v_des = self._v_des()
+        obs, outcomes = self._core.step(np.ascontiguousarray(a), pending)
+        rewards = np.zeros(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        self._elapsed = list(self._core.elapsed_s)
+        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        finals: list[Optional[tuple]] = [None] * self.num_envs
+        ended = []
+        for i, outcome in enumerate(outcomes):
+            if i in pending:
+                continue
+            self._decision[i] += 1
+            detail = None
+            metrics = None
+            if outcome is not None:
+                metrics = self._core.finish(i)
+                detail = metrics["outcome"] if metrics else outcome
+            terms, self._lanes_to_go[i], terminated[i], truncated[i] = step_reward(
+                self._lanes_to_go[i], self._v[i], obs[i], outcome, detail, v_des[i], self._core.lane_width_m,
+                self._core.planning_interval_s, self.reward_weights)
+            self._v[i] = float(obs[i][0])
+            rewards[i] = sum(terms.values())
+            infos[i] = self._info(i, outcome, terms, v_des[i])
+            if outcome is not None:
+                infos[i] |= {"outcome_detail": detail, "metrics": metrics}
+                ended.append(i)
+        obs = self._observe(obs)
+        self._pending_reset[:] = False
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            resets = ended
+            for i in ended:
+                finals[i] = (obs[i].copy(), infos[i])
+        else:
+            # Next-step autoreset: the environments that ended last step start their next episode now.
+            resets = pending
+            self._pending_reset[ended] = True
+        if resets:
+            drawn = [self._draw(i) for i in resets]
+            first, first_outcomes = self._reset_envs(resets, [c for c, _ in drawn], [s for _, s in drawn])
+            obs[resets] = self._observe(first)
+            self._elapsed = list(self._core.elapsed_s)
+            v_now = self._v_des()
+            for k, i in enumerate(resets):
+                infos[i] = self._info(i, first_outcomes[k], None, v_now[i])
+        return obs, rewards, terminated, truncated, infos, finals
 
     @property
     def sumo_pids(self) -> list[Optional[int]]:

@@ -19,6 +19,7 @@ use mpcformer::model::policy::{
 };
 use mpcformer::planner::ns::{NsAction, NsPlanner};
 use mpcformer::planner::{LateralController, PlannerContext};
+use mpcformer::road::CorridorLane;
 use mpcformer::scene::RoadFacts;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -59,11 +60,90 @@ fn err(e: impl std::fmt::Display) -> PyErr {
     PyRuntimeError::new_err(format!("{e}"))
 }
 
+/// SUMO reads `--seed` as a 32-bit signed integer: larger seeds are refused here, with the
+/// range, instead of by SUMO's option parser (the Python environments map Gymnasium's seeds
+/// into this range first).
+const MAX_SUMO_SEED: u64 = i32::MAX as u64;
+
+fn check_seed(seed: u64) -> PyResult<()> {
+    if seed > MAX_SUMO_SEED {
+        return Err(PyValueError::new_err(format!("seed {seed} is outside SUMO's range 0..={MAX_SUMO_SEED} (map larger seeds first, as mpcformer.env.sumo_seed does)")));
+    }
+    Ok(())
+}
+
+/// A case's v/c and driver mix (style -> share), for the environments' `info`.
+fn case_facts<'py>(py: Python<'py>, scenario: &OffRampScenario, case: &str) -> PyResult<Bound<'py, PyDict>> {
+    let spec = scenario.world.case(case).map_err(|e| PyValueError::new_err(format!("{e}")))?;
+    let d = PyDict::new(py);
+    d.set_item("vc", spec.vc)?;
+    let total: f64 = spec.mix.values().sum();
+    let mix = PyDict::new(py);
+    for (style, share) in &spec.mix {
+        mix.set_item(style, if total > 0.0 { share / total } else { *share })?;
+    }
+    d.set_item("mix", mix)?;
+    Ok(d)
+}
+
 impl Session {
-    fn new(scenario: &'static OffRampScenario, warm_states: Option<&Path>) -> PyResult<Self> {
+    /// Simulated time since the ego's insertion (s).
+    fn elapsed_s(&self) -> f64 {
+        self.runner.steps() as f64 * self.scenario.world.spec.step_length_s
+    }
+
+    /// The ego's road speed limit (m/s) at the current (or last) planning instant; NaN before
+    /// any episode.
+    fn speed_limit_mps(&self) -> f64 {
+        self.last_road.map_or(f64::NAN, |r| r.speed_limit_mps)
+    }
+
+    /// What `render()` draws, in the corridor's Frenet frame (m): the vehicles of the current
+    /// step (`(s, y, psi, length, width, kind)`, kind 0 the ego, 1 a neighbour-slot vehicle, 2
+    /// another), each lane's centre y at `s_samples` (NaN where the lane does not exist), the
+    /// lane width and the off-ramp's start s.
+    fn render_frame<'py>(&self, py: Python<'py>, behind_m: f64, ahead_m: f64, samples: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let vehicles = self.runner.observations();
+        let Some(ego) = vehicles.first() else { return Ok(None) };
+        let scene = self.runner.scene().or(self.runner.final_scene());
+        let in_slot = |o: &mpcformer::scene::Observation| {
+            scene.is_some_and(|sc| sc.vehicles[1..].iter().flatten().any(|v| (v.state[0] - o.s).abs() < 1e-6 && (v.state[2] - o.y).abs() < 1e-6))
+        };
+        let rows: Vec<[f64; 6]> = vehicles
+            .iter()
+            .enumerate()
+            .map(|(i, o)| [o.s, o.y, o.psi, o.length_m, o.width_m, if i == 0 { 0.0 } else if in_slot(o) { 1.0 } else { 2.0 }])
+            .collect();
+        let corridor = &self.scenario.world.corridor;
+        let n = samples.max(2);
+        let s_samples: Vec<f64> = (0..n).map(|k| ego.s - behind_m + (behind_m + ahead_m) * k as f64 / (n - 1) as f64).collect();
+        let lanes = PyDict::new(py);
+        let mut kinds: Vec<(String, CorridorLane)> = (0..corridor.spec.main_lanes as u8).map(|k| (format!("main{k}"), CorridorLane::Main(k))).collect();
+        kinds.extend([("aux".to_string(), CorridorLane::Aux), ("on_ramp".into(), CorridorLane::OnRamp), ("off_ramp".into(), CorridorLane::OffRamp)]);
+        for (name, lane) in kinds {
+            let ys: Vec<f64> = s_samples.iter().map(|&s| corridor.lane_centre_y(lane, s).unwrap_or(f64::NAN)).collect();
+            if ys.iter().any(|y| y.is_finite()) {
+                lanes.set_item(name, PyArray1::from_vec(py, ys))?;
+            }
+        }
+        let d = PyDict::new(py);
+        let flat: Vec<f64> = rows.iter().flatten().copied().collect();
+        let arr = numpy::ndarray::Array2::from_shape_vec((rows.len(), 6), flat).map_err(err)?;
+        d.set_item("vehicles", PyArray2::from_owned_array(py, arr))?;
+        d.set_item("s_samples", PyArray1::from_vec(py, s_samples))?;
+        d.set_item("lanes", lanes)?;
+        d.set_item("lane_width_m", corridor.lane_width_m())?;
+        d.set_item("exit_start_s", self.context.policy_observation.exit_start_s_m)?;
+        d.set_item("ego_s", ego.s)?;
+        d.set_item("ego_y", ego.y)?;
+        Ok(Some(d))
+    }
+
+    fn new(scenario: &'static OffRampScenario, warm_states: Option<&Path>, gui: bool) -> PyResult<Self> {
         let dir = tempfile::tempdir().map_err(err)?;
         let mut runner = EpisodeRunner::new(scenario, dir.path());
         runner.warm_states = warm_states.map(WarmStates::new);
+        runner.gui = gui;
         let context = scenario.planner_context();
         Ok(Self { scenario, runner, context, last_road: None, lateral: LateralController::default(), _dir: dir })
     }
@@ -77,11 +157,12 @@ impl Session {
     }
 
     fn observe(&mut self) -> Vec<f32> {
-        if let Some(scene) = self.runner.scene() {
+        if let Some(scene) = self.runner.scene().or(self.runner.final_scene()) {
             self.last_road = Some(scene.road);
         }
         let observation = &self.context.policy_observation;
-        match (self.runner.scene(), self.runner.ego_state()) {
+        // At the end of an episode the scene of the step it ended on: its last real state.
+        match (self.runner.scene().or(self.runner.final_scene()), self.runner.ego_state()) {
             (Some(scene), _) => observation.observe(scene).to_vec(),
             (None, Some(x)) => observation.observe_final(&x).to_vec(),
             (None, None) => vec![0.0; OBS_LEN],
@@ -98,7 +179,7 @@ impl Session {
         }
     }
 
-    /// Starts an episode (the case checked by the caller).
+    /// Starts an episode (the case checked by the caller; the seed by [`check_seed`]).
     fn reset(&mut self, case: &str, seed: u64) -> Result<Observed, String> {
         self.last_road = None;
         self.runner.reset(case, seed).map_err(|e| format!("{e}"))?;
@@ -138,11 +219,50 @@ fn observed<'py>(py: Python<'py>, r: Result<Observed, String>) -> PyResult<(Boun
 
 #[pymethods]
 impl EpisodeCore {
-    /// A session of the scenario file; warm states kept in `warm_states` (a directory), or none.
+    /// A session of the scenario file; warm states kept in `warm_states` (a directory), or none;
+    /// `gui`: SUMO runs as `sumo-gui` (needs a display).
     #[new]
-    #[pyo3(signature = (scenario_file, warm_states=None))]
-    fn new(scenario_file: PathBuf, warm_states: Option<PathBuf>) -> PyResult<Self> {
-        Ok(Self { session: Session::new(scenario(&scenario_file)?, warm_states.as_deref())? })
+    #[pyo3(signature = (scenario_file, warm_states=None, gui=false))]
+    fn new(scenario_file: PathBuf, warm_states: Option<PathBuf>, gui: bool) -> PyResult<Self> {
+        Ok(Self { session: Session::new(scenario(&scenario_file)?, warm_states.as_deref(), gui)? })
+    }
+
+    /// Planning decisions of the time limit (the scenario's time limit / planning interval):
+    /// an episode that is still running after this many decisions ends as a time-out.
+    #[getter]
+    fn max_decisions(&self) -> usize {
+        max_decisions(self.session.scenario)
+    }
+
+    /// Planning interval (s): simulated time per decision.
+    #[getter]
+    fn planning_interval_s(&self) -> f64 {
+        self.session.scenario.spec.episode.planning_interval_s
+    }
+
+    /// Simulated time since the ego's insertion (s).
+    #[getter]
+    fn elapsed_s(&self) -> f64 {
+        self.session.elapsed_s()
+    }
+
+    /// The road's speed limit at the ego (m/s) at the current (or last) planning instant; NaN
+    /// before the first reset.
+    #[getter]
+    fn speed_limit_mps(&self) -> f64 {
+        self.session.speed_limit_mps()
+    }
+
+    /// `{"vc": v/c, "mix": {style: share}}` of a case.
+    fn case_facts<'py>(&self, py: Python<'py>, case: &str) -> PyResult<Bound<'py, PyDict>> {
+        case_facts(py, self.session.scenario, case)
+    }
+
+    /// The current step's vehicles and the lanes around the ego for drawing (see
+    /// `Session::render_frame`), `behind_m` / `ahead_m` along s; None before the first reset.
+    #[pyo3(signature = (behind_m=50.0, ahead_m=100.0, samples=64))]
+    fn render_frame<'py>(&self, py: Python<'py>, behind_m: f64, ahead_m: f64, samples: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.session.render_frame(py, behind_m, ahead_m, samples)
     }
 
     /// The scenario's cases.
@@ -173,6 +293,7 @@ impl EpisodeCore {
     /// Starts an episode; returns the first observation and the outcome if it already ended.
     fn reset<'py>(&mut self, py: Python<'py>, case: &str, seed: u64) -> PyResult<(Bound<'py, PyArray1<f32>>, Option<&'static str>)> {
         self.session.check_case(case)?;
+        check_seed(seed)?;
         let session = &mut self.session;
         let r = py.allow_threads(|| session.reset(case, seed));
         observed(py, r)
@@ -205,6 +326,7 @@ impl EpisodeCore {
     /// Runs one whole episode with the `ns` planner on `policy_file` exactly as a sweep does
     /// (`EpisodeRunner::run`); returns (the observations the planner was given, the metrics).
     fn run_ns_planner<'py>(&mut self, py: Python<'py>, case: &str, seed: u64, policy_file: PathBuf) -> PyResult<(Vec<Vec<f32>>, Bound<'py, PyDict>)> {
+        check_seed(seed)?;
         let policy = OnnxPolicy::load(&policy_file).map_err(|e| PyValueError::new_err(format!("{e}")))?;
         let mut planner = NsPlanner::new(policy, self.session.context.policy_observation);
         planner.seen = Some(Vec::new());
@@ -229,6 +351,12 @@ impl EpisodeCore {
     fn close(&mut self) {
         self.session.close();
     }
+}
+
+/// Planning decisions of the scenario's time limit.
+fn max_decisions(scenario: &OffRampScenario) -> usize {
+    let ep = scenario.spec.episode;
+    (ep.time_limit_s / ep.planning_interval_s).round() as usize
 }
 
 /// Runs `f` on every session at once (one scoped thread per session beyond the first, which
@@ -297,7 +425,7 @@ impl VecEpisodeCore {
             return Err(PyValueError::new_err("num_envs must be at least 1"));
         }
         let scenario = scenario(&scenario_file)?;
-        let sessions = (0..num_envs).map(|_| Session::new(scenario, warm_states.as_deref())).collect::<PyResult<_>>()?;
+        let sessions = (0..num_envs).map(|_| Session::new(scenario, warm_states.as_deref(), false)).collect::<PyResult<_>>()?;
         Ok(Self { sessions })
     }
 
@@ -319,6 +447,41 @@ impl VecEpisodeCore {
         self.sessions[0].scenario.world.corridor.lane_width_m()
     }
 
+    /// Planning decisions of the time limit (as `EpisodeCore.max_decisions`).
+    #[getter]
+    fn max_decisions(&self) -> usize {
+        max_decisions(self.sessions[0].scenario)
+    }
+
+    /// Planning interval (s): simulated time per decision.
+    #[getter]
+    fn planning_interval_s(&self) -> f64 {
+        self.sessions[0].scenario.spec.episode.planning_interval_s
+    }
+
+    /// Each environment's simulated time since its ego's insertion (s).
+    #[getter]
+    fn elapsed_s(&self) -> Vec<f64> {
+        self.sessions.iter().map(Session::elapsed_s).collect()
+    }
+
+    /// Each environment's road speed limit at the ego (m/s; as `EpisodeCore.speed_limit_mps`).
+    #[getter]
+    fn speed_limit_mps(&self) -> Vec<f64> {
+        self.sessions.iter().map(Session::speed_limit_mps).collect()
+    }
+
+    /// `{"vc": v/c, "mix": {style: share}}` of a case.
+    fn case_facts<'py>(&self, py: Python<'py>, case: &str) -> PyResult<Bound<'py, PyDict>> {
+        case_facts(py, self.sessions[0].scenario, case)
+    }
+
+    /// Environment `i`'s drawing data (as `EpisodeCore.render_frame`).
+    #[pyo3(signature = (i, behind_m=50.0, ahead_m=100.0, samples=64))]
+    fn render_frame<'py>(&mut self, py: Python<'py>, i: usize, behind_m: f64, ahead_m: f64, samples: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.session(i)?.render_frame(py, behind_m, ahead_m, samples)
+    }
+
     /// Each environment's desired speed (m/s) at its current planning instant (as
     /// `EpisodeCore.desired_speed_mps`).
     #[getter]
@@ -337,6 +500,9 @@ impl VecEpisodeCore {
                 seeds.len()
             )));
         }
+        for &seed in &seeds {
+            check_seed(seed)?;
+        }
         let mut seen = vec![false; self.sessions.len()];
         for (&i, case) in indices.iter().zip(&cases) {
             self.session(i)?.check_case(case)?;
@@ -354,16 +520,25 @@ impl VecEpisodeCore {
     }
 
     /// Applies one NS action per environment (`actions[i] = (accel, lateral)`, each in [-1, 1])
-    /// over one planning interval, all environments at once; returns the observations
-    /// `[num_envs, OBS_LEN]` and each environment's outcome once its episode has ended.
-    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray2<'py, f64>) -> PyResult<VecObserved<'py>> {
+    /// over one planning interval, all environments at once, except those in `skip` (their
+    /// current observation and outcome are returned as they are: next-step autoreset resets
+    /// them instead); returns the observations `[num_envs, OBS_LEN]` and each environment's
+    /// outcome once its episode has ended.
+    #[pyo3(signature = (actions, skip=Vec::new()))]
+    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray2<'py, f64>, skip: Vec<usize>) -> PyResult<VecObserved<'py>> {
         let a = actions.as_array();
         if a.shape() != [self.sessions.len(), ACTION_LEN] {
             return Err(PyValueError::new_err(format!("step: actions of shape {:?}, expected [{}, {ACTION_LEN}]", a.shape(), self.sessions.len())));
         }
+        if let Some(&i) = skip.iter().find(|&&i| i >= self.sessions.len()) {
+            return Err(PyValueError::new_err(format!("step: environment index {i} in skip out of range (there are {})", self.sessions.len())));
+        }
         let a: Vec<[f64; 2]> = a.rows().into_iter().map(|r| [r[0], r[1]]).collect();
         let mut refs: Vec<&mut Session> = self.sessions.iter_mut().collect();
-        let results = py.allow_threads(|| on_all(&mut refs, |i, s| s.step(a[i][0], a[i][1])));
+        let skip = &skip;
+        let results = py.allow_threads(|| {
+            on_all(&mut refs, |i, s| if skip.contains(&i) { Ok((s.observe(), s.runner.outcome().map(Outcome::class))) } else { s.step(a[i][0], a[i][1]) })
+        });
         self.gather(py, results.into_iter().enumerate().collect())
     }
 
@@ -448,6 +623,7 @@ fn _mpcformer(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("A_MIN_MPS2", A_MIN_MPS2)?;
     m.add("A_MAX_MPS2", A_MAX_MPS2)?;
     m.add("OBS_LEN", OBS_LEN)?;
+    m.add("MAX_SUMO_SEED", MAX_SUMO_SEED)?;
     m.add("POLICY_SCHEMA", POLICY_SCHEMA)?;
     m.add("POLICY_SCHEMA_VERSION", POLICY_SCHEMA_VERSION)?;
     m.add("OBSERVATION_LAYOUT", OBSERVATION_LAYOUT)?;

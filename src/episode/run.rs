@@ -176,6 +176,9 @@ struct Episode<'s> {
     lane: Option<CorridorLane>,
     /// The scene of the pending decision.
     scene: Option<Scene>,
+    /// The scene of the step the episode ended on (its last real state, for the Gymnasium
+    /// environment's final observation); nothing reads it for the outcome or the metrics.
+    final_scene: Option<Scene>,
     outcome: Option<Outcome>,
     collision_with: Option<(String, &'static str)>,
     collision: Option<CollisionForensics>,
@@ -334,6 +337,37 @@ pub fn route_outcome(lane: Option<CorridorLane>, s: f64, off_ramp_start_s: f64, 
         Some(Outcome::Failure(FailureReason::MissedExit))
     } else {
         None
+    }
+}
+
+impl Episode<'_> {
+    /// Reads the current step's vehicles into `observations` (the ego from its own exact state,
+    /// the others from the context subscription) and the scene builder.
+    fn observe_step(&mut self, corridor: &Corridor, t_now: f64) {
+        let x = self.x;
+        self.observations.clear();
+        self.observations.push(Observation {
+            id: EGO_ID.into(),
+            s: x[0],
+            y: x[2],
+            v: x[1],
+            psi: x[3],
+            a: self.control[0],
+            length_m: self.ego_length,
+            width_m: self.ego_width,
+        });
+        if let Some(ctx) = self.out.contexts().first() {
+            self.observations.extend(ctx.vehicles().iter().filter(|r| r.id != EGO_ID).map(|r| observation(corridor, r)));
+        }
+        self.builder.push_step(t_now, &self.observations);
+    }
+
+    /// The scene of the current step with its own slot assignment (the pending decision's slots
+    /// are left as they are).
+    fn scene_now(&mut self, corridor: &Corridor) -> Scene {
+        let route_y = route_lane_y(corridor, self.x[0], self.x[2]);
+        let slots = self.builder.assign_slots(EGO_ID).unwrap_or_default();
+        self.builder.scene_for_slots(&slots, route_y)
     }
 }
 
@@ -540,6 +574,7 @@ impl<'s> EpisodeRunner<'s> {
             t_start,
             lane: None,
             scene: None,
+            final_scene: None,
             outcome: None,
             collision_with: None,
             collision: None,
@@ -551,6 +586,18 @@ impl<'s> EpisodeRunner<'s> {
     /// once the episode has ended.
     pub fn scene(&self) -> Option<&Scene> {
         self.episode.as_ref().and_then(|e| e.scene.as_ref())
+    }
+
+    /// The scene of the step the episode ended on (the ego and its neighbour slots as they
+    /// were then); `None` while the episode runs and before [`EpisodeRunner::reset`].
+    pub fn final_scene(&self) -> Option<&Scene> {
+        self.episode.as_ref().filter(|e| e.outcome.is_some()).and_then(|e| e.final_scene.as_ref())
+    }
+
+    /// The vehicles SUMO reported at the current step (the ego first, from its own exact state;
+    /// centres in the corridor's Frenet frame), empty before [`EpisodeRunner::reset`].
+    pub fn observations(&self) -> &[Observation] {
+        self.episode.as_ref().map_or(&[], |e| e.observations.as_slice())
     }
 
     /// The ego's exact centre state (s, v, y, psi) now; `None` before [`EpisodeRunner::reset`].
@@ -641,28 +688,18 @@ impl<'s> EpisodeRunner<'s> {
         loop {
             let e = self.episode.as_mut().expect("episode running");
             let client = self.client.as_mut().expect("client started");
+            let x = e.x;
+            let t_now = e.t_start + e.k as f64 * step;
             if e.k >= e.max_steps {
                 e.outcome = Some(Outcome::Failure(FailureReason::Timeout));
+                // The final scene only: the time limit is checked before the step's outcomes,
+                // as always (the history and the outcome do not see this step).
+                e.observe_step(corridor, t_now);
+                e.final_scene = Some(e.scene_now(corridor));
                 return Ok(());
             }
-            let x = e.x;
             // The scene as SUMO has it now, with the ego from its own (exact) state.
-            e.observations.clear();
-            e.observations.push(Observation {
-                id: EGO_ID.into(),
-                s: x[0],
-                y: x[2],
-                v: x[1],
-                psi: x[3],
-                a: e.control[0],
-                length_m: e.ego_length,
-                width_m: e.ego_width,
-            });
-            if let Some(ctx) = e.out.contexts().first() {
-                e.observations.extend(ctx.vehicles().iter().filter(|r| r.id != EGO_ID).map(|r| observation(corridor, r)));
-            }
-            let t_now = e.t_start + e.k as f64 * step;
-            e.builder.push_step(t_now, &e.observations);
+            e.observe_step(corridor, t_now);
             e.history.push_step(t_now, &e.observations);
 
             // Outcomes of the current state.
@@ -689,10 +726,12 @@ impl<'s> EpisodeRunner<'s> {
                 e.outcome = Some(Outcome::Collision);
                 e.collision = Some(e.history.forensics(corridor, t_now, &e.observations[0], &hit.0, hit.1));
                 e.collision_with = Some(hit);
+                e.final_scene = Some(e.scene_now(corridor));
                 return Ok(());
             }
             if let Some(o) = route_outcome(e.lane, x[0], e.off_ramp_start, ep.missed_exit_margin_m) {
                 e.outcome = Some(o);
+                e.final_scene = Some(e.scene_now(corridor));
                 return Ok(());
             }
             if e.k.is_multiple_of(e.plan_every) {
