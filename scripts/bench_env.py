@@ -10,7 +10,7 @@ round trip or for a core). Last line: ``env_steps_per_s=<x> ratio_vs_1env=<r> re
 load=<l>`` (x with 2 native environments, r = x over the 1-environment rate of the same run,
 y the median reset from the warm state, l the 1-minute load average at the start).
 
-    .venv/bin/python scripts/bench_env.py [--steps N] [--resets N]
+    .venv/bin/python scripts/bench_env.py [--steps N] [--resets N] [--case C]
 """
 
 from __future__ import annotations
@@ -25,6 +25,10 @@ import gymnasium as gym
 import numpy as np
 
 import mpcformer
+
+# The case every measurement runs (--case): the rate depends on it (denser traffic, more work
+# for SUMO).
+CASE = "case4"
 
 
 def cpu_s(pid: int) -> float:
@@ -56,7 +60,7 @@ def step_breakdown(steps: int, warm: str) -> dict[str, float]:
     """Where a decision's time goes, ms per decision, one environment, resets not counted:
     wall, Python (wall outside the Rust call), Rust client CPU, SUMO CPU, and the wait (wall
     inside the Rust call that is neither the client's nor SUMO's CPU)."""
-    env = mpcformer.OffRampEnv(case="case4", warm_states=warm)
+    env = mpcformer.OffRampEnv(case=CASE, warm_states=warm)
     try:
         env.reset(seed=1)
         timed = TimedCore(env._core)
@@ -106,17 +110,17 @@ CPU_PER_STEP: dict = {}
 
 def steps_per_s(n_envs: int, steps: int, warm: str, native: bool = False) -> float:
     def make() -> gym.Env:
-        return SeedPool(mpcformer.OffRampEnv(case="case4", warm_states=warm), [1, 2, 3, 4])
+        return SeedPool(mpcformer.OffRampEnv(case=CASE, warm_states=warm), [1, 2, 3, 4])
 
     if native:
-        venv = mpcformer.OffRampVectorEnv(n_envs, case="case4", warm_states=warm, seed_pool=[1, 2, 3, 4])
+        venv = mpcformer.OffRampVectorEnv(n_envs, case=CASE, warm_states=warm, seed_pool=[1, 2, 3, 4])
     else:
         venv = gym.vector.AsyncVectorEnv([make] * n_envs) if n_envs > 1 else gym.vector.SyncVectorEnv([make])
     try:
         # The warm states of the seed pool exist before timing.
         if native:
             for s in (1, 2, 3, 4):
-                venv.reset(options={"cases": ["case4"] * n_envs, "seeds": [s] * n_envs})
+                venv.reset(options={"cases": [CASE] * n_envs, "seeds": [s] * n_envs})
             venv.reset(seed=0)
         else:
             for _ in range(5):
@@ -141,8 +145,8 @@ def steps_per_s(n_envs: int, steps: int, warm: str, native: bool = False) -> flo
 
 def vector_reset_ms(n_envs: int, resets: int, warm: str) -> float:
     """Median time (ms) to reset all `n_envs` native environments at once from their warm states."""
-    venv = mpcformer.OffRampVectorEnv(n_envs, case="case4", warm_states=warm)
-    opts = {"cases": ["case4"] * n_envs, "seeds": list(range(1, n_envs + 1))}
+    venv = mpcformer.OffRampVectorEnv(n_envs, case=CASE, warm_states=warm)
+    opts = {"cases": [CASE] * n_envs, "seeds": list(range(1, n_envs + 1))}
     try:
         venv.reset(options=opts)
         times = []
@@ -156,7 +160,7 @@ def vector_reset_ms(n_envs: int, resets: int, warm: str) -> float:
 
 
 def reset_ms(resets: int, warm: str | None) -> float:
-    env = mpcformer.OffRampEnv(case="case4", warm_states=warm)
+    env = mpcformer.OffRampEnv(case=CASE, warm_states=warm)
     try:
         env.reset(seed=1)  # starts SUMO and (with warm states) saves the state of seed 1
         times = []
@@ -173,7 +177,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=300, help="decisions per environment")
     ap.add_argument("--resets", type=int, default=5)
+    ap.add_argument("--case", default="case4", help="the scenario case every measurement runs")
     args = ap.parse_args()
+    global CASE
+    CASE = args.case
     load = os.getloadavg()
     with tempfile.TemporaryDirectory() as warm:
         one = steps_per_s(1, args.steps, warm)
@@ -200,7 +207,7 @@ def main() -> None:
         cpu = CPU_PER_STEP["client"] + CPU_PER_STEP["sumo"]
         print(f"| CPU per env step, 2 native envs (ms): client (all threads) / SUMO; the rate {os.cpu_count()} free cores would allow | "
               f"{CPU_PER_STEP['client']:.2f} / {CPU_PER_STEP['sumo']:.2f}; {1e3 * os.cpu_count() / cpu:.0f} steps/s |")
-    print(f"env_steps_per_s={two:.0f} ratio_vs_1env={two / peer:.2f} reset_ms={hot:.0f} load={load[0]:.2f}")
+    print(f"case={CASE} env_steps_per_s={two:.0f} ratio_vs_1env={two / peer:.2f} reset_ms={hot:.0f} load={load[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -187,7 +187,7 @@ def check_ppo_on_adapter(warm: str) -> None:
 
     from mpcformer.sb3 import OffRampSb3VecEnv
 
-    venv = OffRampSb3VecEnv(2, case="all", warm_states=warm, seed_pool=[1, 2, 3])
+    venv = OffRampSb3VecEnv(2, case="case4", warm_states=warm, seed_pool=[1, 2, 3])
     try:
         model = PPO("MlpPolicy", venv, n_steps=50, batch_size=50, n_epochs=1, seed=0, device="cpu", verbose=0)
         model.learn(total_timesteps=200)

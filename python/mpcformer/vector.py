@@ -67,12 +67,11 @@ class OffRampVectorEnv(VectorEnv):
                  cache_max_mb: Optional[float] = None, render_mode: Optional[str] = None) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r}: OffRampVectorEnv does not render (OffRampEnv does)")
-        try:
-            mode = AutoresetMode(autoreset_mode)
-        except ValueError:
-            raise ValueError(f"autoreset_mode {autoreset_mode!r}: expected 'same_step' or 'next_step'") from None
-        if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
-            raise ValueError(f"autoreset_mode {autoreset_mode!r}: expected 'same_step' or 'next_step'")
+        modes = {"same_step": AutoresetMode.SAME_STEP, "next_step": AutoresetMode.NEXT_STEP,
+                 AutoresetMode.SAME_STEP: AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP: AutoresetMode.NEXT_STEP}
+        mode = modes.get(autoreset_mode)
+        if mode is None:
+            raise ValueError(f"autoreset_mode {autoreset_mode!r}: expected 'same_step' or 'next_step' (or gymnasium's AutoresetMode)")
         if desired_speed_mps is not None and not (isinstance(desired_speed_mps, (int, float)) and np.isfinite(desired_speed_mps)
                                                   and desired_speed_mps > 0):
             raise ValueError(f"desired_speed_mps = {desired_speed_mps!r}: expected a positive number of m/s (or None for the scenario's rule)")

@@ -105,54 +105,12 @@ class TrainingSeeds(gym.Wrapper):
 
 
 def make_vec_env(num_envs: int, pool: int, warm: str):
-    """``num_envs`` training episodes stepped together in Rust threads (``mpcformer.OffRampVectorEnv``)
-    as a stable-baselines3 VecEnv: each reset draws a case uniformly and a seed from the
-    training pool, as ``TrainingSeeds`` does for one environment."""
-    import mpcformer
-    from stable_baselines3.common.vec_env import VecEnv
+    """``num_envs`` training episodes stepped together in Rust threads as a stable-baselines3
+    VecEnv (the package's adapter, ``mpcformer.sb3.OffRampSb3VecEnv``): each reset draws a case
+    uniformly and a seed from the training pool, as ``TrainingSeeds`` does for one environment."""
+    from mpcformer.sb3 import OffRampSb3VecEnv
 
-    class Sb3OffRampVecEnv(VecEnv):
-        def __init__(self) -> None:
-            self.venv = mpcformer.OffRampVectorEnv(num_envs, case="all", warm_states=warm,
-                                                   seed_pool=range(TRAIN_SEED_BASE, TRAIN_SEED_BASE + pool))
-            super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
-            self.actions = None
-
-        def reset(self):
-            seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
-            self._reset_seeds()
-            obs, _ = self.venv.reset(seed=seed)
-            return obs
-
-        def step_async(self, actions) -> None:
-            self.actions = np.clip(actions, -1.0, 1.0)
-
-        def step_wait(self):
-            obs, rewards, terminated, truncated, infos = self.venv.step(self.actions)
-            dones = terminated | truncated
-            out = [{} for _ in range(self.num_envs)]
-            for i in np.flatnonzero(dones):
-                out[i] = dict(infos["final_info"][i])
-                out[i]["terminal_observation"] = infos["final_obs"][i]
-                out[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            return obs, rewards.astype(np.float32), dones, out
-
-        def close(self) -> None:
-            self.venv.close()
-
-        def get_attr(self, attr_name, indices=None):
-            return [getattr(self.venv, attr_name)] * len(self._get_indices(indices))
-
-        def set_attr(self, attr_name, value, indices=None) -> None:
-            setattr(self.venv, attr_name, value)
-
-        def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-            raise NotImplementedError(f"env_method {method_name!r}: OffRampVectorEnv has no per-environment methods")
-
-        def env_is_wrapped(self, wrapper_class, indices=None):
-            return [False] * len(self._get_indices(indices))
-
-    return Sb3OffRampVecEnv()
+    return OffRampSb3VecEnv(num_envs, case="all", warm_states=warm, seed_pool=range(TRAIN_SEED_BASE, TRAIN_SEED_BASE + pool))
 
 
 def world_description() -> dict:

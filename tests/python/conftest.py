@@ -8,10 +8,20 @@ import pytest
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
+# The package of this checkout (python/, its extension built there by scripts/setup), before
+# whatever another checkout installed into the venv.
+PACKAGE_DIR = os.path.join(ROOT, "python")
+if PACKAGE_DIR not in sys.path[:1]:
+    sys.path.insert(0, PACKAGE_DIR)
 
 import torch  # noqa: E402
 
 torch.set_num_threads(1)
+
+import mpcformer  # noqa: E402
+
+if not os.path.abspath(mpcformer.__file__).startswith(PACKAGE_DIR + os.sep):
+    raise RuntimeError(f"the tests would run {mpcformer.__file__}, not this checkout's package under {PACKAGE_DIR}")
 
 
 @pytest.fixture(scope="session")

@@ -132,3 +132,60 @@ def test_the_gil_is_released_while_the_environments_step(warm):
         assert ticks - before > 200, f"{ticks - before} ticks in {inside * 1e3:.0f} ms inside the Rust step"
     finally:
         v.close()
+
+
+def test_next_step_autoreset_works_with_gymnasiums_vector_wrappers(warm):
+    """autoreset_mode="next_step": the ended episode's real last observation comes back with
+    terminated/truncated, the next step resets that environment (reward 0, not done); so
+    Gymnasium's vector wrappers, which ask for it, run (main: same-step only, they failed)."""
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    # Seeds whose ego insertion succeeds in case 3 (v/c 0.8: not every seed finds room yet,
+    # issue 24's note).
+    v = mpcformer.OffRampVectorEnv(2, case="case3", warm_states=warm, autoreset_mode="next_step", seed_pool=[1, 2, 5])
+    assert v.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    single = mpcformer.OffRampEnv(case="case3", warm_states=warm)
+    wrapped = gym.wrappers.vector.NormalizeObservation(v)
+    try:
+        _, info = wrapped.reset(seed=[1, 2])
+        # Full throttle to the right: both episodes end in a collision within a few decisions.
+        a = np.array([[1.0, -1.0], [1.0, -1.0]])
+        s_obs, _ = single.reset(seed=int(info["seed"][0]))
+        ended_at = None
+        for k in range(200):
+            _, r, term, trunc, infos = wrapped.step(a)
+            if ended_at is None:
+                s_obs, s_r, s_term, s_trunc, s_info = single.step(a[0].astype(np.float32))
+                assert r[0] == pytest.approx(s_r, abs=1e-12) and (term[0], trunc[0]) == (s_term, s_trunc)
+                if term[0] or trunc[0]:
+                    ended_at = k
+                    assert infos["crashed"][0] == s_info["crashed"] and "final_obs" not in infos
+            elif k == ended_at + 1:
+                assert r[0] == 0.0 and not term[0] and not trunc[0] and infos["decision"][0] == 0
+                break
+        assert ended_at is not None and k == ended_at + 1, "environment 0's episode ended and was reset on the next step"
+    finally:
+        wrapped.close()
+        single.close()
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        mpcformer.OffRampVectorEnv(2, warm_states=warm, autoreset_mode="sometimes")
+
+
+def test_make_vec_uses_the_registered_vector_entry_point(warm):
+    import gymnasium as gym
+
+    v = gym.make_vec("mpcformer/OffRamp-v0", num_envs=2, vectorization_mode="vector_entry_point", case="case4", warm_states=warm)
+    try:
+        assert isinstance(v, mpcformer.OffRampVectorEnv) and v.max_episode_steps == 450
+        obs, info = v.reset(seed=3)
+        assert obs.shape == (2, 29) and list(info["seed"]) == [3, 4], "an int seed seeds environment i with seed + i"
+        _, _, _, _, infos = v.step(np.zeros((2, 2)))
+        assert list(infos["case"]) == ["case4", "case4"] and list(infos["decision"]) == [1, 1] and not infos["is_success"].any()
+        for bad in (np.array([[0.1j, 0.0], [0.0, 0.0]]), np.array([[True, False], [False, False]])):
+            with pytest.raises(ValueError, match="outside the action space"):
+                v.step(bad)
+    finally:
+        v.close()
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        mpcformer.OffRampVectorEnv(2, warm_states=warm, max_episode_steps=100)
