@@ -55,6 +55,7 @@ fn stepping_decision_by_decision_gives_the_episode_that_run_gives() {
     pas.reset();
     let mut decisions = 0;
     while let Some(scene) = runner.scene() {
+        assert!(runner.final_scene().is_none(), "no final scene while the episode runs");
         let plan = pas.plan(scene);
         let before = runner.steps();
         let ended = runner.step(&Decision::from_plan(&plan, 0.0)).unwrap();
@@ -63,6 +64,12 @@ fn stepping_decision_by_decision_gives_the_episode_that_run_gives() {
         decisions += 1;
     }
     let outcome = runner.outcome().expect("ended");
+    // The scene of the step the episode ended on: the ego at its last state (the Gymnasium
+    // environment's final observation), the step's vehicles with it.
+    let last = runner.final_scene().expect("a final scene once the episode has ended");
+    assert_eq!(last.vehicles[0].as_ref().expect("the ego").state, runner.ego_state().unwrap());
+    assert_eq!(runner.observations()[0].s, runner.ego_state().unwrap()[0]);
+    assert!(runner.observations().len() > 1, "the last step's neighbours");
     let stepped = runner.finish().unwrap();
     assert_eq!(stepped.metrics.outcome, outcome);
     assert!(decisions > 10);

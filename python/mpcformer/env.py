@@ -48,7 +48,7 @@ collision penalty), adapted to this task:
   ``MAX_LANES_AWAY`` (5) lanes. So a collision pays less than every collision-free
   continuation whenever ``collision > missed_exit + progress x 5 + the continuation's costs``:
   with the defaults (20 > 10 + 5 + costs) for every continuation whose costs stay below 5
-  (about 250 decisions of the worst costs), not for every one (up to 27). Concretely, holding
+  (about 80 decisions of the worst costs), not for every one (up to 27). Concretely, holding
   a[0] = -1 from the start (a standstill until the time limit, 0.02 per decision) returns about
   -9, against about -20 for a crash (main's reward: -36.8, worse than crashing).
 
@@ -81,8 +81,6 @@ import gymnasium as gym
 import numpy as np
 
 from mpcformer._mpcformer import (
-    A_MAX_MPS2,
-    A_MIN_MPS2,
     EGO_FEATURES,
     MAX_SUMO_SEED,
     SLOT_FEATURES,

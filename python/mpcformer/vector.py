@@ -37,7 +37,6 @@ from mpcformer.env import (
     WarmCache,
     _default_scenario,
     _default_warm_states,
-    check_action,
     check_reward_weights,
     check_seed_pool,
     default_cache_max_mb,

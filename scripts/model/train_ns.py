@@ -132,26 +132,38 @@ def world_description() -> dict:
 
 def evaluate(model, env, cases, episodes_per_case: int, per_case: dict | None = None, first: int = 0) -> dict:
     """Deterministic policy on held-out seeds (2_000_000 + 1000 x case index + k, k from `first`);
-    rates in [0, 1] and mean episode length. `per_case`, when given, receives each case's counts."""
+    rates in [0, 1] over the episodes run, mean episode length and return (the env's reward),
+    and `not_run`: seeds whose ego SUMO could not insert (dense cases, issue 24), left out as a
+    sweep leaves them out. `per_case`, when given, receives each case's counts."""
     counts = {"success": 0, "failure": 0, "collision": 0}
     steps = 0
+    total_return = 0.0
+    not_run = 0
     for ci, case in enumerate(cases):
         mine = {"success": 0, "failure": 0, "collision": 0}
         for k in range(first, first + episodes_per_case):
-            obs, _ = env.reset(seed=HELD_OUT_SEED_BASE + 1000 * ci + k, options={"case": case})
+            try:
+                obs, _ = env.reset(seed=HELD_OUT_SEED_BASE + 1000 * ci + k, options={"case": case})
+            except RuntimeError as e:
+                if "no room for the ego" not in str(e):
+                    raise
+                not_run += 1
+                continue
             done = False
             info: dict = {}
             while not done:
                 action, _ = model.predict(obs, deterministic=True)
-                obs, _, term, trunc, info = env.step(action)
+                obs, r, term, trunc, info = env.step(action)
+                total_return += r
                 steps += 1
                 done = term or trunc
             counts[info["outcome"]] += 1
             mine[info["outcome"]] += 1
         if per_case is not None:
             per_case[case] = mine
-    n = sum(counts.values())
-    return {f"{k}_rate": v / n for k, v in counts.items()} | {"episodes": n, "mean_decisions": steps / n}
+    n = max(1, sum(counts.values()))
+    return {f"{k}_rate": v / n for k, v in counts.items()} | {"episodes": sum(counts.values()), "mean_decisions": steps / n,
+                                                             "mean_return": total_return / n, "not_run": not_run}
 
 
 def plot_curve(csv_path: Path, png_path: Path) -> None:
@@ -431,9 +443,11 @@ def main(argv=None) -> None:
         print(f"held-out evaluation of {ckpt} ({model.num_timesteps} steps), {a.evaluate} seeds per case (k = 100..):")
         print("| case | episodes | success (%) | failure (%) | collision (%) |\n|---|---|---|---|---|")
         for case, c in per_case.items():
-            n = sum(c.values())
+            n = max(1, sum(c.values()))
             print(f"| {case} | {n} | {100 * c['success'] / n:.0f} | {100 * c['failure'] / n:.0f} | {100 * c['collision'] / n:.0f} |")
         print(f"| all | {r['episodes']} | {100 * r['success_rate']:.1f} | {100 * r['failure_rate']:.1f} | {100 * r['collision_rate']:.1f} |")
+        print(f"mean return {r['mean_return']:.2f} over {r['episodes']} episodes ({r['mean_decisions']:.0f} decisions each); "
+              f"{r['not_run']} seeds not run (no room to insert the ego)")
         return
     if a.export:
         ckpt = a.checkpoint or str(Path(a.out) / "best.zip")
