@@ -67,7 +67,9 @@ const MAX_SUMO_SEED: u64 = i32::MAX as u64;
 
 fn check_seed(seed: u64) -> PyResult<()> {
     if seed > MAX_SUMO_SEED {
-        return Err(PyValueError::new_err(format!("seed {seed} is outside SUMO's range 0..={MAX_SUMO_SEED} (map larger seeds first, as mpcformer.env.sumo_seed does)")));
+        return Err(PyValueError::new_err(format!(
+            "seed {seed} is outside SUMO's range 0..={MAX_SUMO_SEED} (map larger seeds first, as mpcformer.env.sumo_seed does)"
+        )));
     }
     Ok(())
 }
@@ -112,13 +114,21 @@ impl Session {
         let rows: Vec<[f64; 6]> = vehicles
             .iter()
             .enumerate()
-            .map(|(i, o)| [o.s, o.y, o.psi, o.length_m, o.width_m, if i == 0 { 0.0 } else if in_slot(o) { 1.0 } else { 2.0 }])
+            .map(|(i, o)| {
+                let kind = match (i, in_slot(o)) {
+                    (0, _) => 0.0,
+                    (_, true) => 1.0,
+                    _ => 2.0,
+                };
+                [o.s, o.y, o.psi, o.length_m, o.width_m, kind]
+            })
             .collect();
         let corridor = &self.scenario.world.corridor;
         let n = samples.max(2);
         let s_samples: Vec<f64> = (0..n).map(|k| ego.s - behind_m + (behind_m + ahead_m) * k as f64 / (n - 1) as f64).collect();
         let lanes = PyDict::new(py);
-        let mut kinds: Vec<(String, CorridorLane)> = (0..corridor.spec.main_lanes as u8).map(|k| (format!("main{k}"), CorridorLane::Main(k))).collect();
+        let mut kinds: Vec<(String, CorridorLane)> =
+            (0..corridor.spec.main_lanes as u8).map(|k| (format!("main{k}"), CorridorLane::Main(k))).collect();
         kinds.extend([("aux".to_string(), CorridorLane::Aux), ("on_ramp".into(), CorridorLane::OnRamp), ("off_ramp".into(), CorridorLane::OffRamp)]);
         for (name, lane) in kinds {
             let ys: Vec<f64> = s_samples.iter().map(|&s| corridor.lane_centre_y(lane, s).unwrap_or(f64::NAN)).collect();
@@ -537,7 +547,10 @@ impl VecEpisodeCore {
         let mut refs: Vec<&mut Session> = self.sessions.iter_mut().collect();
         let skip = &skip;
         let results = py.allow_threads(|| {
-            on_all(&mut refs, |i, s| if skip.contains(&i) { Ok((s.observe(), s.runner.outcome().map(Outcome::class))) } else { s.step(a[i][0], a[i][1]) })
+            on_all(
+                &mut refs,
+                |i, s| if skip.contains(&i) { Ok((s.observe(), s.runner.outcome().map(Outcome::class))) } else { s.step(a[i][0], a[i][1]) },
+            )
         });
         self.gather(py, results.into_iter().enumerate().collect())
     }
