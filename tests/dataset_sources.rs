@@ -1,16 +1,18 @@
 //! Trajectory sources: the NGSIM reader on a hand-made 18-column fixture
 //! (tests/fixtures/ngsim_tiny.csv: 3 vehicles x 12 frames in feet, written by hand from simple
 //! formulas: vehicle 1 in lane 2 at 40 ft/s, vehicle 2 in lane 6 (auxiliary) accelerating at
-//! 2 ft/s^2, vehicle 3 in lane 1 with frames 6-7 missing), on the first rows of the shared metric
-//! subset (read in place from `<repo>/../shared/ngsim` or `$MPCFORMER_SHARED/ngsim`), and a short
-//! real SUMO recording of the calibrated world.
+//! 2 ft/s^2, vehicle 3 in lane 1 with frames 6-7 missing), on real NGSIM vehicles of the metric
+//! subset (the committed excerpt, four whole vehicles, always; the first 4000 rows of the full
+//! subset where `$MPCFORMER_SHARED/ngsim` or `../shared/ngsim` holds it), and a short real SUMO
+//! recording of the calibrated world.
+
+mod common;
 
 use std::path::Path;
 
 use mpcformer::dataset::ngsim::{read_rows, recording, FT_M};
 use mpcformer::dataset::sumo::{record_run, RecordRequest};
 use mpcformer::dataset::{windows, write_dataset, WindowSettings};
-use mpcformer::tools::shared_ngsim_dir;
 use mpcformer::traffic::{us101_world_file, World};
 
 #[test]
@@ -53,12 +55,12 @@ fn ngsim_bad_rows_name_file_line_and_column() {
     assert!(e.contains("bad.txt:1") && e.contains("6 columns, expected 18"), "{e}");
 }
 
-#[test]
-fn ngsim_shared_subset_reads_in_place() {
-    let file = shared_ngsim_dir().join("us101_subset/trajectories.csv");
-    let rows = read_rows(&file, Some(4000)).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(rows.len(), 4000);
-    let rec = recording(&rows, "subset");
+/// Reads `rows` rows of a metric-subset file (all with None) and checks they map onto the
+/// carriageway and make windows whose recovered controls follow the recorded speeds; returns the
+/// number of rows read.
+fn check_subset_file(file: &Path, rows: Option<usize>) -> usize {
+    let read = read_rows(file, rows).unwrap_or_else(|e| panic!("{e}"));
+    let rec = recording(&read, "subset");
     let world = World::load(&us101_world_file()).unwrap();
     let mut n_obs = 0;
     for f in &rec.frames {
@@ -69,15 +71,34 @@ fn ngsim_shared_subset_reads_in_place() {
             assert!(o.v >= 0.0 && o.v < 40.0 && o.psi.abs() <= 0.3);
         }
     }
-    assert_eq!(n_obs, 4000);
+    assert_eq!(n_obs, read.len(), "every row is one observation");
     let ids = rec.vehicle_ids();
     let settings = WindowSettings { sample_every_s: 2.0, ..WindowSettings::default() };
     let samples = windows(&world.corridor, &rec, &settings, &|id| ids.iter().position(|x| x == id).unwrap() as i64);
-    assert!(!samples.is_empty(), "the first 4000 rows hold whole trajectories of a few vehicles");
+    assert!(!samples.is_empty(), "whole trajectories of a few vehicles make windows");
     // The ego's recovered controls follow the recorded speeds.
     let s = &samples[0];
     let a0 = (s.x_future[1] - s.x_now[1]) / 0.2;
     assert!((s.u_ego[0] - a0).abs() < 1e-4);
+    read.len()
+}
+
+#[test]
+fn ngsim_subset_excerpt_reads_in_place() {
+    let file = common::fixture_shared().join("ngsim/us101_subset/trajectories.csv");
+    let lines = std::fs::read_to_string(&file).unwrap().lines().count();
+    // Four whole vehicles (scripts/ngsim_fixtures), every row read.
+    assert_eq!(check_subset_file(&file, None), lines - 1);
+    let vehicles: std::collections::BTreeSet<_> = read_rows(&file, None).unwrap().iter().map(|r| r.vehicle_id).collect();
+    assert_eq!(vehicles.len(), 4, "{vehicles:?}");
+}
+
+#[test]
+fn ngsim_full_subset_reads_in_place() {
+    let Some(dir) = common::full_ngsim("us101_subset/trajectories.csv", "ngsim_full_subset_reads_in_place", "ngsim_subset_excerpt_reads_in_place") else {
+        return;
+    };
+    assert_eq!(check_subset_file(&dir.join("us101_subset/trajectories.csv"), Some(4000)), 4000);
 }
 
 #[test]

@@ -258,18 +258,64 @@ fn calibrate(args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_mpcformer")).arg("calibrate").args(args).output().unwrap()
 }
 
+/// `mpcformer calibrate` with `MPCFORMER_SHARED` set to `shared`.
+fn calibrate_with_shared(shared: &Path, args: &[String]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_mpcformer")).arg("calibrate").args(args).env("MPCFORMER_SHARED", shared).output().unwrap()
+}
+
 /// The rows of a CSV text after its header, split at commas.
 fn csv_rows(text: &str) -> Vec<Vec<String>> {
     text.lines().skip(1).map(|l| l.split(',').map(str::to_string).collect()).collect()
 }
 
+/// The NGSIM excerpts of the tests, laid out like the shared folder.
+fn fixture_shared() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/shared")
+}
+
+/// A short calibration on the committed excerpt of the full macro field (the first 6 minutes,
+/// `tests/fixtures/shared`), then the same without any shared folder (the shipped summary):
+/// every output agrees but the fine cell RMSE, which only the full field gives.
 #[test]
 fn a_short_calibration_writes_the_table() {
     let out = tempfile::tempdir().unwrap();
     let o = out.path().join("cal");
     let world = us101_world_file();
-    let r = calibrate(&["--world", world.to_str().unwrap(), "--out", o.to_str().unwrap(), "--seeds", "2", "--duration-s", "120"]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let args = |o: &Path| -> Vec<String> {
+        ["--world", world.to_str().unwrap(), "--out", o.to_str().unwrap(), "--seeds", "2", "--duration-s", "120"].map(String::from).to_vec()
+    };
+    let r = calibrate_with_shared(&fixture_shared(), &args(&o));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(err.contains("NGSIM's macro field: the full field") && err.contains("tests/fixtures/shared/ngsim"), "{err}");
+    check_calibration_outputs(&o);
+    let no_shared = tempfile::tempdir().unwrap();
+    let o2 = out.path().join("cal_summary");
+    let r = calibrate_with_shared(no_shared.path(), &args(&o2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(err.contains("is absent, so the shipped summary") && err.contains("scripts/get_ngsim"), "{err}");
+    for f in ["calibration.csv", "speed_by_time.csv", "lane_density.csv"] {
+        assert_eq!(std::fs::read_to_string(o.join(f)).unwrap(), std::fs::read_to_string(o2.join(f)).unwrap(), "{f}");
+    }
+    let (full, summary) = (std::fs::read_to_string(o.join("speed_field.csv")).unwrap(), std::fs::read_to_string(o2.join("speed_field.csv")).unwrap());
+    assert_eq!(full.lines().count(), summary.lines().count());
+    for (a, b) in full.lines().zip(summary.lines()) {
+        if a.starts_with("cell_rmse_kmh,") || a.starts_with("cell_rmse_per_seed_kmh,") {
+            let key = a.split(',').next().unwrap();
+            assert_eq!(b, format!("{key},0.0000,NaN,NaN"), "only the full field gives the fine RMSE: {b}");
+            assert!(a.split(',').nth(2).unwrap().parse::<f64>().unwrap().is_finite(), "{a}");
+        } else {
+            assert_eq!(a, b, "the summary gives the full field's figures");
+        }
+    }
+    let md = std::fs::read_to_string(o2.join("calibration.md")).unwrap();
+    assert!(md.contains("from the shipped summary") && md.contains("`scripts/get_ngsim` fetches") && !md.contains("time-mean profile RMSE "), "{md}");
+    assert_eq!(&std::fs::read(o2.join("field.png")).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+/// The outputs of a 2-seed x 120 s calibration with the full field in `o`.
+fn check_calibration_outputs(o: &Path) {
     let csv = std::fs::read_to_string(o.join("calibration.csv")).unwrap();
     assert_eq!(csv.lines().next().unwrap(), "measure,target,sim_mean,sim_sd,error_pct,target_source,geh");
     let rows = csv_rows(&csv);

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::traffic::calibration_report::{all_cases_report, calibration_report, calibration_search, CalibrateRequest};
+use crate::traffic::calibration_report::{all_cases_report, calibration_report, calibration_search, ngsim_reference_note, ngsim_summary, CalibrateRequest};
 use crate::traffic::search::Evaluation;
 
 /// Arguments of `mpcformer calibrate`.
@@ -54,8 +54,40 @@ pub struct CalibrateArgs {
     pub max_iters: u64,
 }
 
+/// Arguments of `mpcformer ngsim-summary`.
+#[derive(Debug, clap::Args)]
+pub struct NgsimSummaryArgs {
+    /// World scenario file (its targets file names the fields and the summary file).
+    #[arg(long, default_value = "scenarios/us101_world.toml", value_parser = crate::tools::shipped_path)]
+    pub world: PathBuf,
+    /// The shared NGSIM folder (default: $MPCFORMER_SHARED/ngsim, else ../shared/ngsim).
+    #[arg(long)]
+    pub ngsim: Option<PathBuf>,
+    /// Compare with the shipped summary and exit 1 if it differs; write nothing.
+    #[arg(long)]
+    pub check: bool,
+}
+
+/// Runs `mpcformer ngsim-summary`: derives the shipped summary of NGSIM's macro field from the
+/// shared folder and prints the figures it is made from.
+pub fn run_ngsim_summary(args: NgsimSummaryArgs) -> anyhow::Result<ExitCode> {
+    let dir = args.ngsim.unwrap_or_else(crate::tools::shared_ngsim_dir);
+    let outcome = ngsim_summary(&args.world, &dir, args.check)?;
+    for l in &outcome.lines {
+        println!("{l}");
+    }
+    let state = match (args.check, outcome.up_to_date) {
+        (_, true) => "up to date",
+        (true, false) => "DIFFERS from what the shared files give",
+        (false, false) => "written",
+    };
+    println!("{}: {state}", outcome.file.display());
+    Ok(if args.check && !outcome.up_to_date { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+}
+
 /// Runs the subcommand.
 pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
+    eprintln!("{}", ngsim_reference_note(&args.world)?);
     let req = CalibrateRequest {
         world: args.world,
         out: args.out,

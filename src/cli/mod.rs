@@ -31,6 +31,8 @@ struct Cli {
 enum Command {
     /// Calibrate the US-101 world against NGSIM (Table 7), optionally searching parameters.
     Calibrate(calibrate::CalibrateArgs),
+    /// Derive the shipped summary of NGSIM's macro field from the shared folder (--check: compare).
+    NgsimSummary(calibrate::NgsimSummaryArgs),
     /// Run closed-loop episodes: cases x planners x episodes, in parallel, resumable.
     Sweep(sweep::SweepArgs),
     /// Join the episodes.jsonl of several shards.
@@ -55,6 +57,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Calibrate(args) => calibrate::run(args),
+        Command::NgsimSummary(args) => calibrate::run_ngsim_summary(args),
         Command::Sweep(args) => sweep::run_sweep(args),
         Command::Merge(args) => sweep::run_merge(args),
         Command::Report(args) => sweep::run_report(args),

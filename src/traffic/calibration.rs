@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::field::{as_field, field_measures, space_mean_speed_kmh, window_means_kmh, FieldMeasures, SIXTHS, TIME_WINDOW_S};
+use super::field::{as_field, field_measures, space_mean_speed_kmh, FieldMeasures, FieldSummary, Reference, SIXTHS, TIME_WINDOW_S};
 use super::sim::{RunMeasures, SpeedField, FCD_PERIOD_S, MACRO_ROWS, NGSIM_LANES};
 use crate::metrics::stats::{self, mean_sd};
 
@@ -119,6 +119,10 @@ pub struct MacroSpec {
     /// `density_vehpft.txt` beside the velocity file.
     #[serde(default)]
     pub density_file: Option<String>,
+    /// The three fields' [`FieldSummary`] (relative to the targets file's folder), shipped with
+    /// the project and derived from them by `mpcformer ngsim-summary`: what `calibrate` compares
+    /// with when the shared folder does not hold the fields.
+    pub summary_file: PathBuf,
 }
 
 impl MacroSpec {
@@ -232,11 +236,13 @@ impl Targets {
             }
             positive(format!("lane_densities[{i}].target_vpkm"), l.target_vpkm)?;
         }
+        let mut macro_field = spec.macro_field;
+        macro_field.summary_file = file.parent().unwrap_or(Path::new(".")).join(&macro_field.summary_file);
         Ok(Targets {
             source: spec.source,
             lane_change_note: spec.lane_change_note,
             measures,
-            macro_field: spec.macro_field,
+            macro_field,
             field_targets: spec.field_targets,
             lane_densities: spec.lane_densities,
         })
@@ -303,9 +309,58 @@ pub fn csv(rows: &[Row]) -> String {
     s
 }
 
-/// NGSIM's macro fields (104 x 540 cells of 20 ft x 5 s, upstream first), in SI units.
+/// NGSIM's macro field (104 x 540 cells of 20 ft x 5 s, upstream first) as the calibration
+/// compares with it: its summary always, its fine speed field where the shared folder holds it.
 #[derive(Debug, Clone)]
 pub struct NgsimMacro {
+    /// Every NGSIM-side measure comes from this ([`FieldSummary`]).
+    pub summary: FieldSummary,
+    /// The fine speed field (m/s) when loaded from the shared folder: the fine cell RMSE, the
+    /// time-mean profile RMSE and `field.png`'s NGSIM panel need it.
+    pub speed: Option<Vec<Vec<Option<f64>>>>,
+    /// Where it came from (one sentence for the report).
+    pub origin: String,
+}
+
+/// What a calibration without the full macro field cannot compare, and what to fetch.
+pub const WITHOUT_FULL_FIELD: &str = "the fine cell RMSE (20 ft x 5 s, `cell_rmse_kmh`, `cell_rmse_per_seed_kmh`) and the time-mean profile RMSE are not computed and `field.png` shows NGSIM at 100 m x 60 s; every other measure is the same as with the full field. `scripts/get_ngsim` fetches the full material into $MPCFORMER_SHARED/ngsim (us101_macro/)";
+
+impl NgsimMacro {
+    /// The fields `spec` names under `shared_ngsim` when its velocity file is there (the three
+    /// must have one shape), else the shipped summary `spec.summary_file`.
+    pub(crate) fn load(spec: &MacroSpec, shared_ngsim: &Path) -> Result<Self, CalibrationError> {
+        let speed_file = shared_ngsim.join(&spec.velocity_file);
+        if !speed_file.exists() {
+            let file = &spec.summary_file;
+            let text = std::fs::read_to_string(file).map_err(|source| CalibrationError::Io { file: file.clone(), source })?;
+            let summary = FieldSummary::from_csv(&text).map_err(|message| CalibrationError::Parse { file: file.clone(), message })?;
+            let origin = format!(
+                "NGSIM's macro field from the shipped summary {} ({} not found): {WITHOUT_FULL_FIELD}.",
+                file.display(),
+                speed_file.display()
+            );
+            return Ok(NgsimMacro { summary, speed: None, origin });
+        }
+        let full = NgsimFields::load(spec, shared_ngsim)?;
+        let speed = as_field(&full.speed);
+        let summary = FieldSummary::of(&speed, Some((&full.flow, &full.density)));
+        Ok(NgsimMacro { summary, speed: Some(speed), origin: format!("NGSIM's macro field from {}.", speed_file.display()) })
+    }
+
+    /// The reference of the field comparisons.
+    pub(crate) fn reference(&self) -> Reference<'_> {
+        Reference { summary: &self.summary, fine: self.speed.as_deref() }
+    }
+
+    /// Time cells of 5 s.
+    pub(crate) fn cols(&self) -> usize {
+        self.summary.columns.len()
+    }
+}
+
+/// NGSIM's three macro fields as read, in SI units.
+#[derive(Debug, Clone)]
+pub struct NgsimFields {
     /// m/s.
     pub speed: Vec<Vec<f64>>,
     /// veh/s (all lanes).
@@ -314,9 +369,9 @@ pub struct NgsimMacro {
     pub density: Vec<Vec<f64>>,
 }
 
-impl NgsimMacro {
+impl NgsimFields {
     /// Loads the fields `spec` names under `shared_ngsim`; the three must have one shape.
-    pub(crate) fn load(spec: &MacroSpec, shared_ngsim: &Path) -> Result<Self, CalibrationError> {
+    pub fn load(spec: &MacroSpec, shared_ngsim: &Path) -> Result<Self, CalibrationError> {
         let speed_file = shared_ngsim.join(&spec.velocity_file);
         let speed = load_matrix(&speed_file, spec.to_mps)?;
         let flow_file = shared_ngsim.join(spec.flow_file());
@@ -333,7 +388,12 @@ impl NgsimMacro {
                 });
             }
         }
-        Ok(NgsimMacro { speed, flow, density })
+        Ok(NgsimFields { speed, flow, density })
+    }
+
+    /// The summary of the three fields.
+    pub fn summary(&self) -> FieldSummary {
+        FieldSummary::of(&as_field(&self.speed), Some((&self.flow, &self.density)))
     }
 }
 
@@ -392,7 +452,8 @@ pub(crate) struct FieldComparison {
 }
 
 /// Compares a simulated mean field (m/s) with the NGSIM field (m/s, 104 x 540).
-pub(crate) fn compare_fields(sim: &[Vec<Option<f64>>], ngsim: &[Vec<f64>]) -> FieldComparison {
+pub(crate) fn compare_fields(sim: &[Vec<Option<f64>>], ngsim: &[Vec<Option<f64>>]) -> FieldComparison {
+    let ngsim: Vec<Vec<f64>> = ngsim.iter().map(|r| r.iter().map(|v| v.unwrap_or(f64::NAN)).collect()).collect();
     let rows = sim.len().min(ngsim.len()).min(MACRO_ROWS);
     let cols = sim.first().map_or(0, |r| r.len()).min(ngsim.first().map_or(0, |r| r.len()));
     let (mut se, mut n, mut sum_sim, mut sum_ng) = (0.0, 0usize, 0.0, 0.0);
@@ -461,7 +522,8 @@ fn flow_density(field: &SpeedField) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
 /// The field comparison rows of `speed_field.csv`; the NGSIM column is the same function applied
 /// to NGSIM's field (its own RMSEs 0):
 /// - `cell_rmse_kmh`: the seed-mean field (20 ft x 5 s) against NGSIM (sd: over the per-seed
-///   RMSEs); `cell_rmse_per_seed_kmh`: the per-seed RMSEs' mean;
+///   RMSEs); `cell_rmse_per_seed_kmh`: the per-seed RMSEs' mean (both NaN without NGSIM's fine
+///   field, [`WITHOUT_FULL_FIELD`]);
 /// - `coarse_cell_rmse_kmh`: both fields averaged into 100 m x 60 s cells
 ///   ([`super::field::coarse`]), the seed-mean field (sd over seeds); `coarse_cell_rmse_per_seed_kmh`;
 /// - per seed, mean +- sd: `mean_speed_kmh` (cells), `space_mean_speed_kmh` (Edie: total flow
@@ -473,9 +535,9 @@ pub(crate) fn field_rows(ngsim: &NgsimMacro, runs: &[RunMeasures], targets: &Tar
     if fields.is_empty() {
         return Vec::new();
     }
-    let reference = as_field(&ngsim.speed);
-    let cols = fields[0].cols.min(ngsim.speed.first().map_or(0, |r| r.len()));
-    let ng = field_measures(&reference, &reference, cols);
+    let reference = ngsim.reference();
+    let cols = fields[0].cols.min(ngsim.cols());
+    let ng = ngsim.summary.measures(cols);
     let seed_mean = field_measures(&mean_field(&fields), &reference, cols);
     let per_seed: Vec<FieldMeasures> = fields.iter().map(|f| field_measures(&mean_field(&[*f]), &reference, cols)).collect();
     let stat = |get: &dyn Fn(&FieldMeasures) -> f64| finite_mean_sd(per_seed.iter().map(get));
@@ -496,7 +558,7 @@ pub(crate) fn field_rows(ngsim: &NgsimMacro, runs: &[RunMeasures], targets: &Tar
         FieldRow { key: "coarse_cell_rmse_kmh", ngsim: 0.0, sim_mean: seed_mean.coarse_cell_rmse_kmh, sim_sd: coarse_seed_sd },
         FieldRow { key: "coarse_cell_rmse_per_seed_kmh", ngsim: 0.0, sim_mean: coarse_seed, sim_sd: coarse_seed_sd },
         row("mean_speed_kmh", &|m| m.mean_speed_kmh),
-        FieldRow { key: "space_mean_speed_kmh", ngsim: space_mean_speed_kmh(&ngsim.flow, &ngsim.density, cols), sim_mean: sms, sim_sd: sms_sd },
+        FieldRow { key: "space_mean_speed_kmh", ngsim: ngsim.summary.space_mean_speed_kmh(cols), sim_mean: sms, sim_sd: sms_sd },
         row("congested_share", &|m| m.congested_share),
         row("wave_speed_kmh", &|m| m.wave_speed_kmh),
         row("wave_correlation", &|m| m.wave_correlation),
@@ -531,9 +593,9 @@ pub(crate) struct TimeRow {
 pub(crate) fn time_rows(ngsim: &NgsimMacro, runs: &[RunMeasures]) -> Vec<TimeRow> {
     let fields: Vec<&SpeedField> = runs.iter().filter_map(|r| r.speed_field.as_ref()).collect();
     let Some(first) = fields.first() else { return Vec::new() };
-    let cols = first.cols.min(ngsim.speed.first().map_or(0, |r| r.len()));
-    let ng = window_means_kmh(&as_field(&ngsim.speed), cols);
-    let per_seed: Vec<Vec<f64>> = fields.iter().map(|f| window_means_kmh(&mean_field(&[*f]), cols)).collect();
+    let cols = first.cols.min(ngsim.cols());
+    let ng = ngsim.summary.window_means_kmh(cols);
+    let per_seed: Vec<Vec<f64>> = fields.iter().map(|f| FieldSummary::of(&mean_field(&[*f]), None).window_means_kmh(cols)).collect();
     ng.iter()
         .enumerate()
         .map(|(w, &ngsim_kmh)| {

@@ -13,7 +13,7 @@ use super::calibration::{
     NgsimMacro, Tables, Targets, SIXTH_KEYS,
 };
 use super::cases::{CaseFileError, CaseSummary, Cases, CASE_FILE};
-use super::field::{as_field, sixth_centres_m, sixths_kmh};
+use super::field::{sixth_centres_m, COARSE_CELL_M};
 use super::plots::{diagram_png, sixths_png, ProfileLine};
 use super::search::{search, search_dir, Evaluation, SearchError, SearchOutcome, SearchSettings};
 use super::sim::{run_seeds, RunRequest, SimError, MACRO_CELL_S, MACRO_ROWS};
@@ -61,7 +61,7 @@ pub enum CalibrateError {
     Targets(#[source] CalibrationError),
     #[error(transparent)]
     Case(WorldError),
-    #[error("loading the NGSIM macro field (set MPCFORMER_SHARED to the folder holding ngsim/)")]
+    #[error("loading the NGSIM macro field (the shipped summary, or the full field under $MPCFORMER_SHARED/ngsim: scripts/get_ngsim fetches it)")]
     MacroField(#[source] CalibrationError),
     #[error("{action} {file}")]
     Io { action: &'static str, file: PathBuf, source: std::io::Error },
@@ -154,17 +154,21 @@ fn report_case(
     let rows = compare(targets, &runs);
     let fields: Vec<_> = runs.iter().filter_map(|r| r.speed_field.as_ref()).collect();
     // Per-seed comparisons (one realisation against NGSIM's one) and the seed-mean field.
-    let per_seed: Vec<_> = fields.iter().map(|f| compare_fields(&mean_field(&[*f]), &ngsim.speed)).collect();
-    let (seed_rmse, seed_rmse_sd) = mean_sd(&per_seed.iter().map(|c| c.cell_rmse_kmh).collect::<Vec<_>>());
     let sim_field = mean_field(&fields);
-    let field_cmp = compare_fields(&sim_field, &ngsim.speed);
+    let (field_cmp, seed_rmse) = match &ngsim.speed {
+        Some(fine) => {
+            let per_seed: Vec<_> = fields.iter().map(|f| compare_fields(&mean_field(&[*f]), fine).cell_rmse_kmh).collect();
+            (Some(compare_fields(&sim_field, fine)), Some(mean_sd(&per_seed)))
+        }
+        None => (None, None),
+    };
     let first_seed_field = mean_field(&fields[..1]);
     let frows = field_rows(ngsim, &runs, targets);
     let trows = time_rows(ngsim, &runs);
     let lrows = lane_rows(targets, &runs);
     let summary = CaseSummary::of(case, &runs, &frows);
     let header = format!(
-        "World `{}`, case `{}` (v/c {}), {} seeds, {} s measured after {} s warm-up. Targets: {}. Lane changes: {}. OD flows (veh/h): main->main {:.1}, main->off {:.1}, on->main {:.1}, on->off {:.1}; implied capacity {:.0} veh/h.",
+        "World `{}`, case `{}` (v/c {}), {} seeds, {} s measured after {} s warm-up. Targets: {}. {} Lane changes: {}. OD flows (veh/h): main->main {:.1}, main->off {:.1}, on->main {:.1}, on->off {:.1}; implied capacity {:.0} veh/h.",
         world.file.display(),
         case.name,
         case.vc,
@@ -172,6 +176,7 @@ fn report_case(
         req.duration_s,
         world.spec.warmup_s,
         targets.source,
+        ngsim.origin,
         targets.lane_change_note,
         template.flows.main_main,
         template.flows.main_off,
@@ -183,24 +188,26 @@ fn report_case(
     write(&req.out.join("speed_field.csv"), field_csv(&frows).as_bytes())?;
     write(&req.out.join("speed_by_time.csv"), time_csv(&trows).as_bytes())?;
     write(&req.out.join("lane_density.csv"), lane_csv(&lrows).as_bytes())?;
-    let tables = Tables { rows: &rows, runs: &runs, field: Some(&field_cmp), field_rows: &frows, time_rows: &trows, lane_rows: &lrows };
+    let tables = Tables { rows: &rows, runs: &runs, field: field_cmp.as_ref(), field_rows: &frows, time_rows: &trows, lane_rows: &lrows };
     let mut md = markdown(&tables, &header);
+    let per_seed = match seed_rmse {
+        Some((m, sd)) => format!("Per seed (one simulated realisation against NGSIM's one): cell RMSE {m:.2} ± {sd:.2} km/h. "),
+        None => String::new(),
+    };
     md.push_str(&format!(
-        "\nPer seed (one simulated realisation against NGSIM's one): cell RMSE {seed_rmse:.2} ± {seed_rmse_sd:.2} km/h. `field.png` shows seed {}'s field. Ego region (freeway lanes from the ego's start, s = {} m, to the off-ramp's diverge, s = {:.1} m): space-mean speed {:.1} ± {:.1} km/h.\n",
+        "\n{per_seed}`field.png` shows seed {}'s field. Ego region (freeway lanes from the ego's start, s = {} m, to the off-ramp's diverge, s = {:.1} m): space-mean speed {:.1} ± {:.1} km/h.\n",
         seeds[0],
         world.corridor.spec.ego_start.s_m,
         super::sim::off_ramp_diverge_s(&world.corridor).unwrap_or(f64::NAN),
         summary.ego_region_speed_kmh.0,
         summary.ego_region_speed_kmh.1
     ));
-    diagram_png(
-        &req.out.join("field.png"),
-        &as_field(&ngsim.speed),
-        "NGSIM US-101, 15 June 2005, 07:50-08:35",
-        &first_seed_field,
-        &format!("Simulation, {} seed {}", case.name, seeds[0]),
-        field_cmp.cols,
-    )
+    let cols = first_seed_field.first().map_or(0, |r| r.len()).min(ngsim.cols());
+    let (ngsim_picture, ngsim_title) = match &ngsim.speed {
+        Some(fine) => (fine.clone(), "NGSIM US-101, 15 June 2005, 07:50-08:35"),
+        None => (coarse_as_fine(ngsim, cols), "NGSIM US-101, 15 June 2005, 07:50-08:35 (100 m x 60 s cells: shipped summary)"),
+    };
+    diagram_png(&req.out.join("field.png"), &ngsim_picture, ngsim_title, &first_seed_field, &format!("Simulation, {} seed {}", case.name, seeds[0]), cols)
     .map_err(CalibrateError::Drawing)?;
     let lines = [
         ngsim_sixths(&frows),
@@ -211,6 +218,19 @@ fn report_case(
     write(&req.out.join("calibration.md"), md.as_bytes())?;
     write(&req.out.join(CASE_FILE), summary.csv().as_bytes())?;
     Ok(CalibrationReport { markdown: md })
+}
+
+/// NGSIM's coarse field (100 m x 60 s, from its summary) spread over the fine cells of its first
+/// `cols` columns: the picture of `field.png` without the fine field.
+fn coarse_as_fine(ngsim: &NgsimMacro, cols: usize) -> Vec<Vec<Option<f64>>> {
+    let coarse = ngsim.summary.coarse(cols);
+    let per_col = (super::field::COARSE_CELL_S / MACRO_CELL_S).round() as usize;
+    (0..ngsim.summary.rows)
+        .map(|r| {
+            let k = ((r as f64 + 0.5) * super::sim::MACRO_CELL_M / COARSE_CELL_M) as usize;
+            (0..cols).map(|c| coarse.get(k).and_then(|row| row.get(c / per_col)).copied().flatten()).collect()
+        })
+        .collect()
 }
 
 /// The label of NGSIM's line in `speed_sixths.png`.
@@ -243,8 +263,8 @@ pub fn all_cases_report(req: &CalibrateRequest, progress: &(dyn Fn(Progress) + S
         }
         summaries.push(CaseSummary::read(&dir.join(CASE_FILE)).map_err(CalibrateError::CaseFile)?);
     }
-    let cols = ((req.duration_s / MACRO_CELL_S).ceil() as usize).min(s.ngsim.speed.first().map_or(0, |r| r.len()));
-    let ngsim = sixths_kmh(&as_field(&s.ngsim.speed), cols);
+    let cols = ((req.duration_s / MACRO_CELL_S).ceil() as usize).min(s.ngsim.cols());
+    let ngsim = s.ngsim.summary.sixths_kmh(cols);
     let centres = sixth_centres_m(MACRO_ROWS);
     let ngsim = ProfileLine { label: NGSIM_LINE.into(), points: centres.iter().zip(ngsim).map(|(&x, v)| (x, v, 0.0)).collect() };
     let table = Cases { summaries, ngsim };
@@ -254,6 +274,80 @@ pub fn all_cases_report(req: &CalibrateRequest, progress: &(dyn Fn(Progress) + S
     sixths_png(&req.out.join("speed_sixths.png"), "Speed by sixth of the study section, every case", &table.lines())
         .map_err(CalibrateError::Drawing)?;
     Ok(md)
+}
+
+/// What `mpcformer ngsim-summary` derived.
+#[derive(Debug, Clone)]
+pub struct SummaryOutcome {
+    /// The summary file (the targets file's `[macro] summary_file`).
+    pub file: PathBuf,
+    /// The derived text.
+    pub text: String,
+    /// Whether the file on disk already held exactly this text (before writing, if written).
+    pub up_to_date: bool,
+    /// Lines of figures to print: the source files with their FNV-1a 64 hashes and the
+    /// measures of the whole field.
+    pub lines: Vec<String>,
+}
+
+/// Derives the summary of NGSIM's macro field under `shared_ngsim` (the fields the world's
+/// targets file names) and writes it to the targets file's `summary_file` unless `check`.
+pub fn ngsim_summary(world_file: &Path, shared_ngsim: &Path, check: bool) -> Result<SummaryOutcome, CalibrateError> {
+    let world = World::load(world_file).map_err(|source| CalibrateError::World { file: world_file.to_path_buf(), source })?;
+    let targets = Targets::load(&world.targets_file).map_err(CalibrateError::Targets)?;
+    let spec = &targets.macro_field;
+    let fields = super::calibration::NgsimFields::load(spec, shared_ngsim).map_err(CalibrateError::MacroField)?;
+    let summary = fields.summary();
+    let mut sources = Vec::new();
+    for name in [spec.velocity_file.clone(), spec.flow_file(), spec.density_file()] {
+        let file = shared_ngsim.join(&name);
+        let bytes = std::fs::read(&file).map_err(|source| CalibrateError::Io { action: "reading", file: file.clone(), source })?;
+        sources.push(format!("{name} ({} bytes, FNV-1a 64 {:016x})", bytes.len(), crate::tools::fnv1a64(&bytes)));
+    }
+    let cols = summary.columns.len();
+    let comments = vec![
+        format!("NGSIM US-101 macro field summary: per 5 s column (0..{cols}) of the {} x {cols} field of 20 ft x 5 s cells, the sums (m/s) and counts of the speed cells of each wave band (8 rows at each end), sixth and 100 m coarse row, the congested cells (< 40 km/h) and the sums over the rows of flow (veh/s) and density (veh/m).", summary.rows),
+        format!("Derived by `mpcformer ngsim-summary` (src/traffic/field.rs, FieldSummary) from {}.", sources.join(", ")),
+        "What calibrate compares with when $MPCFORMER_SHARED/ngsim/us101_macro is absent; rerun with the shared folder to regenerate, --check to compare.".to_string(),
+    ];
+    let text = summary.to_csv(&comments);
+    let m = summary.measures(cols);
+    let mut lines = sources.iter().map(|s| format!("source: {s}")).collect::<Vec<_>>();
+    lines.push(format!(
+        "field: {} rows x {cols} columns; mean cell speed {:.3} km/h, space-mean speed {:.3} km/h, congested share {:.4}, wave speed {:.2} km/h (correlation {:.3})",
+        summary.rows,
+        m.mean_speed_kmh,
+        summary.space_mean_speed_kmh(cols),
+        m.congested_share,
+        m.wave_speed_kmh,
+        m.wave_correlation
+    ));
+    lines.push(format!("speed by sixth (km/h): {}", m.sixths_kmh.iter().map(|v| format!("{v:.2}")).collect::<Vec<_>>().join(" / ")));
+    lines.push(format!("summary: {} bytes, FNV-1a 64 {:016x}", text.len(), crate::tools::fnv1a64(text.as_bytes())));
+    let file = spec.summary_file.clone();
+    let up_to_date = std::fs::read_to_string(&file).is_ok_and(|old| old == text);
+    if !check && !up_to_date {
+        write(&file, text.as_bytes())?;
+    }
+    Ok(SummaryOutcome { file, text, up_to_date, lines })
+}
+
+/// One sentence: which NGSIM macro field `calibrate` of `world_file` compares with (the full
+/// field of the shared folder, or the shipped summary and what that leaves out).
+pub fn ngsim_reference_note(world_file: &Path) -> Result<String, CalibrateError> {
+    let world = World::load(world_file).map_err(|source| CalibrateError::World { file: world_file.to_path_buf(), source })?;
+    let targets = Targets::load(&world.targets_file).map_err(CalibrateError::Targets)?;
+    let velocity = crate::tools::shared_ngsim_dir().join(&targets.macro_field.velocity_file);
+    Ok(if velocity.exists() {
+        format!("NGSIM's macro field: the full field, {}", velocity.display())
+    } else {
+        format!(
+            "NGSIM's macro field: {} is absent, so the shipped summary {}: {}",
+            velocity.display(),
+            targets.macro_field.summary_file.display(),
+            super::calibration::WITHOUT_FULL_FIELD
+        )
+    })
 }
 
 /// Writes `bytes` to `file` atomically ([`crate::tools::write_atomic`]).

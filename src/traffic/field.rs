@@ -56,35 +56,293 @@ pub(crate) fn as_field(rows: &[Vec<f64>]) -> Vec<Vec<Option<f64>>> {
     rows.iter().map(|r| r.iter().map(|&v| Some(v)).collect()).collect()
 }
 
-/// The measures of `field` (first `cols` columns), with the RMSE against `reference`.
-pub(crate) fn field_measures(field: &Field, reference: &Field, cols: usize) -> FieldMeasures {
-    let rows = field.len().min(reference.len());
-    let (mut se, mut n_both) = (0.0, 0usize);
-    let (mut sum, mut n, mut slow) = (0.0, 0usize, 0usize);
-    for r in 0..rows {
-        for c in 0..cols.min(field[r].len()) {
-            if let Some(v) = field[r][c] {
-                sum += v;
-                n += 1;
-                if v * 3.6 < CONGESTED_BELOW_KMH {
-                    slow += 1;
+/// The measures of `field` (first `cols` columns), with the RMSEs against `reference`: every
+/// measure but the fine cell RMSE is made from the fields' [`FieldSummary`]s, so a reference
+/// known only by its summary gives the same figures (`fine: None`).
+pub(crate) fn field_measures(field: &Field, reference: &Reference, cols: usize) -> FieldMeasures {
+    let own = FieldSummary::of(field, None);
+    let mut m = own.measures(cols);
+    m.coarse_cell_rmse_kmh = rmse_kmh(&own.coarse(cols), &reference.summary.coarse(cols));
+    m.cell_rmse_kmh = match reference.fine {
+        Some(fine) => {
+            let crop = |f: &Field| -> Vec<Vec<Option<f64>>> { f.iter().map(|r| r.iter().take(cols).copied().collect()).collect() };
+            rmse_kmh(&crop(field), &crop(fine))
+        }
+        None => f64::NAN,
+    };
+    m
+}
+
+/// A reference field: its summary, and the fine field where it is known.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Reference<'a> {
+    pub summary: &'a FieldSummary,
+    /// The fine field (None: only the summary is known; the fine cell RMSE is NaN then).
+    pub fine: Option<&'a Field>,
+}
+
+/// A cell sum: the sum of the speeds (m/s) of the cells with data, and their number.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CellSum {
+    pub sum: f64,
+    pub n: usize,
+}
+
+impl CellSum {
+    fn add(&mut self, v: f64) {
+        self.sum += v;
+        self.n += 1;
+    }
+
+    fn merge(&mut self, o: &CellSum) {
+        self.sum += o.sum;
+        self.n += o.n;
+    }
+
+    fn mean(&self) -> Option<f64> {
+        (self.n > 0).then(|| self.sum / self.n as f64)
+    }
+}
+
+/// One 5 s column of a [`FieldSummary`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ColumnSummary {
+    /// Per coarse row ([`COARSE_CELL_M`], upstream first): the cells of the column in it.
+    pub coarse: Vec<CellSum>,
+    /// Per sixth of the rows ([`sixths_kmh`]), upstream first.
+    pub sixths: [CellSum; SIXTHS],
+    /// The [`WAVE_BAND_ROWS`] most upstream and most downstream rows.
+    pub up: CellSum,
+    pub down: CellSum,
+    /// Cells with data below [`CONGESTED_BELOW_KMH`].
+    pub slow: usize,
+    /// Sums over the rows of the flow (veh/s) and the density (veh/m) where the field has them
+    /// (NGSIM's; None for a simulated field, whose space-mean speed comes from its samples).
+    pub flow_density: Option<(f64, f64)>,
+}
+
+/// Per 5 s column of a speed field, the sums and counts every measure of [`field_measures`] but
+/// the fine cell RMSE is made of: the form NGSIM's macro field is shipped in
+/// (`scenarios/ngsim_macro_summary.csv`, written by `mpcformer ngsim-summary`), so `calibrate`
+/// compares all but the fine cell RMSE, the profile RMSE and the picture of NGSIM's fine field
+/// without the full field.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldSummary {
+    /// Fine rows (20 ft cells) of the summarised field.
+    pub rows: usize,
+    /// First column first.
+    pub columns: Vec<ColumnSummary>,
+}
+
+/// The coarse cell (along one axis) holding the centre of fine cell `i`.
+fn coarse_of(i: usize, cell: f64, coarse_cell: f64) -> usize {
+    ((i as f64 + 0.5) * cell / coarse_cell) as usize
+}
+
+impl FieldSummary {
+    /// The summary of `field` (rows of 20 ft from the upstream end, columns of 5 s), with the
+    /// flow (veh/s) and density (veh/m) fields of the same shape where known.
+    pub fn of(field: &Field, flow_density: Option<(&[Vec<f64>], &[Vec<f64>])>) -> Self {
+        let rows = field.len();
+        let cols = field.iter().map(Vec::len).max().unwrap_or(0);
+        let n_coarse = if rows == 0 { 0 } else { coarse_of(rows - 1, MACRO_CELL_M, COARSE_CELL_M) + 1 };
+        let columns = (0..cols)
+            .map(|c| {
+                let mut col = ColumnSummary {
+                    coarse: vec![CellSum::default(); n_coarse],
+                    sixths: [CellSum::default(); SIXTHS],
+                    up: CellSum::default(),
+                    down: CellSum::default(),
+                    slow: 0,
+                    flow_density: flow_density.map(|(q, k)| {
+                        let total = |m: &[Vec<f64>]| m.iter().filter_map(|r| r.get(c)).sum::<f64>();
+                        (total(q), total(k))
+                    }),
+                };
+                for (r, row) in field.iter().enumerate() {
+                    let Some(Some(v)) = row.get(c).copied() else { continue };
+                    col.coarse[coarse_of(r, MACRO_CELL_M, COARSE_CELL_M)].add(v);
+                    col.sixths[r * SIXTHS / rows].add(v);
+                    if r < WAVE_BAND_ROWS {
+                        col.up.add(v);
+                    }
+                    if r + WAVE_BAND_ROWS >= rows {
+                        col.down.add(v);
+                    }
+                    if v * 3.6 < CONGESTED_BELOW_KMH {
+                        col.slow += 1;
+                    }
                 }
-                if let Some(Some(g)) = reference[r].get(c) {
-                    se += ((v - g) * 3.6).powi(2);
-                    n_both += 1;
-                }
-            }
+                col
+            })
+            .collect();
+        FieldSummary { rows, columns }
+    }
+
+    /// The first `cols` columns (all there are if fewer).
+    fn first(&self, cols: usize) -> &[ColumnSummary] {
+        &self.columns[..cols.min(self.columns.len())]
+    }
+
+    /// All cells of one column.
+    fn total(col: &ColumnSummary) -> CellSum {
+        let mut t = CellSum::default();
+        col.sixths.iter().for_each(|s| t.merge(s));
+        t
+    }
+
+    /// The measures of the summarised field over its first `cols` columns; its RMSEs are NaN
+    /// (they need a second field: [`field_measures`]).
+    pub(crate) fn measures(&self, cols: usize) -> FieldMeasures {
+        let columns = self.first(cols);
+        let mut all = CellSum::default();
+        columns.iter().for_each(|c| all.merge(&Self::total(c)));
+        let slow: usize = columns.iter().map(|c| c.slow).sum();
+        let (wave_speed_kmh, wave_correlation) = self.wave_speed(cols);
+        FieldMeasures {
+            cell_rmse_kmh: f64::NAN,
+            coarse_cell_rmse_kmh: f64::NAN,
+            mean_speed_kmh: all.mean().map_or(f64::NAN, |v| v * 3.6),
+            congested_share: if all.n > 0 { slow as f64 / all.n as f64 } else { f64::NAN },
+            wave_speed_kmh,
+            wave_correlation,
+            sixths_kmh: self.sixths_kmh(cols),
         }
     }
-    let (wave_speed_kmh, wave_correlation) = wave_speed(field, cols);
-    FieldMeasures {
-        coarse_cell_rmse_kmh: rmse_kmh(&coarse(field, cols), &coarse(reference, cols)),
-        sixths_kmh: sixths_kmh(field, cols),
-        cell_rmse_kmh: if n_both > 0 { (se / n_both as f64).sqrt() } else { f64::NAN },
-        mean_speed_kmh: if n > 0 { sum / n as f64 * 3.6 } else { f64::NAN },
-        congested_share: if n > 0 { slow as f64 / n as f64 } else { f64::NAN },
-        wave_speed_kmh,
-        wave_correlation,
+
+    /// [`sixths_kmh`] of the summarised field.
+    pub(crate) fn sixths_kmh(&self, cols: usize) -> [f64; SIXTHS] {
+        std::array::from_fn(|k| {
+            let mut s = CellSum::default();
+            self.first(cols).iter().for_each(|c| s.merge(&c.sixths[k]));
+            s.mean().map_or(f64::NAN, |v| v * 3.6)
+        })
+    }
+
+    /// [`window_means_kmh`] of the summarised field.
+    pub(crate) fn window_means_kmh(&self, cols: usize) -> Vec<f64> {
+        let per = (TIME_WINDOW_S / MACRO_CELL_S).round() as usize;
+        self.first(cols)
+            .chunks(per)
+            .map(|w| {
+                let mut s = CellSum::default();
+                w.iter().for_each(|c| s.merge(&Self::total(c)));
+                s.mean().map_or(f64::NAN, |v| v * 3.6)
+            })
+            .collect()
+    }
+
+    /// [`coarse`] of the summarised field.
+    pub(crate) fn coarse(&self, cols: usize) -> Vec<Vec<Option<f64>>> {
+        let columns = self.first(cols);
+        let Some(first) = columns.first() else { return Vec::new() };
+        let n_cols = coarse_of(columns.len() - 1, MACRO_CELL_S, COARSE_CELL_S) + 1;
+        let mut sum = vec![vec![CellSum::default(); n_cols]; first.coarse.len()];
+        for (c, col) in columns.iter().enumerate() {
+            for (k, s) in col.coarse.iter().enumerate() {
+                sum[k][coarse_of(c, MACRO_CELL_S, COARSE_CELL_S)].merge(s);
+            }
+        }
+        sum.into_iter().map(|row| row.iter().map(CellSum::mean).collect()).collect()
+    }
+
+    /// [`space_mean_speed_kmh`] of the summarised field; NaN without flows and densities.
+    pub(crate) fn space_mean_speed_kmh(&self, cols: usize) -> f64 {
+        let (mut q, mut k) = (0.0, 0.0);
+        for c in self.first(cols) {
+            let Some((cq, ck)) = c.flow_density else { return f64::NAN };
+            q += cq;
+            k += ck;
+        }
+        if k > 0.0 {
+            q / k * 3.6
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// [`wave_speed`] of the summarised field.
+    pub(crate) fn wave_speed(&self, cols: usize) -> (f64, f64) {
+        let columns = self.first(cols);
+        let series = |band: fn(&ColumnSummary) -> CellSum| fill_gaps(columns.iter().map(|c| band(c).mean()).collect());
+        wave_of_bands(&series(|c| c.up), &series(|c| c.down), self.rows, columns.len())
+    }
+
+    /// The summary as CSV text (values written so that they read back exactly); `comments`
+    /// become `#` lines above the header.
+    pub fn to_csv(&self, comments: &[String]) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        for c in comments {
+            let _ = writeln!(s, "# {c}");
+        }
+        let n_coarse = self.columns.first().map_or(0, |c| c.coarse.len());
+        let _ = writeln!(s, "# fine_rows={}", self.rows);
+        let mut header = vec!["column".to_string(), "slow".into(), "flow_vehps".into(), "density_vehpm".into()];
+        let mut names = vec!["up".to_string(), "down".to_string()];
+        names.extend((1..=SIXTHS).map(|k| format!("sixth{k}")));
+        names.extend((1..=n_coarse).map(|k| format!("coarse{k}")));
+        for n in &names {
+            header.push(format!("{n}_sum"));
+            header.push(format!("{n}_n"));
+        }
+        let _ = writeln!(s, "{}", header.join(","));
+        for (i, c) in self.columns.iter().enumerate() {
+            let (q, k) = c.flow_density.map_or((String::new(), String::new()), |(q, k)| (q.to_string(), k.to_string()));
+            let _ = write!(s, "{i},{},{q},{k}", c.slow);
+            for cell in [c.up, c.down].iter().chain(&c.sixths).chain(&c.coarse) {
+                let _ = write!(s, ",{},{}", cell.sum, cell.n);
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// Reads [`FieldSummary::to_csv`]'s text; the error names the line and what is wrong.
+    pub fn from_csv(text: &str) -> Result<Self, String> {
+        let mut rows = None;
+        let mut header: Option<Vec<&str>> = None;
+        let mut columns = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            let at = |m: String| format!("line {}: {m}", i + 1);
+            if let Some(c) = line.strip_prefix('#') {
+                if let Some(r) = c.trim().strip_prefix("fine_rows=") {
+                    rows = Some(r.parse::<usize>().map_err(|e| at(format!("fine_rows `{r}`: {e}")))?);
+                }
+                continue;
+            }
+            let Some(h) = &header else {
+                header = Some(line.split(',').collect());
+                continue;
+            };
+            let f: Vec<&str> = line.split(',').collect();
+            if f.len() != h.len() {
+                return Err(at(format!("{} fields, the header has {}", f.len(), h.len())));
+            }
+            let num = |j: usize| f[j].parse::<f64>().map_err(|e| at(format!("column `{}`: `{}`: {e}", h[j], f[j])));
+            let count = |j: usize| f[j].parse::<usize>().map_err(|e| at(format!("column `{}`: `{}`: {e}", h[j], f[j])));
+            if count(0)? != columns.len() {
+                return Err(at(format!("column index {}, expected {}", f[0], columns.len())));
+            }
+            let flow_density = if f[2].is_empty() { None } else { Some((num(2)?, num(3)?)) };
+            let cells: Vec<CellSum> = (4..f.len()).step_by(2).map(|j| Ok(CellSum { sum: num(j)?, n: count(j + 1)? })).collect::<Result<_, String>>()?;
+            if cells.len() < 2 + SIXTHS {
+                return Err(at(format!("{} cell sums, expected at least {}", cells.len(), 2 + SIXTHS)));
+            }
+            columns.push(ColumnSummary {
+                up: cells[0],
+                down: cells[1],
+                sixths: std::array::from_fn(|k| cells[2 + k]),
+                coarse: cells[2 + SIXTHS..].to_vec(),
+                slow: count(1)?,
+                flow_density,
+            });
+        }
+        let rows = rows.ok_or("no `# fine_rows=` line")?;
+        if header.is_none() {
+            return Err("no header line".into());
+        }
+        Ok(FieldSummary { rows, columns })
     }
 }
 
@@ -106,6 +364,7 @@ pub(crate) fn rmse_kmh(a: &Field, b: &Field) -> f64 {
     }
 }
 
+#[cfg(test)]
 /// The mean over the cells with data of `field` (first `cols` columns) whose (row, column) `keep`
 /// accepts, in km/h; NaN without one.
 fn mean_where(field: &Field, cols: usize, keep: impl Fn(usize, usize) -> bool) -> f64 {
@@ -125,12 +384,12 @@ fn mean_where(field: &Field, cols: usize, keep: impl Fn(usize, usize) -> bool) -
     }
 }
 
+#[cfg(test)]
 /// `field` (first `cols` columns of 20 ft x 5 s cells) averaged into [`COARSE_CELL_M`] x
 /// [`COARSE_CELL_S`] cells: a fine cell belongs to the coarse cell holding its centre (position
 /// from the upstream end, time from the window's start); a coarse cell is the mean of its fine
 /// cells with data (None without one); the last, partial cells in space and time are kept.
 pub(crate) fn coarse(field: &Field, cols: usize) -> Vec<Vec<Option<f64>>> {
-    let coarse_of = |i: usize, cell: f64, coarse_cell: f64| ((i as f64 + 0.5) * cell / coarse_cell) as usize;
     let (rows, cols) = (field.len(), cols.min(field.first().map_or(0, |r| r.len())));
     if rows == 0 || cols == 0 {
         return Vec::new();
@@ -149,6 +408,7 @@ pub(crate) fn coarse(field: &Field, cols: usize) -> Vec<Vec<Option<f64>>> {
     sum.into_iter().map(|row| row.into_iter().map(|(s, n)| (n > 0).then(|| s / n as f64)).collect()).collect()
 }
 
+#[cfg(test)]
 /// The mean cell speed (km/h) of each sixth of the rows (upstream first; row r is in sixth
 /// floor(6 r / rows)), first `cols` columns, cells with data.
 pub(crate) fn sixths_kmh(field: &Field, cols: usize) -> [f64; SIXTHS] {
@@ -164,6 +424,7 @@ pub(crate) fn sixth_centres_m(rows: usize) -> [f64; SIXTHS] {
     })
 }
 
+#[cfg(test)]
 /// The mean cell speed (km/h) over all rows of each [`TIME_WINDOW_S`] window of the first `cols`
 /// columns (the last, partial window kept), cells with data.
 pub(crate) fn window_means_kmh(field: &Field, cols: usize) -> Vec<f64> {
@@ -186,14 +447,21 @@ pub(crate) fn space_mean_speed_kmh(flow: &[Vec<f64>], density: &[Vec<f64>], cols
     }
 }
 
+#[cfg(test)]
 /// Mean speed per column over a band of rows; gaps filled with the band's overall mean.
 fn band_series(field: &Field, rows: std::ops::Range<usize>, cols: usize) -> Vec<f64> {
-    let raw: Vec<Option<f64>> = (0..cols)
-        .map(|c| {
-            let v: Vec<f64> = rows.clone().filter_map(|r| field.get(r).and_then(|row| row.get(c)).copied().flatten()).collect();
-            (!v.is_empty()).then(|| stats::mean(&v))
-        })
-        .collect();
+    fill_gaps(
+        (0..cols)
+            .map(|c| {
+                let v: Vec<f64> = rows.clone().filter_map(|r| field.get(r).and_then(|row| row.get(c)).copied().flatten()).collect();
+                (!v.is_empty()).then(|| stats::mean(&v))
+            })
+            .collect(),
+    )
+}
+
+/// `raw` with its gaps filled with the mean of its known values (0 without one).
+fn fill_gaps(raw: Vec<Option<f64>>) -> Vec<f64> {
     let known: Vec<f64> = raw.iter().flatten().copied().collect();
     let fill = if known.is_empty() { 0.0 } else { stats::mean(&known) };
     raw.into_iter().map(|v| v.unwrap_or(fill)).collect()
@@ -230,17 +498,28 @@ fn lagged_correlation(up: &[f64], down: &[f64], lag: usize) -> f64 {
     sab / (saa * sbb).sqrt()
 }
 
+#[cfg(test)]
 /// Wave speed (km/h, positive upstream) and its correlation: the detrended speed series of the
 /// most upstream and most downstream bands, cross-correlated over lags 1..=[`WAVE_MAX_LAG`]
 /// cells with the downstream band leading; the best lag (refined by a parabola through its
 /// neighbours) over the distance between the band centres.
 pub(crate) fn wave_speed(field: &Field, cols: usize) -> (f64, f64) {
     let rows = field.len();
+    if rows < 2 * WAVE_BAND_ROWS {
+        return (f64::NAN, f64::NAN);
+    }
+    let up = band_series(field, 0..WAVE_BAND_ROWS, cols);
+    let down = band_series(field, rows - WAVE_BAND_ROWS..rows, cols);
+    wave_of_bands(&up, &down, rows, cols)
+}
+
+/// [`wave_speed`] from the two bands' series (`cols` long) of a field of `rows` rows.
+fn wave_of_bands(up: &[f64], down: &[f64], rows: usize, cols: usize) -> (f64, f64) {
     if rows < 2 * WAVE_BAND_ROWS || cols < WAVE_MAX_LAG + 2 {
         return (f64::NAN, f64::NAN);
     }
-    let up = detrend(&band_series(field, 0..WAVE_BAND_ROWS, cols), WAVE_DETREND);
-    let down = detrend(&band_series(field, rows - WAVE_BAND_ROWS..rows, cols), WAVE_DETREND);
+    let up = detrend(up, WAVE_DETREND);
+    let down = detrend(down, WAVE_DETREND);
     let corr: Vec<f64> = (0..=WAVE_MAX_LAG + 1).map(|l| lagged_correlation(&up, &down, l)).collect();
     let best = (1..=WAVE_MAX_LAG).filter(|&l| corr[l].is_finite()).max_by(|&a, &b| corr[a].total_cmp(&corr[b]));
     let Some(best) = best else { return (f64::NAN, f64::NAN) };
@@ -258,6 +537,12 @@ pub(crate) fn wave_speed(field: &Field, cols: usize) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `field_measures` against a reference known fully.
+    fn field_measures(field: &Field, reference: &Field, cols: usize) -> FieldMeasures {
+        let summary = FieldSummary::of(reference, None);
+        super::field_measures(field, &Reference { summary: &summary, fine: Some(reference) }, cols)
+    }
 
     /// A field with a wave entering at the downstream end and travelling upstream at `w` km/h.
     fn wave_field(w_kmh: f64, cols: usize) -> Vec<Vec<Option<f64>>> {
@@ -367,5 +652,90 @@ mod tests {
         f.add(7.0, 2.0, 30.0);
         let (q, k): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (0..2).map(|r| (vec![f.flow_density(r, 0, 1.0).0], vec![f.flow_density(r, 0, 1.0).1])).unzip();
         assert!((space_mean_speed_kmh(&q, &k, 1) - 20.0 * 3.6).abs() < 1e-9);
+    }
+
+    /// The wave field with gaps: a hole in the upstream band, a missing row, a late column.
+    fn gappy(cols: usize) -> Vec<Vec<Option<f64>>> {
+        let mut f = wave_field(20.0, cols);
+        for (r, row) in f.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                if (r < 5 && (30..40).contains(&c)) || r == 50 || (c == cols - 1 && r % 3 == 0) {
+                    *v = None;
+                }
+                if let Some(x) = v {
+                    // Some cells congested.
+                    *x = (*x - 5.0 * (c % 7) as f64).max(0.5);
+                }
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn the_summary_gives_every_measure_the_field_gives() {
+        let f = gappy(200);
+        let s = FieldSummary::of(&f, None);
+        for cols in [1, 13, 61, 62, 130, 200, 250] {
+            let m = s.measures(cols);
+            let close = |a: f64, b: f64, what: &str| assert!((a.is_nan() && b.is_nan()) || (a - b).abs() < 1e-9, "{what} at {cols} columns: {a} vs {b}");
+            let n = cols.min(200);
+            // The direct definitions, cell by cell.
+            let direct_mean = mean_where(&f, n, |_, _| true);
+            let cells: Vec<f64> = f.iter().flat_map(|r| r.iter().take(n).flatten().copied()).collect();
+            close(m.mean_speed_kmh, direct_mean, "mean speed");
+            close(m.congested_share, cells.iter().filter(|v| **v * 3.6 < CONGESTED_BELOW_KMH).count() as f64 / cells.len() as f64, "congested share");
+            let (ws, wc) = wave_speed(&f, n);
+            close(m.wave_speed_kmh, ws, "wave speed");
+            close(m.wave_correlation, wc, "wave correlation");
+            for (a, b) in m.sixths_kmh.iter().zip(sixths_kmh(&f, n)) {
+                close(*a, b, "sixth");
+            }
+            for (a, b) in s.window_means_kmh(cols).iter().zip(window_means_kmh(&f, n)) {
+                close(*a, b, "5-minute window");
+            }
+            assert_eq!(s.window_means_kmh(cols).len(), window_means_kmh(&f, n).len());
+            let (a, b) = (s.coarse(cols), coarse(&f, n));
+            assert_eq!((a.len(), a[0].len()), (b.len(), b[0].len()));
+            for (x, y) in a.iter().flatten().zip(b.iter().flatten()) {
+                assert!(x.zip(*y).is_none_or(|(x, y)| (x - y).abs() < 1e-12) && x.is_some() == y.is_some(), "coarse {x:?} vs {y:?}");
+            }
+        }
+        // Against a summary-only reference: the same measures and coarse RMSE, no fine RMSE.
+        let slower: Vec<Vec<Option<f64>>> = f.iter().map(|r| r.iter().map(|v| v.map(|x| x - 1.0)).collect()).collect();
+        let full = field_measures(&slower, &f, 200);
+        let only = super::field_measures(&slower, &Reference { summary: &s, fine: None }, 200);
+        assert!((full.cell_rmse_kmh - 3.6).abs() < 1e-9 && only.cell_rmse_kmh.is_nan());
+        assert_eq!(FieldMeasures { cell_rmse_kmh: 0.0, ..full }, FieldMeasures { cell_rmse_kmh: 0.0, ..only });
+        assert!((full.coarse_cell_rmse_kmh - 3.6).abs() < 1e-9, "{}", full.coarse_cell_rmse_kmh);
+    }
+
+    #[test]
+    fn space_mean_speed_of_the_summary_is_the_fields() {
+        let f = constant(4, 3, |_, _| Some(10.0));
+        let q = vec![vec![1.0, 2.0, 1.0]; 4];
+        let k = vec![vec![0.1, 0.05, 0.2]; 4];
+        let s = FieldSummary::of(&f, Some((&q, &k)));
+        for cols in 1..=3 {
+            assert!((s.space_mean_speed_kmh(cols) - space_mean_speed_kmh(&q, &k, cols)).abs() < 1e-9);
+        }
+        assert!(FieldSummary::of(&f, None).space_mean_speed_kmh(3).is_nan(), "a simulated field's comes from its samples");
+    }
+
+    #[test]
+    fn the_summary_reads_back_exactly_and_bad_text_names_the_line() {
+        let f = gappy(70);
+        let q: Vec<Vec<f64>> = (0..104).map(|r| (0..70).map(|c| 0.1 + 1e-3 * (r * c) as f64 / 7.0).collect()).collect();
+        let s = FieldSummary::of(&f, Some((&q, &q)));
+        let text = s.to_csv(&["a comment".into()]);
+        assert!(text.starts_with("# a comment\n# fine_rows=104\ncolumn,slow,flow_vehps,density_vehpm,up_sum,up_n,"), "{}", &text[..200]);
+        assert_eq!(FieldSummary::from_csv(&text).unwrap(), s, "every value round-trips bit for bit");
+        let sim = FieldSummary::of(&f, None);
+        assert_eq!(FieldSummary::from_csv(&sim.to_csv(&[])).unwrap(), sim);
+        let bad = text.replacen("\n3,", "\n3,x", 1);
+        let e = FieldSummary::from_csv(&bad).unwrap_err();
+        assert!(e.contains("line 7") && e.contains("`slow`"), "{e}");
+        let e = FieldSummary::from_csv(&text.replacen("\n5,", "\n6,", 1)).unwrap_err();
+        assert!(e.contains("line 9") && e.contains("column index 6, expected 5"), "{e}");
+        assert!(FieldSummary::from_csv("column,slow\n").unwrap_err().contains("fine_rows"));
     }
 }

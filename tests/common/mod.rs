@@ -37,3 +37,26 @@ pub fn sumo_children(parent: u32) -> Vec<u32> {
     }
     out
 }
+
+/// The NGSIM excerpts committed for the tests, laid out like the shared folder
+/// (`tests/fixtures/shared/ngsim`, cut by `scripts/ngsim_fixtures`): `MPCFORMER_SHARED` for a
+/// command that should run on them.
+pub fn fixture_shared() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/shared")
+}
+
+/// The full NGSIM folder (`$MPCFORMER_SHARED/ngsim`, else `../shared/ngsim`) when it holds
+/// `file`; otherwise None, after printing that the full-data test `test` has nothing to check
+/// and which always-run test covers the excerpt instead.
+pub fn full_ngsim(file: &str, test: &str, fixture_test: &str) -> Option<std::path::PathBuf> {
+    let dir = mpcformer::tools::shared_ngsim_dir();
+    if dir.join(file).exists() {
+        Some(dir)
+    } else {
+        println!(
+            "{test}: the full NGSIM material is not here ({} is absent): only the excerpt was checked, by {fixture_test}; scripts/get_ngsim fetches it",
+            dir.join(file).display()
+        );
+        None
+    }
+}
