@@ -310,7 +310,7 @@ fn a_short_calibration_writes_the_table() {
         }
     }
     let md = std::fs::read_to_string(o2.join("calibration.md")).unwrap();
-    assert!(md.contains("from the shipped summary") && md.contains("`scripts/get_ngsim` fetches") && !md.contains("time-mean profile RMSE "), "{md}");
+    assert!(md.contains("from the shipped summary") && md.contains("`scripts/get_ngsim` fetches") && !md.contains("Speed field vs NGSIM macro field"), "{md}");
     assert_eq!(&std::fs::read(o2.join("field.png")).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
 }
 

@@ -46,14 +46,17 @@ pub fn fixture_shared() -> std::path::PathBuf {
 }
 
 /// The full NGSIM folder (`$MPCFORMER_SHARED/ngsim`, else `../shared/ngsim`) when it holds
-/// `file`; otherwise None, after printing that the full-data test `test` has nothing to check
+/// `file`; otherwise None, after printing (visibly) that the full-data test `test` has nothing to check
 /// and which always-run test covers the excerpt instead.
 pub fn full_ngsim(file: &str, test: &str, fixture_test: &str) -> Option<std::path::PathBuf> {
     let dir = mpcformer::tools::shared_ngsim_dir();
     if dir.join(file).exists() {
         Some(dir)
     } else {
-        println!(
+        // Straight to stderr, past the test harness's capture, so a run shows it.
+        use std::io::Write as _;
+        let _ = writeln!(
+            std::io::stderr(),
             "{test}: the full NGSIM material is not here ({} is absent): only the excerpt was checked, by {fixture_test}; scripts/get_ngsim fetches it",
             dir.join(file).display()
         );

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import tomllib
+import warnings
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 EXCERPTS = os.path.join(ROOT, "tests", "fixtures", "shared", "ngsim")
@@ -16,12 +17,13 @@ FT = 0.3048
 
 def full_ngsim(test, fixture_test):
     """The full NGSIM folder ($MPCFORMER_SHARED/ngsim, else ../shared/ngsim) when it holds the
-    macro field, else None after printing that only the excerpt test ran."""
+    macro field, else None after a warning (shown in pytest's summary) that only the excerpt
+    test ran."""
     shared = os.environ.get("MPCFORMER_SHARED")
     d = os.path.join(shared, "ngsim") if shared else os.path.join(ROOT, "..", "shared", "ngsim")
     if os.path.exists(os.path.join(d, "us101_macro", "velocity_ftps.txt")):
         return d
-    print(f"{test}: the full NGSIM material is not in {d}: only the excerpt was checked, by {fixture_test}; scripts/get_ngsim fetches it")
+    warnings.warn(f"{test}: the full NGSIM material is not in {d}: only the excerpt was checked, by {fixture_test}; scripts/get_ngsim fetches it")
     return None
 
 
