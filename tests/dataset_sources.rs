@@ -95,7 +95,8 @@ fn ngsim_subset_excerpt_reads_in_place() {
 
 #[test]
 fn ngsim_full_subset_reads_in_place() {
-    let Some(dir) = common::full_ngsim("us101_subset/trajectories.csv", "ngsim_full_subset_reads_in_place", "ngsim_subset_excerpt_reads_in_place") else {
+    let Some(dir) = common::full_ngsim("us101_subset/trajectories.csv", "ngsim_full_subset_reads_in_place", "ngsim_subset_excerpt_reads_in_place")
+    else {
         return;
     };
     assert_eq!(check_subset_file(&dir.join("us101_subset/trajectories.csv"), Some(4000)), 4000);

@@ -310,7 +310,10 @@ fn a_short_calibration_writes_the_table() {
         }
     }
     let md = std::fs::read_to_string(o2.join("calibration.md")).unwrap();
-    assert!(md.contains("from the shipped summary") && md.contains("`scripts/get_ngsim` fetches") && !md.contains("Speed field vs NGSIM macro field"), "{md}");
+    assert!(
+        md.contains("from the shipped summary") && md.contains("`scripts/get_ngsim` fetches") && !md.contains("Speed field vs NGSIM macro field"),
+        "{md}"
+    );
     assert_eq!(&std::fs::read(o2.join("field.png")).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
 }
 
@@ -383,7 +386,7 @@ fn check_calibration_outputs(o: &Path) {
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{png}");
     }
     assert!(!o.join("runs").exists(), "run folders are cleaned up");
-    assert!(std::fs::read_dir(&o).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().ends_with(".tmp")));
+    assert!(std::fs::read_dir(o).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().ends_with(".tmp")));
 }
 
 #[test]

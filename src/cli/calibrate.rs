@@ -10,7 +10,9 @@ use std::process::ExitCode;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::traffic::calibration_report::{all_cases_report, calibration_report, calibration_search, ngsim_reference_note, ngsim_summary, CalibrateRequest};
+use crate::traffic::calibration_report::{
+    all_cases_report, calibration_report, calibration_search, ngsim_reference_note, ngsim_summary, CalibrateRequest,
+};
 use crate::traffic::search::Evaluation;
 
 /// Arguments of `mpcformer calibrate`.

@@ -207,7 +207,14 @@ fn report_case(
         Some(fine) => (fine.clone(), "NGSIM US-101, 15 June 2005, 07:50-08:35"),
         None => (coarse_as_fine(ngsim, cols), "NGSIM US-101, 15 June 2005, 07:50-08:35 (100 m x 60 s cells: shipped summary)"),
     };
-    diagram_png(&req.out.join("field.png"), &ngsim_picture, ngsim_title, &first_seed_field, &format!("Simulation, {} seed {}", case.name, seeds[0]), cols)
+    diagram_png(
+        &req.out.join("field.png"),
+        &ngsim_picture,
+        ngsim_title,
+        &first_seed_field,
+        &format!("Simulation, {} seed {}", case.name, seeds[0]),
+        cols,
+    )
     .map_err(CalibrateError::Drawing)?;
     let lines = [
         ngsim_sixths(&frows),

@@ -81,6 +81,9 @@ pub(crate) struct Reference<'a> {
     pub fine: Option<&'a Field>,
 }
 
+/// The flow (veh/s) and density (veh/m) fields beside a speed field, same shape.
+pub type FlowDensity<'a> = (&'a [Vec<f64>], &'a [Vec<f64>]);
+
 /// A cell sum: the sum of the speeds (m/s) of the cells with data, and their number.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CellSum {
@@ -142,7 +145,7 @@ fn coarse_of(i: usize, cell: f64, coarse_cell: f64) -> usize {
 impl FieldSummary {
     /// The summary of `field` (rows of 20 ft from the upstream end, columns of 5 s), with the
     /// flow (veh/s) and density (veh/m) fields of the same shape where known.
-    pub fn of(field: &Field, flow_density: Option<(&[Vec<f64>], &[Vec<f64>])>) -> Self {
+    pub fn of(field: &Field, flow_density: Option<FlowDensity>) -> Self {
         let rows = field.len();
         let cols = field.iter().map(Vec::len).max().unwrap_or(0);
         let n_coarse = if rows == 0 { 0 } else { coarse_of(rows - 1, MACRO_CELL_M, COARSE_CELL_M) + 1 };
@@ -312,7 +315,11 @@ impl FieldSummary {
                 continue;
             }
             let Some(h) = &header else {
-                header = Some(line.split(',').collect());
+                let names: Vec<&str> = line.split(',').collect();
+                if names.len() < 4 || !names.len().is_multiple_of(2) {
+                    return Err(at(format!("header with {} columns: expected 4 and pairs of sum and count", names.len())));
+                }
+                header = Some(names);
                 continue;
             };
             let f: Vec<&str> = line.split(',').collect();
@@ -325,7 +332,8 @@ impl FieldSummary {
                 return Err(at(format!("column index {}, expected {}", f[0], columns.len())));
             }
             let flow_density = if f[2].is_empty() { None } else { Some((num(2)?, num(3)?)) };
-            let cells: Vec<CellSum> = (4..f.len()).step_by(2).map(|j| Ok(CellSum { sum: num(j)?, n: count(j + 1)? })).collect::<Result<_, String>>()?;
+            let cells: Vec<CellSum> =
+                (4..f.len()).step_by(2).map(|j| Ok(CellSum { sum: num(j)?, n: count(j + 1)? })).collect::<Result<_, String>>()?;
             if cells.len() < 2 + SIXTHS {
                 return Err(at(format!("{} cell sums, expected at least {}", cells.len(), 2 + SIXTHS)));
             }
@@ -677,7 +685,8 @@ mod tests {
         let s = FieldSummary::of(&f, None);
         for cols in [1, 13, 61, 62, 130, 200, 250] {
             let m = s.measures(cols);
-            let close = |a: f64, b: f64, what: &str| assert!((a.is_nan() && b.is_nan()) || (a - b).abs() < 1e-9, "{what} at {cols} columns: {a} vs {b}");
+            let close =
+                |a: f64, b: f64, what: &str| assert!((a.is_nan() && b.is_nan()) || (a - b).abs() < 1e-9, "{what} at {cols} columns: {a} vs {b}");
             let n = cols.min(200);
             // The direct definitions, cell by cell.
             let direct_mean = mean_where(&f, n, |_, _| true);
@@ -736,6 +745,7 @@ mod tests {
         assert!(e.contains("line 7") && e.contains("`slow`"), "{e}");
         let e = FieldSummary::from_csv(&text.replacen("\n5,", "\n6,", 1)).unwrap_err();
         assert!(e.contains("line 9") && e.contains("column index 6, expected 5"), "{e}");
-        assert!(FieldSummary::from_csv("column,slow\n").unwrap_err().contains("fine_rows"));
+        assert!(FieldSummary::from_csv("column,slow\n").unwrap_err().contains("header with 2 columns"));
+        assert!(FieldSummary::from_csv("column,slow,flow_vehps,density_vehpm,up_sum,up_n\n").unwrap_err().contains("fine_rows"));
     }
 }
