@@ -19,7 +19,7 @@ fn edited_world(edit: impl Fn(String) -> String) -> (tempfile::TempDir, PathBuf)
     let scen = dir.path().join("scenarios");
     std::fs::create_dir_all(&scen).unwrap();
     let src = us101_world_file().parent().unwrap().to_path_buf();
-    for name in ["us101_world.toml", "calibration_targets.toml", "us101_calibrated.toml", "ngsim_downstream_speed.csv"] {
+    for name in ["us101_world.toml", "calibration_targets.toml", "us101_calibrated.toml", "ngsim_downstream_speed.csv", "ngsim_macro_summary.csv"] {
         if src.join(name).exists() {
             std::fs::copy(src.join(name), scen.join(name)).unwrap();
         }
