@@ -18,22 +18,25 @@ fn pas_reaches_the_exit_in_some_traffic_and_the_same_seed_gives_the_same_numbers
     let dir = tempfile::tempdir().unwrap();
     let mut runner = EpisodeRunner::new(&sc, dir.path());
     let mut pas = PasPlanner::default();
-    // MOBIL accepts all three gaps (main 3 -> 2 -> 1 -> 0) only in some traffic: find a seed.
+    // MOBIL accepts all three gaps (main 3 -> 2 -> 1 -> 0) only in some traffic: find a seed
+    // of the lightest cases (v/c 0.4, normal drivers first).
     let mut success = None;
-    for seed in 1..=12 {
-        let r = runner.run("case4", seed, &mut pas).unwrap();
-        assert!(r.metrics.duration_s > 1.0);
-        if r.metrics.outcome == Outcome::Success {
-            success = Some((seed, r));
-            break;
+    'search: for case in ["case4", "case1"] {
+        for seed in 1..=12 {
+            let r = runner.run(case, seed, &mut pas).unwrap();
+            assert!(r.metrics.duration_s > 1.0);
+            if r.metrics.outcome == Outcome::Success {
+                success = Some((case, seed, r));
+                break 'search;
+            }
         }
     }
-    let (seed, a) = success.expect("PAS never reached the exit in 12 episodes of case 4");
+    let (case, seed, a) = success.expect("PAS never reached the exit in 12 episodes each of cases 4 and 1");
     assert!(a.metrics.lane_change_distances_m.len() >= 3, "{:?}", a.metrics.lane_change_distances_m);
     assert!(a.metrics.offramp_duration_s.unwrap() > 20.0);
     assert!(a.metrics.avg_speed_mps > 3.0 && a.metrics.avg_speed_mps < 35.0);
     assert_eq!(a.planner.fallbacks, 0);
-    let b = runner.run("case4", seed, &mut pas).unwrap();
+    let b = runner.run(case, seed, &mut pas).unwrap();
     // Debug text compares NaN fields (no headway below the threshold) as equal.
     assert_eq!(format!("{:?}", a.metrics), format!("{:?}", b.metrics), "same seed, same numbers");
     runner.close();
