@@ -301,6 +301,16 @@ pub(crate) fn on_interrupt() -> Cleaned {
     REGISTRY.interrupt()
 }
 
+/// For a host that handles the signal itself (the Python extension's SIGTERM handler): what the
+/// binary's signal thread does before it exits, [`on_interrupt`] then [`settle`]; returns (SUMO
+/// processes killed, folders removed). The process must exit right after: nothing new can be
+/// created from then on.
+pub fn clean_up_before_exit() -> (usize, usize) {
+    let cleaned = on_interrupt();
+    settle();
+    (cleaned.children_killed, cleaned.dirs_removed)
+}
+
 /// Waits until no other thread is inside the registry (one may be removing what it registered
 /// after the interrupt). Called by the signal thread after [`on_interrupt`], right before exit.
 pub(crate) fn settle() {

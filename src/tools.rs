@@ -155,6 +155,48 @@ pub fn python() -> Result<PathBuf, ToolError> {
     tool_from_env_or("MPCFORMER_PYTHON", "the project Python", || Ok(venv()?.join("bin/python")))
 }
 
+/// `s` as the value of a double-quoted XML attribute (or element text): `&`, `<`, `>`, `"`
+/// and `'` escaped, so a name from a file (a car-following model, an id) is one value, never
+/// markup.
+pub fn xml_escape(s: &str) -> std::borrow::Cow<'_, str> {
+    if !s.contains(['&', '<', '>', '"', '\'']) {
+        return std::borrow::Cow::Borrowed(s);
+    }
+    let mut out = String::with_capacity(s.len() + 8);
+    for c in s.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            c => out.push(c),
+        }
+    }
+    std::borrow::Cow::Owned(out)
+}
+
+/// `s` inside an XML comment: `--` (which would end or break it) spaced out.
+pub fn xml_comment(s: &str) -> String {
+    s.replace("--", "- -")
+}
+
+/// The environment variable that turns ONNX Runtime's telemetry off before it starts.
+pub const ORT_TELEMETRY_OFF: &str = "ORT_DISABLE_TELEMETRY";
+
+/// Turns ONNX Runtime's telemetry off for this process unless the user set
+/// [`ORT_TELEMETRY_OFF`] themselves. ONNX Runtime 1.31's Linux builds record one event per
+/// process (executable, CPU, memory, VM, a device id) into
+/// `~/.cache/Microsoft/DeveloperTools/.onnxruntime/` when their environment is created, before
+/// the API's `DisableTelemetryEvents` (`ort`'s `with_telemetry(false)`) can act; only
+/// `ORT_DISABLE_TELEMETRY=1` set before then stops it (no event, no device id, no file). Call
+/// before other threads run (the binary: first thing in `main`): it sets a process variable.
+pub fn turn_onnxruntime_telemetry_off() {
+    if std::env::var_os(ORT_TELEMETRY_OFF).is_none() {
+        std::env::set_var(ORT_TELEMETRY_OFF, "1");
+    }
+}
+
 /// The ONNX Runtime shared library from the `onnxruntime` wheel, for `ort`'s load-dynamic.
 pub(crate) fn onnxruntime_library() -> Result<PathBuf, ToolError> {
     tool_from_env_or("ORT_DYLIB_PATH", "libonnxruntime", || {

@@ -49,7 +49,8 @@ struct Session {
     /// The road at the last planning instant (for the desired speed after an episode ended).
     last_road: Option<RoadFacts>,
     lateral: LateralController,
-    _dir: tempfile::TempDir,
+    /// Registered with `mpcformer::cleanup`, so [`clean_up_before_exit`] removes it too.
+    _dir: mpcformer::cleanup::TempDir,
 }
 
 /// An observation and the outcome once the episode has ended.
@@ -61,7 +62,7 @@ fn err(e: impl std::fmt::Display) -> PyErr {
 
 impl Session {
     fn new(scenario: &'static OffRampScenario, warm_states: Option<&Path>) -> PyResult<Self> {
-        let dir = tempfile::tempdir().map_err(err)?;
+        let dir = mpcformer::cleanup::tempdir().map_err(err)?;
         let mut runner = EpisodeRunner::new(scenario, dir.path());
         runner.warm_states = warm_states.map(WarmStates::new);
         let context = scenario.planner_context();
@@ -98,10 +99,15 @@ impl Session {
         }
     }
 
-    /// Starts an episode (the case checked by the caller).
+    /// Starts an episode (the case checked by the caller). A reset that fails (this session's
+    /// SUMO died, or did not start) is tried once more on a fresh SUMO, as a sweep retries an
+    /// episode: a session recovers from a dead SUMO at its next reset.
     fn reset(&mut self, case: &str, seed: u64) -> Result<Observed, String> {
         self.last_road = None;
-        self.runner.reset(case, seed).map_err(|e| format!("{e}"))?;
+        if let Err(first) = self.runner.reset(case, seed) {
+            self.close();
+            self.runner.reset(case, seed).map_err(|e| format!("{e} (and before, on the SUMO that was running: {first})"))?;
+        }
         Ok((self.observe(), self.runner.outcome().map(Outcome::class)))
     }
 
@@ -120,7 +126,9 @@ impl Session {
 
     fn close(&mut self) {
         let dir = self._dir.path().to_path_buf();
-        let old = std::mem::replace(&mut self.runner, EpisodeRunner::new(self.scenario, &dir));
+        let mut fresh = EpisodeRunner::new(self.scenario, &dir);
+        fresh.warm_states = self.runner.warm_states.clone();
+        let old = std::mem::replace(&mut self.runner, fresh);
         old.close();
     }
 }
@@ -258,27 +266,43 @@ struct VecEpisodeCore {
 
 /// (observations `[n, OBS_LEN]`, the outcome of each environment, None while it runs).
 type VecObserved<'py> = (Bound<'py, PyArray2<f32>>, Vec<Option<&'static str>>);
+/// [`VecObserved`] and each environment's error (None where its step worked; its observation
+/// is then zeros and its episode over).
+type VecStepped<'py> = (Bound<'py, PyArray2<f32>>, Vec<Option<&'static str>>, Vec<Option<String>>);
 
 impl VecEpisodeCore {
-    fn gather<'py>(&self, py: Python<'py>, results: Vec<(usize, Result<Observed, String>)>) -> PyResult<VecObserved<'py>> {
+    /// The observations and outcomes in order, an error message where a session failed.
+    fn collect<'py>(py: Python<'py>, results: Vec<(usize, Result<Observed, String>)>) -> PyResult<VecStepped<'py>> {
         let mut flat = Vec::with_capacity(results.len() * OBS_LEN);
         let mut outcomes = Vec::with_capacity(results.len());
-        let mut failures = Vec::new();
+        let mut errors = Vec::with_capacity(results.len());
         for (i, r) in results {
             match r {
                 Ok((obs, outcome)) => {
                     flat.extend_from_slice(&obs);
                     outcomes.push(outcome);
+                    errors.push(None);
                 }
-                Err(e) => failures.push(format!("environment {i}: {e}")),
+                Err(e) => {
+                    flat.extend(std::iter::repeat_n(0.0, OBS_LEN));
+                    outcomes.push(None);
+                    errors.push(Some(format!("environment {i}: {e}")));
+                }
             }
-        }
-        if !failures.is_empty() {
-            return Err(PyRuntimeError::new_err(failures.join("; ")));
         }
         let n = outcomes.len();
         let obs = numpy::ndarray::Array2::from_shape_vec((n, OBS_LEN), flat).map_err(err)?;
-        Ok((PyArray2::from_owned_array(py, obs), outcomes))
+        Ok((PyArray2::from_owned_array(py, obs), outcomes, errors))
+    }
+
+    /// As [`Self::collect`], but any failure is an error naming every failed environment.
+    fn gather<'py>(py: Python<'py>, results: Vec<(usize, Result<Observed, String>)>) -> PyResult<VecObserved<'py>> {
+        let (obs, outcomes, errors) = Self::collect(py, results)?;
+        let failures: Vec<String> = errors.into_iter().flatten().collect();
+        if !failures.is_empty() {
+            return Err(PyRuntimeError::new_err(failures.join("; ")));
+        }
+        Ok((obs, outcomes))
     }
 
     fn session(&mut self, i: usize) -> PyResult<&mut Session> {
@@ -350,13 +374,16 @@ impl VecEpisodeCore {
         let order: Vec<usize> = chosen.iter().map(|(i, _)| *i).collect();
         let mut refs: Vec<&mut Session> = chosen.into_iter().map(|(_, s)| s).collect();
         let results = py.allow_threads(|| on_all(&mut refs, |k, s| s.reset(&cases[k], seeds[k])));
-        self.gather(py, order.into_iter().zip(results).collect())
+        Self::gather(py, order.into_iter().zip(results).collect())
     }
 
     /// Applies one NS action per environment (`actions[i] = (accel, lateral)`, each in [-1, 1])
     /// over one planning interval, all environments at once; returns the observations
-    /// `[num_envs, OBS_LEN]` and each environment's outcome once its episode has ended.
-    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray2<'py, f64>) -> PyResult<VecObserved<'py>> {
+    /// `[num_envs, OBS_LEN]`, each environment's outcome once its episode has ended, and each
+    /// environment's error: an environment whose step failed (its SUMO died) has an error
+    /// message and zeros; the others' steps stand, and a reset of the failed one alone starts
+    /// it on a fresh SUMO.
+    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray2<'py, f64>) -> PyResult<VecStepped<'py>> {
         let a = actions.as_array();
         if a.shape() != [self.sessions.len(), ACTION_LEN] {
             return Err(PyValueError::new_err(format!("step: actions of shape {:?}, expected [{}, {ACTION_LEN}]", a.shape(), self.sessions.len())));
@@ -364,7 +391,7 @@ impl VecEpisodeCore {
         let a: Vec<[f64; 2]> = a.rows().into_iter().map(|r| [r[0], r[1]]).collect();
         let mut refs: Vec<&mut Session> = self.sessions.iter_mut().collect();
         let results = py.allow_threads(|| on_all(&mut refs, |i, s| s.step(a[i][0], a[i][1])));
-        self.gather(py, results.into_iter().enumerate().collect())
+        Self::collect(py, results.into_iter().enumerate().collect())
     }
 
     /// Environment `i`'s ended episode's metrics (what a sweep row records); None while it runs.
@@ -425,6 +452,14 @@ impl NsPolicy {
     }
 }
 
+/// Kills every SUMO and removes every temporary folder of this process's environments (what the
+/// binary does on SIGTERM); returns (SUMO processes killed, folders removed). For a signal
+/// handler right before the process exits: no environment can be used after it.
+#[pyfunction]
+fn clean_up_before_exit() -> (usize, usize) {
+    mpcformer::cleanup::clean_up_before_exit()
+}
+
 /// Length of an observation vector.
 #[pyfunction]
 fn observation_length() -> usize {
@@ -437,6 +472,7 @@ fn _mpcformer(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<VecEpisodeCore>()?;
     m.add_class::<NsPolicy>()?;
     m.add_function(wrap_pyfunction!(observation_length, m)?)?;
+    m.add_function(wrap_pyfunction!(clean_up_before_exit, m)?)?;
     m.add("EGO_FEATURES", EGO_FEATURES)?;
     m.add("SLOT_FEATURES", SLOT_FEATURES)?;
     m.add("SLOTS", SLOTS)?;

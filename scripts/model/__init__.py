@@ -7,3 +7,9 @@ reference_dynamics (independent numpy eq. 13 for fixtures), network (the model),
 bench (onnxruntime latency), make_fixtures (shared test assets). Run from the repository root:
 `python -m scripts.model.<module> --help`.
 """
+
+import os
+
+# ONNX Runtime records a telemetry event per process unless this is set before it starts
+# (README "ONNX Runtime telemetry"); set it yourself to decide otherwise.
+os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")

@@ -51,6 +51,8 @@ enum Command {
 
 /// Entry point of the binary.
 pub fn main() -> ExitCode {
+    // Before any thread: it sets a process environment variable.
+    crate::tools::turn_onnxruntime_telemetry_off();
     signals::install();
     let cli = Cli::parse();
     let result = match cli.command {

@@ -406,16 +406,25 @@ impl<'s> EpisodeRunner<'s> {
         let version = self.sumo_version.clone().unwrap_or_default();
         let io = |file: PathBuf| move |source| EpisodeError::Io { file, source };
         let key = WarmKey::new(&version, case, seed, warmup_s, args).map_err(io(cache.dir().to_path_buf()))?;
-        let state = match cache.lookup(&key) {
-            Some(state) => state,
-            None => {
+        let rebuild = match cache.lookup(&key) {
+            warm::Lookup::Hit(state) => Ok(state),
+            warm::Lookup::Miss => Err(None),
+            warm::Lookup::Bad { state, why } => Err(Some((state, why))),
+        };
+        let state = match rebuild {
+            Ok(state) => state,
+            Err(bad) => {
+                if let Some((state, why)) = bad {
+                    eprintln!("warm state {} of case {case}, seed {seed}: {why}; rebuilding it", state.display());
+                }
                 let mut warm_args = args.to_vec();
                 warm_args.extend(warm::SAVE_ARGS.iter().map(|s| s.to_string()));
                 let client = self.client(&warm_args)?;
                 client.step_into(warmup_s, &mut StepResults::new())?;
                 let scratch = cache.scratch_file(&key).map_err(io(cache.dir().to_path_buf()))?;
-                client.save_state(&scratch)?;
-                cache.commit(&key, &scratch).map_err(io(scratch.clone()))?
+                let at = scratch.path().to_path_buf();
+                client.save_state(&at)?;
+                cache.commit(&key, scratch).map_err(io(at))?
             }
         };
         let client = self.client(&warm::load_args(args, &state, warmup_s))?;

@@ -50,6 +50,9 @@ pub struct EpisodeSpec {
     pub lateral_resolution_m: f64,
 }
 
+/// The longest warm-up, time limit or insertion wait of an episode (s of simulated time).
+pub const MAX_EPISODE_PART_S: f64 = 3600.0;
+
 /// A problem with the scenario file.
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -63,6 +66,9 @@ pub enum ScenarioError {
     UnknownCase { file: PathBuf, case: String, world: PathBuf, known: String },
     #[error(transparent)]
     World(#[from] WorldError),
+    /// The file the scenario's `world` names cannot be read or is not a world file.
+    #[error("{file}: field `world` names {world}, which is not a readable world file: {source}")]
+    WorldFile { file: PathBuf, world: String, source: WorldError },
     #[error("grid cell `{cell}`: {message}")]
     GridCell { cell: String, message: String },
 }
@@ -116,6 +122,13 @@ impl OffRampScenario {
                 return Err(field(name, format!("must be a positive number, got {v}")));
             }
         }
+        // An episode's route file holds its whole demand: bounded before it is generated.
+        let durations = [("episode.warmup_s", ep.warmup_s), ("episode.time_limit_s", ep.time_limit_s), ("episode.insert_timeout_s", ep.insert_timeout_s)];
+        for (name, v) in durations {
+            if v > MAX_EPISODE_PART_S {
+                return Err(field(name, format!("must be at most {MAX_EPISODE_PART_S} s (an hour of simulated time), got {v}")));
+            }
+        }
         // The social model, the scene histories and the MPC are discretised at the model step;
         // the planner would otherwise apply each plan for a different time than it predicted.
         let model_step = crate::scene::MODEL_STEP_S;
@@ -138,7 +151,12 @@ impl OffRampScenario {
             return Err(field("episodes_per_case", "must be at least 1".into()));
         }
         let world_file = file.parent().unwrap_or(Path::new(".")).join(&spec.world);
-        let world = World::load(&world_file)?;
+        let world = World::load(&world_file).map_err(|e| match e {
+            WorldError::Io { .. } | WorldError::Parse { .. } if e.file() == world_file.as_path() => {
+                ScenarioError::WorldFile { file: file.into(), world: format!("\"{}\"", spec.world), source: e }
+            }
+            other => ScenarioError::World(other),
+        })?;
         let step = world.spec.step_length_s;
         let ratio = ep.planning_interval_s / step;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio.round() < 1.0 {

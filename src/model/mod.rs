@@ -90,6 +90,10 @@ pub enum ModelError {
     /// The model returned NaN or infinity (the planner falls back).
     #[error("model output `{tensor}` is not finite ({value}) at index {index:?}")]
     NonFinite { tensor: &'static str, index: Vec<usize>, value: f64 },
+    /// The model returned a value outside the contract's bounds (models/README.md section 3;
+    /// the planner falls back).
+    #[error("model output `{tensor}` is outside the contract's bounds ({bound}, models/README.md section 3): {value} at index {index:?}")]
+    OutOfBounds { tensor: &'static str, index: Vec<usize>, value: f64, bound: &'static str },
 }
 
 /// The encoder-decoder's contract with the planner (paper eq. 25 / 43).

@@ -9,8 +9,9 @@
 //! encoded once and shared by the B plans) or B (version 1: the scene repeated once per plan).
 //!
 //! One [`SocialModel::predict`] call is one ONNX Runtime run with batch B = number of candidate
-//! plans. A non-finite output value is an error ([`ModelError::NonFinite`]); the planner then
-//! uses its fallback.
+//! plans. A non-finite output value is an error ([`ModelError::NonFinite`]), and so is a value
+//! outside the contract's bounds ([`ModelError::OutOfBounds`], [`check_bounds`]); the planner
+//! then uses its fallback.
 //!
 //! ONNX Runtime is loaded once per process from [`crate::tools::onnxruntime_library`] (one
 //! `ort` environment per process, see [`environment`]).
@@ -109,6 +110,9 @@ pub enum OnnxError {
     /// An output holds NaN or infinity.
     #[error("{file}: output `{tensor}` is not finite ({value}) at index {index:?}")]
     NonFinite { file: PathBuf, tensor: &'static str, index: Vec<usize>, value: f32 },
+    /// An output value is outside the contract's bounds ([`check_bounds`]).
+    #[error("{file}: output `{tensor}` is outside the contract's bounds ({bound}, models/README.md section 3): {value} at index {index:?}")]
+    OutOfBounds { file: PathBuf, tensor: &'static str, index: Vec<usize>, value: f32, bound: &'static str },
     /// The inputs have inconsistent sizes (a programming error of the caller).
     #[error("bad model input: {0}")]
     Input(String),
@@ -118,6 +122,7 @@ impl From<OnnxError> for ModelError {
     fn from(e: OnnxError) -> Self {
         match e {
             OnnxError::NonFinite { tensor, index, value, .. } => ModelError::NonFinite { tensor, index, value: value as f64 },
+            OnnxError::OutOfBounds { tensor, index, value, bound, .. } => ModelError::OutOfBounds { tensor, index, value: value as f64, bound },
             other => ModelError::Inference(other.to_string()),
         }
     }
@@ -135,6 +140,8 @@ pub fn environment() -> Result<&'static Environment, OnnxError> {
             let library =
                 crate::tools::onnxruntime_library().map_err(|e| OnnxError::Runtime { library: "libonnxruntime".into(), message: e.to_string() })?;
             let shown = library.display().to_string();
+            // The binary has set it already; a library user (tests, the Python extension) may not.
+            crate::tools::turn_onnxruntime_telemetry_off();
             let builder = ort::init_from(&library).map_err(|e| OnnxError::Runtime { library: shown.clone(), message: e.to_string() })?;
             builder.with_name("mpcformer").with_telemetry(false).build().map_err(|e| OnnxError::Runtime { library: shown, message: e.to_string() })
         })
@@ -518,7 +525,8 @@ impl OnnxSocialModel {
         self.settings
     }
 
-    /// One ONNX Runtime run on raw inputs; outputs are checked for shape and finiteness.
+    /// One ONNX Runtime run on raw inputs; outputs are checked for shape, finiteness and the
+    /// contract's bounds ([`check_bounds`]).
     pub fn infer(&self, inputs: &OnnxInputs) -> Result<OnnxOutputs, OnnxError> {
         inputs.check()?;
         let (b, s, n) = (inputs.batch, inputs.scenes, inputs.horizon);
@@ -554,11 +562,47 @@ impl OnnxSocialModel {
             if let Some(pos) = values.iter().position(|x| !x.is_finite()) {
                 return Err(OnnxError::NonFinite { file: self.file.clone(), tensor: name, index: unravel(pos, &shape), value: values[pos] });
             }
+            if let Some((index, value, bound)) = check_bounds(name, values, &shape) {
+                return Err(OnnxError::OutOfBounds { file: self.file.clone(), tensor: name, index, value, bound });
+            }
             data.push(values.to_vec());
         }
         let mut it = data.into_iter();
         let mut next = || it.next().expect("six outputs");
         Ok(OnnxOutputs { batch: b, horizon: n, modes: m, c: next(), b_ego: next(), b_surr: next(), mu: next(), sigma: next(), prob: next() })
+    }
+}
+
+/// The contract's bound on the interaction blocks C, B_ego and B_surr (models/README.md
+/// section 3: `c_max`, `b_max`; tanh heads, so a float32 saturation may reach it exactly).
+pub const BLOCK_BOUND: f32 = 0.5;
+/// The bounds on the modes' means: |a| <= 5 m/s^2, |delta_f| <= 0.2 rad.
+pub const MU_BOUNDS: [f32; 2] = [5.0, 0.2];
+/// How far the mode probabilities of one plan may sum from 1.
+pub const PROB_SUM_TOLERANCE: f32 = 1e-3;
+
+/// The first value of output `name` (finite, of `shape`) outside the contract's bounds
+/// (models/README.md section 3): its index, value and the bound it breaks. The planner builds
+/// its dynamics from these outputs, so a value outside them is a broken model, not a prediction.
+pub(crate) fn check_bounds(name: &'static str, values: &[f32], shape: &[usize]) -> Option<(Vec<usize>, f32, &'static str)> {
+    let first = |bad: &dyn Fn(usize, f32) -> bool| values.iter().enumerate().find(|(i, x)| bad(*i, **x)).map(|(i, x)| (unravel(i, shape), *x));
+    match name {
+        "C" => first(&|_, x| x.abs() > BLOCK_BOUND).map(|(i, x)| (i, x, "|C| <= 0.5")),
+        "B_ego" => first(&|_, x| x.abs() > BLOCK_BOUND).map(|(i, x)| (i, x, "|B_ego| <= 0.5")),
+        "B_surr" => first(&|_, x| x.abs() > BLOCK_BOUND).map(|(i, x)| (i, x, "|B_surr| <= 0.5")),
+        "mu" => first(&|i, x| x.abs() > MU_BOUNDS[i % 2]).map(|(i, x)| (i, x, "|mu_a| <= 5 m/s^2, |mu_delta| <= 0.2 rad")),
+        "sigma" => first(&|_, x| x <= 0.0).map(|(i, x)| (i, x, "sigma > 0")),
+        "prob" => {
+            if let Some(bad) = first(&|_, x| !(0.0..=1.0).contains(&x)) {
+                return Some((bad.0, bad.1, "0 <= prob <= 1"));
+            }
+            let modes = shape.last().copied().unwrap_or(1).max(1);
+            values.chunks(modes).enumerate().find_map(|(b, p)| {
+                let sum: f32 = p.iter().sum();
+                ((sum - 1.0).abs() > PROB_SUM_TOLERANCE).then(|| (vec![b], sum, "the modes' prob sum to 1 (the value is the sum)"))
+            })
+        }
+        _ => None,
     }
 }
 

@@ -9,7 +9,11 @@
 //! matrix of [`matrix`]: `matrix.csv`, `matrix_diff.csv`, `matrix.md` and its heatmaps.
 //! Files are written to a temporary name and renamed, so a failed report leaves no half file.
 //! Rows of different configurations are reported as separate rows, never pooled; a last line
-//! cut by a crash is reported (on stderr and in `table9.md`), not silently skipped.
+//! cut by a crash is reported (on stderr and in `table9.md`), not silently skipped. Every row is
+//! checked first ([`crate::sweep::check`]): a row that is not valid (schema, required fields,
+//! its case's v/c and style, its seed) is left out and named with its line and why, on stderr,
+//! in `table9.md` and `matrix.md`, and in `left_out.csv`; two finished rows of one episode that
+//! disagree make the report fail, naming both lines.
 //!
 //! `mpcformer report DIR --compare OTHER` writes `DIR/compare.md` and `DIR/compare.csv`
 //! instead ([`compare`]): the two runs side by side with significance tests.
@@ -23,7 +27,8 @@ pub mod tables;
 
 use std::path::{Path, PathBuf};
 
-use crate::sweep::results::{latest_by_key, read_results, ResultsError};
+use crate::sweep::results::{InvalidRow, ResultsError};
+use crate::sweep::{check_results, DirectoryRecord};
 pub use plots::PlotError;
 pub use tables::{group, Group};
 
@@ -48,33 +53,58 @@ fn plot_atomic(file: &Path, draw: impl FnOnce(&Path) -> Result<(), PlotError>) -
     crate::tools::write_atomic_with(file, |tmp| draw(tmp).map_err(ReportError::from), |source| ReportError::Write { file: file.into(), source })
 }
 
-/// The latest rows of `dir/episodes.jsonl`, grouped, and a note for a cut last line (Markdown,
-/// empty when the file is whole).
-fn load(dir: &Path) -> Result<(Vec<crate::sweep::EpisodeRow>, Vec<Group>, String), ReportError> {
+/// The rows of `dir/episodes.jsonl` that pass every check ([`crate::sweep::check`], against
+/// `dir/sweep.json`), grouped; a note (Markdown, empty when nothing was left out) naming a cut
+/// last line and every row left out with why, also printed on stderr; and the rows left out.
+fn load(dir: &Path) -> Result<(Vec<crate::sweep::EpisodeRow>, Vec<Group>, String, Vec<InvalidRow>), ReportError> {
     let results = dir.join("episodes.jsonl");
-    let file = read_results(&results)?;
+    let record = DirectoryRecord::load(dir).map_err(|e| ReportError::Results(ResultsError::Record { message: e.to_string() }))?;
+    let checked = check_results(&results, &record)?;
     let mut notes = String::new();
-    if let Some(line) = file.cut_last_line {
+    if let Some(line) = checked.cut_last_line {
         let note = format!(
             "{}:{line}: the last line was cut short (a crash during a write?); 1 line left out, {} rows read",
             results.display(),
-            file.rows.len()
+            checked.rows.len() + checked.left_out.len()
         );
         eprintln!("report: {note}");
         notes.push_str(&format!("\n**Note:** {note}.\n"));
     }
-    let rows: Vec<_> = latest_by_key(file.rows).into_values().collect();
+    if !checked.left_out.is_empty() {
+        let head = format!("{}: {} row(s) left out (not valid; see left_out.csv; a rerun of the sweep runs them again)", results.display(), checked.left_out.len());
+        eprintln!("report: {head}:");
+        notes.push_str(&format!("\n**Note:** {head}:\n\n"));
+        for l in checked.left_out_lines() {
+            eprintln!("  {l}");
+            notes.push_str(&format!("- {l}\n"));
+        }
+    }
+    if !checked.record_checked {
+        let note = format!("{}: no sweep.json beside it: the rows' v/c, style and seeds were not checked against their configuration", results.display());
+        eprintln!("report: {note}");
+        notes.push_str(&format!("\n**Note:** {note}.\n"));
+    }
+    let rows = checked.rows;
     if rows.is_empty() {
         return Err(ReportError::Empty(results));
     }
     let groups = group(&rows);
-    Ok((rows, groups, notes))
+    Ok((rows, groups, notes, checked.left_out))
+}
+
+/// `left_out.csv`: `line,case,planner,episode,reason`, one line per row left out.
+fn left_out_csv(left_out: &[InvalidRow]) -> String {
+    let mut out = String::from("line,case,planner,episode,reason\n");
+    for r in left_out {
+        out.push_str(&format!("{},{},{},{},\"{}\"\n", r.line, r.key.case, r.key.planner, r.key.episode, r.reason.replace('"', "\"\"")));
+    }
+    out
 }
 
 /// Writes `dir/compare.md` and `dir/compare.csv`: run `dir` (A) against run `other` (B).
 pub(crate) fn write_comparison(dir: &Path, other: &Path) -> Result<Vec<PathBuf>, ReportError> {
-    let (_, a, notes_a) = load(dir)?;
-    let (_, b, notes_b) = load(other)?;
+    let (_, a, notes_a, _) = load(dir)?;
+    let (_, b, notes_b, _) = load(other)?;
     let c = compare::compare(&a, &b);
     let md = compare::compare_md(&c, &dir.display().to_string(), &other.display().to_string()) + &notes_a + &notes_b;
     let mut written = Vec::new();
@@ -89,7 +119,7 @@ pub(crate) fn write_comparison(dir: &Path, other: &Path) -> Result<Vec<PathBuf>,
 /// Writes every table and plot into `dir` from `dir/episodes.jsonl`; returns the files written.
 pub(crate) fn write_report(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let results = dir.join("episodes.jsonl");
-    let (rows, groups, notes) = load(dir)?;
+    let (rows, groups, notes, left_out) = load(dir)?;
     let mixed = tables::mixed_configurations(&groups);
     if !mixed.is_empty() {
         eprintln!(
@@ -105,6 +135,7 @@ pub(crate) fn write_report(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
         ("metrics.csv", tables::metrics_csv(&groups)),
         ("metrics.md", tables::metrics_md(&groups) + &against_paper::against_paper_md(&groups)),
         ("collisions.md", tables::collisions_md(&rows, dir, "scenarios/offramp.toml")),
+        ("left_out.csv", left_out_csv(&left_out)),
     ] {
         let f = dir.join(name);
         write_atomic(&f, &text)?;

@@ -102,6 +102,18 @@ fn short(v: Option<&String>, at: usize) -> String {
 pub struct DirectoryRecord {
     /// Fingerprint -> configuration.
     pub configs: BTreeMap<String, RunConfig>,
+    /// Case -> how its episodes' seeds derive (absent in records written before it): a row's
+    /// seed must be [`super::job::episode_seed_of_key`] of these and its episode.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub seeds: BTreeMap<String, CaseSeeds>,
+}
+
+/// How the seeds of a case's episodes derive: from the scenario's base seed and the case's seed
+/// key (a named case's position in the sweep's case list, a grid cell's values).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CaseSeeds {
+    pub base_seed: u64,
+    pub key: u64,
 }
 
 /// A problem with `sweep.json`.

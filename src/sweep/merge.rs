@@ -8,6 +8,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use super::check::same_result;
 use super::fingerprint::{DirectoryRecord, RecordError, SHARED_PARTS};
 use super::job::JobKey;
 use super::results::{read_results, EpisodeRow, ResultsError, ResultsWriter};
@@ -47,7 +48,18 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeSummary, MergeError>
     let parent = |p: &Path| p.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut record = DirectoryRecord::load(&parent(out))?;
     for input in inputs {
-        record.configs.extend(DirectoryRecord::load(&parent(input))?.configs);
+        let shard = DirectoryRecord::load(&parent(input))?;
+        for (case, rule) in shard.seeds {
+            match record.seeds.get(&case) {
+                Some(other) if *other != rule => {
+                    return Err(MergeError::SharedPart { part: "seed rule", first: format!("{case}: {other:?}"), second: format!("{case}: {rule:?}") })
+                }
+                _ => {
+                    record.seeds.insert(case, rule);
+                }
+            }
+        }
+        record.configs.extend(shard.configs);
     }
     for part in SHARED_PARTS {
         let mut values = record.configs.values().filter_map(|c| c.parts.get(part));
@@ -61,6 +73,9 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeSummary, MergeError>
     let mut merged: BTreeMap<JobKey, (EpisodeRow, PathBuf)> = BTreeMap::new();
     for input in inputs {
         let file = read_results(input)?;
+        if let Some(bad) = file.invalid.first() {
+            return Err(MergeError::Results(ResultsError::BadRow { path: input.clone(), line: bad.line, message: bad.reason.clone() }));
+        }
         if let Some(line) = file.cut_last_line {
             summary.cut_lines.push((input.clone(), line));
         }
@@ -113,23 +128,6 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeSummary, MergeError>
     }
     summary.rows = merged.len();
     Ok(summary)
-}
-
-fn same_result(a: &EpisodeRow, b: &EpisodeRow) -> bool {
-    let mut a = a.clone();
-    let mut b = b.clone();
-    a.wall_s = 0.0;
-    b.wall_s = 0.0;
-    a.attempts = 0;
-    b.attempts = 0;
-    for r in [&mut a, &mut b] {
-        // Timings (and the deadline cuts they cause) differ between runs of the same episode.
-        if let Some(p) = r.planner_stats.as_mut() {
-            (p.ms_mean, p.ms_p50, p.ms_p90, p.ms_p99, p.ms_max) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            p.deadline_cuts = 0;
-        }
-    }
-    a == b
 }
 
 #[cfg(test)]

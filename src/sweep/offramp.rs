@@ -10,10 +10,11 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-use super::fingerprint::{file_hash, DirectoryRecord, RecordError, RunConfig, SHARED_PARTS};
+use super::check::check_results;
+use super::fingerprint::{file_hash, CaseSeeds, DirectoryRecord, RecordError, RunConfig, SHARED_PARTS};
 use super::job::{plan_jobs_keyed, Job, Shard};
 use super::lock::{DirLock, LockError};
-use super::results::{latest_by_key, read_rows, ResultsError};
+use super::results::ResultsError;
 use super::runner::{run_sweep, CaseInfo, EpisodeReport, EpisodeWorker, RunSettings, SweepSummary, WorkerError};
 use crate::episode::{EpisodeRunner, OffRampScenario, WarmStates};
 use crate::planner::registry::{build, check_names};
@@ -51,6 +52,8 @@ pub enum SweepError {
     Record(#[from] RecordError),
     #[error(transparent)]
     Lock(#[from] LockError),
+    #[error("{what} would be {count} episodes; at most {max} are run by one sweep (split it with --shard i/n or fewer --episodes)")]
+    TooMany { what: String, count: u128, max: u64 },
     #[error("unknown case `{case}` (the scenario {file} has: {known})")]
     UnknownCase { case: String, file: String, known: String },
     #[error("creating {dir}: {source}")]
@@ -101,19 +104,33 @@ impl EpisodeWorker for OffRampWorker<'_> {
     }
 }
 
-/// The jobs of a request (validated: planners and cases exist), without configurations.
-pub fn jobs_of(scenario: &OffRampScenario, req: &SweepRequest) -> Result<Vec<Job>, SweepError> {
-    check_names(&req.planners)?;
+/// The most episodes one sweep (one shard) plans: its job list is allocated up front.
+pub const MAX_JOBS: u64 = 10_000_000;
+
+/// The cases of a request with their seed keys ([`super::job::episode_seed_of_key`]): named
+/// cases by their position in the list, grid cells by their values.
+fn seed_keys(scenario: &OffRampScenario, req: &SweepRequest) -> Result<Vec<(String, u64)>, SweepError> {
     let cases = req.cases.clone().unwrap_or_else(|| scenario.cases.clone());
     for c in &cases {
         if !scenario.cases.contains(c) {
             return Err(SweepError::UnknownCase { case: c.clone(), file: scenario.file.display().to_string(), known: scenario.cases.join(", ") });
         }
     }
+    Ok(cases.iter().enumerate().map(|(i, c)| (c.clone(), scenario.grid_cell(c).map_or(i as u64, |cell| cell.seed_key()))).collect())
+}
+
+/// The jobs of a request (validated: planners and cases exist, at most [`MAX_JOBS`] of them
+/// before any is allocated), without configurations.
+pub fn jobs_of(scenario: &OffRampScenario, req: &SweepRequest) -> Result<Vec<Job>, SweepError> {
+    check_names(&req.planners)?;
+    let keyed = seed_keys(scenario, req)?;
     let episodes = req.episodes.unwrap_or(scenario.spec.episodes_per_case);
-    // Named cases seed by their position in the list, grid cells by their values.
-    let keyed: Vec<(String, u64)> =
-        cases.iter().enumerate().map(|(i, c)| (c.clone(), scenario.grid_cell(c).map_or(i as u64, |cell| cell.seed_key()))).collect();
+    let count = keyed.len() as u128 * req.planners.len() as u128 * episodes as u128 / req.shard.count.max(1) as u128;
+    if count > MAX_JOBS as u128 {
+        let what = format!("{} case(s) x {} planner(s) x {episodes} episodes", keyed.len(), req.planners.len());
+        let what = if req.shard.count > 1 { format!("{what} in shard {}/{}", req.shard.index, req.shard.count) } else { what };
+        return Err(SweepError::TooMany { what, count, max: MAX_JOBS });
+    }
     Ok(plan_jobs_keyed(&keyed, &req.planners, episodes, scenario.spec.base_seed, req.shard))
 }
 
@@ -154,7 +171,7 @@ pub(crate) fn run_config(
     parts.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
     if warm_states {
         // Only when on: directories written before this part existed stay resumable cold.
-        parts.insert("warm_states".to_string(), "on".to_string());
+        parts.insert("warm_states".to_string(), crate::episode::warm::fingerprint_part());
     }
     Ok(RunConfig { case: case.into(), planner: planner.into(), parts })
 }
@@ -162,11 +179,19 @@ pub(crate) fn run_config(
 /// Why the rows already in `results` may not be resumed under `configs`: rows without a
 /// fingerprint (schema 1), rows of another shared configuration (scenario, world, version),
 /// and rows of a job of this run computed under another configuration or seed.
-fn conflicts(results: &Path, record: &DirectoryRecord, jobs: &[Job], configs: &HashMap<String, RunConfig>) -> Result<Vec<String>, SweepError> {
+/// Rows that are not valid ([`super::check`]) are no conflict: they are rerun. A changed base
+/// seed is named as such (the record keeps it since seed rules were recorded).
+fn conflicts(
+    results: &Path,
+    record: &DirectoryRecord,
+    jobs: &[Job],
+    configs: &HashMap<String, RunConfig>,
+    base_seed: u64,
+) -> Result<Vec<String>, SweepError> {
     if !results.exists() {
         return Ok(Vec::new());
     }
-    let rows = latest_by_key(read_rows(results)?);
+    let rows = check_results(results, record)?.rows;
     let any_current = configs.values().next();
     let mut out: Vec<String> = Vec::new();
     let mut push = |s: String| {
@@ -174,8 +199,12 @@ fn conflicts(results: &Path, record: &DirectoryRecord, jobs: &[Job], configs: &H
             out.push(s);
         }
     };
+    let old_bases: std::collections::BTreeSet<u64> = record.seeds.values().map(|s| s.base_seed).collect();
+    for old in old_bases.into_iter().filter(|b| *b != base_seed) {
+        push(format!("base_seed (scenario file): {old} -> {base_seed} (every episode's seed derives from it)"));
+    }
     let by_key: HashMap<_, &Job> = jobs.iter().map(|j| (j.key(), j)).collect();
-    for row in rows.values() {
+    for row in &rows {
         let Some(fp) = &row.config else {
             push(format!("{} {} #{}: a schema-1 row without a configuration fingerprint", row.case, row.planner, row.episode));
             continue;
@@ -210,7 +239,8 @@ fn conflicts(results: &Path, record: &DirectoryRecord, jobs: &[Job], configs: &H
                     }
                     _ => push(format!("{} {} #{}: configuration {fp} (not in sweep.json), now {}", row.case, row.planner, row.episode, job.config)),
                 }
-            } else if row.seed != job.seed {
+            }
+            if row.seed != job.seed {
                 push(format!("{} {} #{}: seed {} -> {}", row.case, row.planner, row.episode, row.seed, job.seed));
             }
         }
@@ -257,7 +287,7 @@ pub fn run_offramp_sweep(scenario: &OffRampScenario, req: &SweepRequest, out_dir
     }
     let results = out_dir.join("episodes.jsonl");
     let mut record = DirectoryRecord::load(out_dir)?;
-    let differences = conflicts(&results, &record, &jobs, &configs)?;
+    let differences = conflicts(&results, &record, &jobs, &configs, scenario.spec.base_seed)?;
     if !differences.is_empty() {
         if !req.restart {
             return Err(SweepError::OtherConfiguration { dir: out_dir.into(), differences });
@@ -270,6 +300,9 @@ pub fn run_offramp_sweep(scenario: &OffRampScenario, req: &SweepRequest, out_dir
         record = DirectoryRecord::default();
     }
     record.add(configs.into_values());
+    for (case, key) in seed_keys(scenario, req)? {
+        record.seeds.insert(case, CaseSeeds { base_seed: scenario.spec.base_seed, key });
+    }
     record.save(out_dir)?;
     let work = out_dir.join(".work");
     clear_stale_work(&work);

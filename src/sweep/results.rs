@@ -246,19 +246,45 @@ pub enum ResultsError {
     BadRow { path: PathBuf, line: usize, message: String },
     #[error("{path}:{line}: schema version {found}; this program reads versions {READABLE_SCHEMAS:?} (see src/sweep/results.rs)")]
     Schema { path: PathBuf, line: usize, found: u32 },
+    /// The directory's `sweep.json` could not be read.
+    #[error("{message}")]
+    Record { message: String },
+    /// Two finished rows of one episode that disagree (as `merge` refuses them).
+    #[error(
+        "{path}: lines {first_line} and {second_line} are both finished rows of {case} {planner} #{episode} and they disagree ({what}): the same configuration and seed must give the same result; remove the wrong line (or move the file aside) and rerun"
+    )]
+    Conflict { path: PathBuf, case: String, planner: String, episode: u32, first_line: usize, second_line: usize, what: String },
+}
+
+/// A line that is a row (its case, planner and episode read) but not a valid one: left out of
+/// reports, rerun by a resumed sweep.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InvalidRow {
+    /// 1-based line number.
+    pub line: usize,
+    pub key: JobKey,
+    /// What is wrong with it.
+    pub reason: String,
 }
 
 /// The rows of a results file and what was left out of them.
 #[derive(Debug, Clone, Default)]
 pub struct ResultsFile {
     pub rows: Vec<EpisodeRow>,
+    /// The 1-based line number of each of `rows`.
+    pub lines: Vec<usize>,
+    /// Rows that do not follow the schema (see [`row_problem`]), with their line and why.
+    pub invalid: Vec<InvalidRow>,
     /// The 1-based number of a last line without its newline (cut by a crash during a
     /// write), which is not a row.
     pub cut_last_line: Option<usize>,
 }
 
-/// Reads every row and reports a cut last line. Any other malformed line, bytes that are not
-/// UTF-8, or an unknown schema version are errors naming the line.
+/// Reads every row and reports a cut last line. Rows that do not follow the schema (a finished
+/// row without its outcome or measures, an unknown outcome, an error row without its message,
+/// [`row_problem`]) are in [`ResultsFile::invalid`], not in its rows. Any other malformed line
+/// (not JSON, not a row), bytes that are not UTF-8, or an unknown schema version are errors
+/// naming the line.
 pub fn read_results(path: &Path) -> Result<ResultsFile, ResultsError> {
     let io = |source| ResultsError::Io { path: path.into(), source };
     let bytes = std::fs::read(path).map_err(io)?;
@@ -285,25 +311,87 @@ pub fn read_results(path: &Path) -> Result<ResultsFile, ResultsError> {
             return Err(ResultsError::Schema { path: path.into(), line: line_no, found });
         }
         let row: EpisodeRow = serde_json::from_value(v.clone()).map_err(|e| bad(e.to_string()))?;
-        // A flattened part that does not parse is `None`, not an error: name what is wrong with
-        // a part the line has (its required key, `outcome` or `planner_fallbacks`, not null).
-        let has = |key: &str| v.get(key).is_some_and(|x| !x.is_null());
-        if has("outcome") && row.metrics.is_none() {
-            let why = EpisodeMetrics::deserialize(&v).err().map_or_else(String::new, |e| e.to_string());
-            return Err(bad(format!("the metrics do not parse: {why}")));
+        match row_problem(&row, &v) {
+            Some(reason) => out.invalid.push(InvalidRow { line: line_no, key: row.key(), reason }),
+            None => {
+                out.rows.push(row);
+                out.lines.push(line_no);
+            }
         }
-        if has("planner_fallbacks") && row.planner_stats.is_none() {
-            let why = PlannerStats::deserialize(&v).err().map_or_else(String::new, |e| e.to_string());
-            return Err(bad(format!("the planner fields do not parse: {why}")));
-        }
-        out.rows.push(row);
     }
     Ok(out)
 }
 
-/// Reads every row; a cut last line (see [`read_results`]) is left out.
+/// What makes `row` (read from the JSON object `v`) not a valid row of its schema, if anything.
+/// A flattened part that does not parse is `None` in `row`, not a parse error: this names it.
+/// Finished ("ok") rows need an outcome and, from schema 2 on, `duration_s`, `avg_speed_mps`,
+/// `planner_plans` and `planner_fallbacks` (and a success its `offramp_duration_s`); error rows
+/// need their message and, from schema 2 on, a kind ("run", or "planner" with the metrics).
+pub(crate) fn row_problem(row: &EpisodeRow, v: &serde_json::Value) -> Option<String> {
+    let has = |key: &str| v.get(key).is_some_and(|x| !x.is_null());
+    if has("outcome") && row.metrics.is_none() {
+        let why = EpisodeMetrics::deserialize(v).err().map_or_else(String::new, |e| e.to_string());
+        return Some(format!("the metrics do not parse: {why}"));
+    }
+    if has("planner_fallbacks") && row.planner_stats.is_none() {
+        let why = PlannerStats::deserialize(v).err().map_or_else(String::new, |e| e.to_string());
+        return Some(format!("the planner fields do not parse: {why}"));
+    }
+    if !(row.vc.is_finite() && row.vc > 0.0) {
+        return Some(format!("v/c {} is not a positive number", row.vc));
+    }
+    if row.seed >= 1 << 31 {
+        return Some(format!("seed {} is not an episode seed (they are below 2^31)", row.seed));
+    }
+    let missing = |keys: &[&str]| -> Option<String> {
+        let absent: Vec<String> = keys.iter().filter(|k| !has(k)).map(|k| format!("`{k}`")).collect();
+        (!absent.is_empty()).then(|| absent.join(", "))
+    };
+    match row.status.as_str() {
+        "ok" => {
+            if row.metrics.is_none() {
+                return Some("a finished (\"ok\") row without its `outcome`".into());
+            }
+            if has("error") || has("error_kind") {
+                return Some("a finished (\"ok\") row with an error".into());
+            }
+            if row.schema >= 2 {
+                if let Some(keys) = missing(&["duration_s", "avg_speed_mps", "planner_plans", "planner_fallbacks"]) {
+                    return Some(format!("a finished (\"ok\") row without {keys}"));
+                }
+                let m = row.metrics.as_ref().expect("checked above");
+                if m.outcome == crate::metrics::Outcome::Success && !has("offramp_duration_s") {
+                    return Some("a success without `offramp_duration_s`".into());
+                }
+                if !(m.duration_s >= 0.0 && m.avg_speed_mps >= 0.0) {
+                    return Some(format!("duration {} s or average speed {} m/s is negative", m.duration_s, m.avg_speed_mps));
+                }
+            }
+            None
+        }
+        "error" => {
+            if row.error.as_deref().is_none_or(|e| e.trim().is_empty()) {
+                return Some("an error row without its `error` message".into());
+            }
+            match (row.schema, row.error_kind.as_deref()) {
+                (1, _) | (_, Some("run")) => None,
+                (_, Some("planner")) if row.metrics.is_some() && row.planner_stats.is_some() => None,
+                (_, Some("planner")) => Some("a planner-failure row without its metrics and planner fields".into()),
+                (_, kind) => Some(format!("error kind {} is neither \"run\" nor \"planner\"", kind.map_or("(none)".to_string(), |k| format!("`{k}`")))),
+            }
+        }
+        other => Some(format!("status `{other}` is neither \"ok\" nor \"error\"")),
+    }
+}
+
+/// Reads every row; a cut last line (see [`read_results`]) is left out, an invalid row is an
+/// error naming its line.
 pub fn read_rows(path: &Path) -> Result<Vec<EpisodeRow>, ResultsError> {
-    Ok(read_results(path)?.rows)
+    let file = read_results(path)?;
+    if let Some(bad) = file.invalid.first() {
+        return Err(ResultsError::BadRow { path: path.into(), line: bad.line, message: bad.reason.clone() });
+    }
+    Ok(file.rows)
 }
 
 /// The latest row per key (later rows supersede earlier ones), in key order.

@@ -16,7 +16,9 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::job::{Job, JobKey};
-use super::results::{read_rows, EpisodeRow, ResultsError, ResultsWriter, RowContext};
+use super::check::check_results;
+use super::fingerprint::DirectoryRecord;
+use super::results::{EpisodeRow, InvalidRow, ResultsError, ResultsWriter, RowContext};
 use crate::metrics::EpisodeMetrics;
 use crate::metrics::PlannerStats;
 
@@ -88,17 +90,33 @@ impl SweepSummary {
     }
 }
 
-/// Keys with an "ok" row in `path` of the job's configuration and seed (missing file: none).
+/// Keys with a valid "ok" row in `path` of the job's configuration and seed (missing file:
+/// none). Rows that are not valid ([`super::check`], against the `sweep.json` beside `path`)
+/// are not finished: they are named on stderr and their episodes run again.
 pub(crate) fn finished_keys(path: &Path, jobs: &[Job]) -> Result<HashSet<JobKey>, ResultsError> {
     if !path.exists() {
         return Ok(HashSet::new());
     }
+    let record = match DirectoryRecord::load(path.parent().unwrap_or(Path::new("."))) {
+        Ok(r) => r,
+        Err(e) => return Err(ResultsError::Record { message: e.to_string() }),
+    };
+    let checked = check_results(path, &record)?;
     let want: std::collections::HashMap<JobKey, (&str, u64)> = jobs.iter().map(|j| (j.key(), (j.config.as_str(), j.seed))).collect();
-    Ok(read_rows(path)?
+    let done: HashSet<JobKey> = checked
+        .rows
         .into_iter()
         .filter(|r| r.is_ok() && want.get(&r.key()).is_some_and(|(config, seed)| r.config.as_deref() == Some(*config) && r.seed == *seed))
         .map(|r| r.key())
-        .collect())
+        .collect();
+    let rerun: Vec<&InvalidRow> = checked.left_out.iter().filter(|r| want.contains_key(&r.key) && !done.contains(&r.key)).collect();
+    if !rerun.is_empty() {
+        eprintln!("sweep: {} row(s) of {} are not valid; their episodes run again:", rerun.len(), path.display());
+        for r in rerun {
+            eprintln!("  line {} ({} {} #{}): {}", r.line, r.key.case, r.key.planner, r.key.episode, r.reason);
+        }
+    }
+    Ok(done)
 }
 
 /// An error message with its numbers blanked, so "port 41234" and "port 41877" are one cause.

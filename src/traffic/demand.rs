@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 
 use super::scenario::{Arrivals, CaseSpec, OdFlows, StyleSpec, World};
 use crate::rng::{truncated_normal_quantile, Rng};
+use crate::tools::{xml_comment, xml_escape as esc};
 use crate::road::Network;
 
 /// One sampled vehicle type.
@@ -58,6 +59,23 @@ pub struct OdRoute {
 pub enum DemandError {
     #[error("{net}: no route from edge `{from}` to edge `{to}` for OD {od}")]
     NoRoute { net: String, od: &'static str, from: String, to: String },
+    #[error("a run of {end_s} s of simulated time at {flow_vph:.0} veh/h would be {vehicles:.3e} vehicles; at most {MAX_RUN_S} s and {MAX_VEHICLES} vehicles per run")]
+    TooLong { end_s: f64, flow_vph: f64, vehicles: f64 },
+}
+
+pub use super::scenario::MAX_RUN_S;
+/// The most vehicles one run's route file holds.
+pub const MAX_VEHICLES: f64 = 2.0e6;
+
+/// Refuses a run of `end_s` at `flows` whose departures would not fit the bounds above, before
+/// they are generated (each is allocated).
+pub(crate) fn check_run_size(flows: &OdFlows, end_s: f64) -> Result<(), DemandError> {
+    let flow_vph = flows.total();
+    let vehicles = flow_vph * end_s / 3600.0;
+    if !(end_s.is_finite() && end_s >= 0.0 && end_s <= MAX_RUN_S && vehicles.is_finite() && vehicles <= MAX_VEHICLES) {
+        return Err(DemandError::TooLong { end_s, flow_vph, vehicles });
+    }
+    Ok(())
 }
 
 /// Shortest edge path (by edge count) through the connections.
@@ -198,14 +216,16 @@ pub fn case_types(world: &World, case: &CaseSpec, seed: u64) -> Vec<SampledType>
 pub fn route_file_xml(world: &World, case: &CaseSpec, types: &[SampledType], routes: &[OdRoute], vehicles: &[Departure]) -> String {
     let mut x = String::new();
     let _ = writeln!(x, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>");
-    let _ = writeln!(x, "<!-- mpcformer demand: world {}, case {} (v/c {}) -->", world.file.display(), case.name, case.vc);
+    let _ = writeln!(x, "<!-- mpcformer demand: world {}, case {} (v/c {}) -->", xml_comment(&world.file.display().to_string()), xml_comment(&case.name), case.vc);
     let _ = writeln!(x, "<routes>");
     let total_share: f64 = case.mix.values().sum();
     for t in types {
         let _ = write!(
             x,
             "    <vType id=\"{}\" vClass=\"passenger\" carFollowModel=\"{}\" laneChangeModel=\"{}\"",
-            t.id, t.car_follow_model, t.lane_change_model
+            esc(&t.id),
+            esc(&t.car_follow_model),
+            esc(&t.lane_change_model)
         );
         let has_speed_factor = t.params.iter().any(|(p, _)| p == "speedFactor");
         if !has_speed_factor {
@@ -213,12 +233,13 @@ pub fn route_file_xml(world: &World, case: &CaseSpec, types: &[SampledType], rou
             let _ = write!(x, " speedFactor=\"1\" speedDev=\"0\"");
         }
         for (p, v) in &t.params {
+            // Parameter names are checked against STYLE_PARAMETERS at load.
             let _ = write!(x, " {p}=\"{v:.4}\"");
         }
         let _ = writeln!(x, "/>");
     }
     let _ = write!(x, "    <vTypeDistribution id=\"background\" vTypes=\"");
-    let _ = write!(x, "{}", types.iter().map(|t| t.id.as_str()).collect::<Vec<_>>().join(" "));
+    let _ = write!(x, "{}", esc(&types.iter().map(|t| t.id.as_str()).collect::<Vec<_>>().join(" ")));
     let _ = write!(x, "\" probabilities=\"");
     let probs: Vec<String> = types
         .iter()
@@ -229,7 +250,7 @@ pub fn route_file_xml(world: &World, case: &CaseSpec, types: &[SampledType], rou
         .collect();
     let _ = writeln!(x, "{}\"/>", probs.join(" "));
     for r in routes {
-        let _ = writeln!(x, "    <route id=\"{}\" edges=\"{}\"/>", r.od, r.edges.join(" "));
+        let _ = writeln!(x, "    <route id=\"{}\" edges=\"{}\"/>", r.od, esc(&r.edges.join(" ")));
     }
     let d = &world.spec.demand;
     for v in vehicles {
@@ -237,7 +258,12 @@ pub fn route_file_xml(world: &World, case: &CaseSpec, types: &[SampledType], rou
         let _ = writeln!(
             x,
             "    <vehicle id=\"{}\" type=\"{}\" route=\"{}\" depart=\"{:.2}\" departLane=\"{}\" departSpeed=\"{}\"/>",
-            v.id, v.type_id, v.od, v.depart_s, lane, d.depart_speed
+            esc(&v.id),
+            esc(&v.type_id),
+            v.od,
+            v.depart_s,
+            esc(lane),
+            esc(&d.depart_speed)
         );
     }
     let _ = writeln!(x, "</routes>");
@@ -250,6 +276,7 @@ pub fn route_file_xml(world: &World, case: &CaseSpec, types: &[SampledType], rou
 /// distribution `background` holds the case's driver mix.
 pub fn write_route_file(world: &World, case: &CaseSpec, seed: u64, end_s: f64, file: &std::path::Path) -> Result<Vec<Departure>, WriteError> {
     let flows = world.case_flows(case);
+    check_run_size(&flows, end_s)?;
     let types = case_types(world, case, seed);
     let routes = od_routes(world)?;
     let vehicles = departures(world, case, &flows, &types, end_s, seed);

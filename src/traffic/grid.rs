@@ -18,8 +18,9 @@ use super::scenario::CaseSpec;
 pub const AGGRESSIVE_STYLE: &str = "aggressive";
 /// The style of the rest of the vehicles.
 pub const NORMAL_STYLE: &str = "normal";
-/// The largest v/c a grid may ask for (the world's v/c 0.8 is already oversaturated).
-pub const VC_MAX: f64 = 2.0;
+/// The largest v/c a grid may ask for (the world's v/c 0.8 is already oversaturated); a world's
+/// cases have the same bound.
+pub use super::scenario::VC_MAX;
 /// Grid values are kept to this many decimals (their names and seeds are made of them).
 pub const DECIMALS: i32 = 4;
 /// The most values one axis may have.

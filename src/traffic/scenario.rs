@@ -25,6 +25,18 @@ pub enum WorldError {
     Road { file: PathBuf, source: RoadError },
 }
 
+impl WorldError {
+    /// The file the error is about.
+    pub fn file(&self) -> &Path {
+        match self {
+            WorldError::Io { file, .. } | WorldError::Parse { file, .. } | WorldError::Field { file, .. } | WorldError::Road { file, .. } => file,
+        }
+    }
+}
+
+/// The longest run of the world's demand (s of simulated time: a day); its warm-up too.
+pub const MAX_RUN_S: f64 = 86_400.0;
+
 /// Origin-destination flows (veh/h).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -267,7 +279,7 @@ impl World {
     /// Reads, applies the calibrated overrides and validates a world file.
     pub fn load(file: &Path) -> Result<Self, WorldError> {
         let text = std::fs::read_to_string(file).map_err(|source| WorldError::Io { file: file.to_path_buf(), source })?;
-        let mut spec: WorldSpec = toml::from_str(&text).map_err(|e| WorldError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
+        let mut spec: WorldSpec = toml::from_str(&text).map_err(|e| toml_error(file, &text, &e))?;
         // Absolute, so SUMO (run in its own folder) finds the files.
         let file = &file.canonicalize().map_err(|source| WorldError::Io { file: file.to_path_buf(), source })?;
         let dir = file.parent().unwrap_or(Path::new("."));
@@ -344,7 +356,22 @@ fn load_speed_series(csv: &Path, world_file: &Path) -> Result<Vec<(f64, f64)>, W
 /// Reads a calibrated overrides file.
 pub(crate) fn load_calibrated(file: &Path) -> Result<CalibratedSpec, WorldError> {
     let text = std::fs::read_to_string(file).map_err(|source| WorldError::Io { file: file.to_path_buf(), source })?;
-    toml::from_str(&text).map_err(|e| WorldError::Parse { file: file.to_path_buf(), message: e.to_string() })
+    toml::from_str(&text).map_err(|e| toml_error(file, &text, &e))
+}
+
+/// A TOML error of `file` (its `text`) as "line L, column C: message", without the excerpt of
+/// the line that toml's own text adds (the file may not be TOML at all).
+pub(crate) fn toml_error(file: &Path, text: &str, e: &toml::de::Error) -> WorldError {
+    let message = match e.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.rfind('\n').map_or(before.len(), |i| before.len() - i - 1) + 1;
+            format!("line {line}, column {column}: {}", e.message())
+        }
+        None => e.message().to_string(),
+    };
+    WorldError::Parse { file: file.to_path_buf(), message }
 }
 
 /// Applies calibrated overrides to a spec (OD flows, style parameter means).
@@ -391,6 +418,10 @@ pub(crate) fn safe_name(name: &str) -> bool {
     (1..=64).contains(&name.len()) && !name.starts_with('.') && name.bytes().all(|b| b.is_ascii_alphanumeric() || b"_-.".contains(&b))
 }
 
+/// The largest v/c of a case (the world's v/c 0.8 is already oversaturated; beyond 2 the
+/// demand is not traffic this corridor can hold).
+pub const VC_MAX: f64 = 2.0;
+
 pub fn validate(spec: &WorldSpec, file: &Path) -> Result<(), WorldError> {
     let positive = |name: &str, v: f64| {
         if v.is_finite() && v > 0.0 {
@@ -400,8 +431,8 @@ pub fn validate(spec: &WorldSpec, file: &Path) -> Result<(), WorldError> {
         }
     };
     positive("step_length_s", spec.step_length_s)?;
-    if !(spec.warmup_s.is_finite() && spec.warmup_s >= 0.0) {
-        return Err(field(file, "warmup_s", format!("must be >= 0, got {}", spec.warmup_s)));
+    if !(spec.warmup_s.is_finite() && spec.warmup_s >= 0.0 && spec.warmup_s <= MAX_RUN_S) {
+        return Err(field(file, "warmup_s", format!("must be in [0, {}] s, got {}", MAX_RUN_S, spec.warmup_s)));
     }
     if !(spec.lane_change_duration_s.is_finite() && spec.lane_change_duration_s >= 0.0) {
         return Err(field(file, "lane_change_duration_s", format!("must be >= 0, got {}", spec.lane_change_duration_s)));
@@ -451,8 +482,8 @@ pub fn validate(spec: &WorldSpec, file: &Path) -> Result<(), WorldError> {
         if !safe_name(&case.name) {
             return Err(field(file, format!("{at}.name"), format!("case names are used in file names: {SAFE_NAME_RULE}")));
         }
-        if !(case.vc.is_finite() && case.vc > 0.0) {
-            return Err(field(file, format!("{at}.vc"), format!("v/c must be > 0, got {}", case.vc)));
+        if !(case.vc.is_finite() && case.vc > 0.0 && case.vc <= VC_MAX) {
+            return Err(field(file, format!("{at}.vc"), format!("v/c must be in (0, {VC_MAX}], got {}", case.vc)));
         }
         if case.mix.is_empty() {
             return Err(field(file, format!("{at}.mix"), "needs at least one style"));

@@ -153,6 +153,7 @@ impl WorldRun<'_> {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let dir = std::path::absolute(dir).map_err(io(dir))?;
         let world = self.world;
+        super::demand::check_run_size(&self.flows, self.end_s)?;
         let types = case_types(world, self.case, self.seed);
         let routes = od_routes(world)?;
         let vehicles = departures(world, self.case, &self.flows, &types, self.end_s, self.seed);
@@ -297,7 +298,7 @@ pub(crate) fn boundary_xml(world: &World, steps: &[(f64, f64)]) -> String {
     if let Some(b) = &world.spec.boundary {
         let net = world.corridor.network();
         let lanes: Vec<String> = b.edges.iter().filter_map(|e| net.edge(e)).flat_map(|e| e.lanes.iter().map(|l| l.id.clone())).collect();
-        let _ = writeln!(x, "    <variableSpeedSign id=\"downstream_boundary\" lanes=\"{}\">", lanes.join(" "));
+        let _ = writeln!(x, "    <variableSpeedSign id=\"downstream_boundary\" lanes=\"{}\">", crate::tools::xml_escape(&lanes.join(" ")));
         for (t, v) in steps {
             let _ = writeln!(x, "        <step time=\"{t:.1}\" speed=\"{v:.3}\"/>");
         }
