@@ -240,6 +240,33 @@ fn nan_output_is_a_model_error() {
     }
 }
 
+/// Issue 27, probe 3: finite outputs far outside the contract's bounds were used as
+/// predictions. Each hand-built model (scripts/model/make_bad_models.py) is now an error naming
+/// the output, the bound and where.
+#[test]
+fn outputs_outside_the_contracts_bounds_are_model_errors_naming_the_output() {
+    let fx = fixture();
+    let scene = scene_of(&fx["cases"][1], 0);
+    for (file, tensor, bound, value) in [
+        ("out_of_bounds_C.onnx", "C", "|C| <= 0.5", 1e30),
+        ("out_of_bounds_B_ego.onnx", "B_ego", "|B_ego| <= 0.5", 1e30),
+        ("negative_sigma.onnx", "sigma", "sigma > 0", -1.0),
+        ("zero_prob.onnx", "prob", "the modes' prob sum to 1", 0.0),
+    ] {
+        let model = OnnxSocialModel::load(&repo(&format!("models/test/{file}")), OnnxSettings::default()).expect("follows the interface");
+        let e = model.predict(&scene, &[vec![Control::new(0.5, 0.0); 5]]).unwrap_err();
+        match &e {
+            ModelError::OutOfBounds { tensor: t, bound: b, value: v, index } => {
+                assert!(*t == tensor && b.starts_with(bound), "{file}: {e}");
+                assert!((v - value).abs() <= 1e-6 * value.abs().max(1.0), "{file}: {e}");
+                assert!(index.iter().all(|i| *i == 0), "the first value: {index:?}");
+            }
+            other => panic!("{file}: expected OutOfBounds, got {other}"),
+        }
+        assert!(e.to_string().contains(&format!("model output `{tensor}` is outside the contract's bounds ({bound}")), "{e}");
+    }
+}
+
 /// Raw inputs whose scene count does not fit the file's layout are refused before any run.
 #[test]
 fn inputs_of_the_wrong_layout_are_refused() {

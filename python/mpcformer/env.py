@@ -47,19 +47,48 @@ draws one of the scenario's cases per reset from the environment's generator). `
 holds what a sweep row records as the episode's metrics: the same keys
 (``_mpcformer.METRIC_FIELDS``) and values, the outcome by its detailed name
 ("failure_timeout", ...), None for what does not exist. An action outside the space raises ``ValueError``; a SUMO that
-dies raises ``RuntimeError`` naming the cause, and the next ``reset`` starts a new SUMO.
+dies raises ``RuntimeError`` naming the cause, and the next ``reset`` starts a new SUMO. SIGTERM
+and SIGHUP kill the SUMOs and remove the temporary folders before the process ends
+(``install_exit_cleanup``).
 """
 
 from __future__ import annotations
 
 import os
+import signal
+import threading
 from pathlib import Path
 from typing import Any, Optional
 
 import gymnasium as gym
 import numpy as np
 
-from mpcformer._mpcformer import A_MAX_MPS2, A_MIN_MPS2, EGO_FEATURES, SLOT_FEATURES, SLOTS, EpisodeCore
+from mpcformer._mpcformer import A_MAX_MPS2, A_MIN_MPS2, EGO_FEATURES, SLOT_FEATURES, SLOTS, EpisodeCore, clean_up_before_exit
+
+_EXIT_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+_cleanup_installed = False
+
+
+def install_exit_cleanup() -> None:
+    """On SIGTERM or SIGHUP, kill this process's SUMOs and remove the environments' temporary
+    folders before the process dies of the signal (its default effect, which runs no cleanup).
+    Installed by the environments' constructors, on the main thread, for signals whose handler
+    is still the default: a program with its own handler keeps it (and should ``close()`` its
+    environments there). Python runs the handler between bytecodes of the main thread, so at
+    most one environment call later."""
+    global _cleanup_installed
+    if _cleanup_installed or threading.current_thread() is not threading.main_thread():
+        return
+    _cleanup_installed = True
+
+    def handler(signum: int, frame: Any) -> None:
+        clean_up_before_exit()
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+
+    for sig in _EXIT_SIGNALS:
+        if signal.getsignal(sig) is signal.SIG_DFL:
+            signal.signal(sig, handler)
 
 OBS_LEN = EGO_FEATURES + SLOTS * SLOT_FEATURES
 
@@ -122,6 +151,7 @@ class OffRampEnv(gym.Env):
     def __init__(self, case: str = "case1", scenario: Optional[str] = None, warm_states: Optional[str] = "default") -> None:
         super().__init__()
         ws = _default_warm_states() if warm_states == "default" else warm_states
+        install_exit_cleanup()
         self._core = EpisodeCore(str(scenario or _default_scenario()), ws)
         if case != "all" and case not in self._core.cases:
             raise ValueError(f"unknown case {case!r} (the scenario has: {', '.join(self._core.cases)})")

@@ -12,6 +12,11 @@ episode's last observation and info are in ``infos["final_obs"]`` / ``infos["fin
 (masked by ``infos["_final_obs"]``). Each reset draws the case (``case="all"``: one of the
 scenario's, uniformly) and the seed (from ``seed_pool`` when given, else any) from the vector
 env's generator, seeded by ``reset(seed=...)``: the same seed gives the same episodes.
+
+An environment whose SUMO dies (or whose step fails otherwise) ends its episode alone: it is
+``truncated`` with a zero reward, ``infos["error"]`` (masked by ``infos["_error"]``) and its
+``final_info["error"]`` name the cause, and it is reset at once on a fresh SUMO like any ended
+episode; the other environments' episodes go on. A reset that fails twice raises.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from mpcformer._mpcformer import VecEpisodeCore
-from mpcformer.env import OBS_LEN, _default_scenario, _default_warm_states, lanes_to_go, step_reward
+from mpcformer.env import OBS_LEN, _default_scenario, _default_warm_states, install_exit_cleanup, lanes_to_go, step_reward
 
 
 class OffRampVectorEnv(VectorEnv):
@@ -34,6 +39,7 @@ class OffRampVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 2, case: str = "all", scenario: Optional[str] = None, warm_states: Optional[str] = "default",
                  seed_pool: Optional[Sequence[int]] = None) -> None:
         ws = _default_warm_states() if warm_states == "default" else warm_states
+        install_exit_cleanup()
         self._core = VecEpisodeCore(str(scenario or _default_scenario()), int(num_envs), ws)
         self.cases = list(self._core.cases)
         if case != "all" and case not in self.cases:
@@ -88,13 +94,22 @@ class OffRampVectorEnv(VectorEnv):
             raise ValueError(f"actions {actions!r} are outside the action space {self.action_space}")
         # Each environment's desired speed where its decision is made (the planners' rule).
         v_des = self._core.desired_speed_mps
-        obs, outcomes = self._core.step(np.ascontiguousarray(a))
+        obs, outcomes, errors = self._core.step(np.ascontiguousarray(a))
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
         infos: dict = {}
         ended = []
+        if any(e is not None for e in errors):
+            infos["error"] = np.array(errors, dtype=object)
+            infos["_error"] = np.array([e is not None for e in errors])
         for i, outcome in enumerate(outcomes):
+            if errors[i] is not None:
+                # This environment's step failed (its SUMO died): its episode ends here, alone.
+                truncated[i] = True
+                ended.append((i, {"outcome": None, "error": errors[i], "metrics": None,
+                                  "case": self._episodes[i]["case"], "seed": self._episodes[i]["seed"]}))
+                continue
             detail = None
             info: dict = {"outcome": outcome}
             if outcome is not None:

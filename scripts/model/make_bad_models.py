@@ -1,6 +1,6 @@
 """Small hand-built ONNX files that break the model contract on purpose, for the Rust loader tests.
 
-    python -m scripts.model.make_bad_models      # writes models/test/nan.onnx, models/test/mismatch.onnx
+    python -m scripts.model.make_bad_models      # writes models/test/nan.onnx, mismatch.onnx and the bounds models
 
 They are NOT networks: each output is a constant tensor shaped from the inputs' dynamic axes
 (ConstantOfShape over Concat(batch, horizon, fixed dims)), built with onnx.helper.
@@ -8,6 +8,10 @@ They are NOT networks: each output is a constant tensor shaped from the inputs' 
 - nan.onnx: follows models/README.md section 3 exactly (names, dtypes, dynamic batch/horizon,
   metadata) but its output `C` is NaN everywhere (B_ego, B_surr, mu 0, sigma 1, prob 1/3). The
   Rust loader must accept it and every run must fail with a non-finite-output error.
+- out_of_bounds_C.onnx, out_of_bounds_B_ego.onnx, negative_sigma.onnx, zero_prob.onnx: follow
+  the contract's interface like nan.onnx, with finite outputs outside its bounds (models/README.md
+  section 3: |C|, |B| <= 0.5, sigma > 0, prob summing to 1): C = 1e30, B_ego = 1e30, sigma = -1,
+  prob = 0. The Rust side must refuse each output, naming it (issue 27, probe 3).
 - mismatch.onnx: breaks the contract in known places: input `traj` has 5 features instead of 6,
   input `mask` has a fixed batch of 1, output `C` is called `C_blocks`, `mu`/`sigma`/`prob` have
   M = 2 modes, and the metadata says dt = 0.1 and has no `linearisation`. The Rust loader must
@@ -52,7 +56,8 @@ def metadata(**changes):
     return meta
 
 
-def build(path, *, traj_features=6, mask_batch="batch", c_name="C", modes=3, c_value=0.0, meta=None):
+def build(path, *, traj_features=6, mask_batch="batch", c_name="C", modes=3, c_value=0.0, b_value=0.0, sigma_value=1.0, prob_value=None,
+          meta=None):
     B, N = "batch", "horizon"
     inputs = [
         helper.make_tensor_value_info("traj", TensorProto.FLOAT, [B, 7, 20, traj_features]),
@@ -85,11 +90,11 @@ def build(path, *, traj_features=6, mask_batch="batch", c_name="C", modes=3, c_v
         outputs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, shape))
 
     const_out(c_name, ["b", "n", 7, 7, 4, 4], c_value)
-    const_out("B_ego", ["b", "n", 7, 4, 2], 0.0)
+    const_out("B_ego", ["b", "n", 7, 4, 2], b_value)
     const_out("B_surr", ["b", "n", 7, 7, 4, 2], 0.0)
     const_out("mu", ["b", modes, "n", 6, 2], 0.0)
-    const_out("sigma", ["b", modes, "n", 6, 2], 1.0)
-    const_out("prob", ["b", modes], 1.0 / modes)
+    const_out("sigma", ["b", modes, "n", 6, 2], sigma_value)
+    const_out("prob", ["b", modes], 1.0 / modes if prob_value is None else prob_value)
     graph = helper.make_graph(nodes, "contract_test", inputs, outputs, initializer=inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], producer_name="mpcformer-make_bad_models")
     model.ir_version = 8
@@ -103,6 +108,10 @@ def build(path, *, traj_features=6, mask_batch="batch", c_name="C", modes=3, c_v
 def main():
     os.makedirs(OUT_DIR, exist_ok=True)
     build(os.path.join(OUT_DIR, "nan.onnx"), c_value=float("nan"), meta=metadata())
+    build(os.path.join(OUT_DIR, "out_of_bounds_C.onnx"), c_value=1e30, meta=metadata())
+    build(os.path.join(OUT_DIR, "out_of_bounds_B_ego.onnx"), b_value=1e30, meta=metadata())
+    build(os.path.join(OUT_DIR, "negative_sigma.onnx"), sigma_value=-1.0, meta=metadata())
+    build(os.path.join(OUT_DIR, "zero_prob.onnx"), prob_value=0.0, meta=metadata())
     build(os.path.join(OUT_DIR, "mismatch.onnx"), traj_features=5, mask_batch=1, c_name="C_blocks", modes=2,
           meta=metadata(dt=0.1, linearisation=None, num_modes=2))
 

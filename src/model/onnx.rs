@@ -645,6 +645,20 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_contracts_bounds_name_the_first_value_outside_them() {
+        assert_eq!(check_bounds("C", &[0.1, -0.5, 0.5], &[3]), None, "the bound itself (a saturated tanh) is inside");
+        assert_eq!(check_bounds("C", &[0.1, -0.6], &[2]), Some((vec![1], -0.6, "|C| <= 0.5")));
+        // mu: (a, delta_f) pairs.
+        assert_eq!(check_bounds("mu", &[4.9, 0.19, -5.0, -0.2], &[2, 2]), None);
+        assert_eq!(check_bounds("mu", &[0.1, 0.21], &[1, 2]).map(|b| b.0), Some(vec![0, 1]));
+        assert_eq!(check_bounds("sigma", &[1.0, 0.0], &[2]).map(|b| b.0), Some(vec![1]));
+        // prob: each plan's modes sum to 1.
+        assert_eq!(check_bounds("prob", &[0.2, 0.3, 0.5, 1.0, 0.0, 0.0], &[2, 3]), None);
+        assert_eq!(check_bounds("prob", &[0.2, 0.3, 0.5, 0.5, 0.0, 0.0], &[2, 3]), Some((vec![1], 0.5, "the modes' prob sum to 1 (the value is the sum)")));
+        assert_eq!(check_bounds("prob", &[1.5, -0.5, 0.0], &[1, 3]).map(|b| b.2), Some("0 <= prob <= 1"));
+    }
+
+    #[test]
     fn unravel_is_row_major() {
         assert_eq!(unravel(0, &[2, 3, 4]), vec![0, 0, 0]);
         assert_eq!(unravel(23, &[2, 3, 4]), vec![1, 2, 3]);
