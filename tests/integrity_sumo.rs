@@ -185,6 +185,9 @@ fn edit_line(file: &Path, line: usize, edit: impl Fn(&mut serde_json::Value)) {
     std::fs::write(file, lines.join("\n") + "\n").unwrap();
 }
 
+/// A change to one row's JSON.
+type Edit = dyn Fn(&mut serde_json::Value);
+
 fn table9_episodes(dir: &Path) -> Vec<String> {
     std::fs::read_to_string(dir.join("table9.csv")).unwrap().lines().skip(1).map(|l| l.split(',').nth(4).unwrap().to_string()).collect()
 }
@@ -204,7 +207,7 @@ fn report_names_every_row_it_leaves_out_resume_reruns_them_and_conflicts_are_ref
     let results = out.join("episodes.jsonl");
     let pristine = std::fs::read_to_string(&results).unwrap();
 
-    let cases: [(&str, Box<dyn Fn(&mut serde_json::Value)>); 5] = [
+    let cases: [(&str, Box<Edit>); 5] = [
         ("a finished (\"ok\") row without its `outcome`", Box::new(|v| drop(v.as_object_mut().unwrap().remove("outcome")))),
         ("the metrics do not parse: unknown outcome `succes`", Box::new(|v| v["outcome"] = "succes".into())),
         (
@@ -311,7 +314,7 @@ fn sizes_and_counts_are_refused_before_allocation() {
     let sc = setup(d.path(), |w| w.replacen("vc = 0.8", "vc = 1000.0", 1), |s| s);
     let o = sweep(&sc, &d.path().join("c"), 1, &[]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(stderr(&o).contains(".vc`: v/c must be in (0, 2], got 1000"), "{}", stderr(&o));
+    assert!(stderr(&o).contains(".vc`: v/c must be > 0 and at most 2, got 1000"), "{}", stderr(&o));
 }
 
 /// Probe 6: ONNX Runtime wrote a telemetry database into ~/.cache/Microsoft/DeveloperTools/

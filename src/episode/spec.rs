@@ -123,7 +123,8 @@ impl OffRampScenario {
             }
         }
         // An episode's route file holds its whole demand: bounded before it is generated.
-        let durations = [("episode.warmup_s", ep.warmup_s), ("episode.time_limit_s", ep.time_limit_s), ("episode.insert_timeout_s", ep.insert_timeout_s)];
+        let durations =
+            [("episode.warmup_s", ep.warmup_s), ("episode.time_limit_s", ep.time_limit_s), ("episode.insert_timeout_s", ep.insert_timeout_s)];
         for (name, v) in durations {
             if v > MAX_EPISODE_PART_S {
                 return Err(field(name, format!("must be at most {MAX_EPISODE_PART_S} s (an hour of simulated time), got {v}")));

@@ -654,7 +654,10 @@ mod tests {
         assert_eq!(check_bounds("sigma", &[1.0, 0.0], &[2]).map(|b| b.0), Some(vec![1]));
         // prob: each plan's modes sum to 1.
         assert_eq!(check_bounds("prob", &[0.2, 0.3, 0.5, 1.0, 0.0, 0.0], &[2, 3]), None);
-        assert_eq!(check_bounds("prob", &[0.2, 0.3, 0.5, 0.5, 0.0, 0.0], &[2, 3]), Some((vec![1], 0.5, "the modes' prob sum to 1 (the value is the sum)")));
+        assert_eq!(
+            check_bounds("prob", &[0.2, 0.3, 0.5, 0.5, 0.0, 0.0], &[2, 3]),
+            Some((vec![1], 0.5, "the modes' prob sum to 1 (the value is the sum)"))
+        );
         assert_eq!(check_bounds("prob", &[1.5, -0.5, 0.0], &[1, 3]).map(|b| b.2), Some("0 <= prob <= 1"));
     }
 

@@ -53,10 +53,13 @@ fn plot_atomic(file: &Path, draw: impl FnOnce(&Path) -> Result<(), PlotError>) -
     crate::tools::write_atomic_with(file, |tmp| draw(tmp).map_err(ReportError::from), |source| ReportError::Write { file: file.into(), source })
 }
 
+/// What [`load`] returns: the rows, their groups, the notes, the rows left out.
+type Loaded = (Vec<crate::sweep::EpisodeRow>, Vec<Group>, String, Vec<InvalidRow>);
+
 /// The rows of `dir/episodes.jsonl` that pass every check ([`crate::sweep::check`], against
 /// `dir/sweep.json`), grouped; a note (Markdown, empty when nothing was left out) naming a cut
 /// last line and every row left out with why, also printed on stderr; and the rows left out.
-fn load(dir: &Path) -> Result<(Vec<crate::sweep::EpisodeRow>, Vec<Group>, String, Vec<InvalidRow>), ReportError> {
+fn load(dir: &Path) -> Result<Loaded, ReportError> {
     let results = dir.join("episodes.jsonl");
     let record = DirectoryRecord::load(dir).map_err(|e| ReportError::Results(ResultsError::Record { message: e.to_string() }))?;
     let checked = check_results(&results, &record)?;
@@ -71,7 +74,11 @@ fn load(dir: &Path) -> Result<(Vec<crate::sweep::EpisodeRow>, Vec<Group>, String
         notes.push_str(&format!("\n**Note:** {note}.\n"));
     }
     if !checked.left_out.is_empty() {
-        let head = format!("{}: {} row(s) left out (not valid; see left_out.csv; a rerun of the sweep runs them again)", results.display(), checked.left_out.len());
+        let head = format!(
+            "{}: {} row(s) left out (not valid; see left_out.csv; a rerun of the sweep runs them again)",
+            results.display(),
+            checked.left_out.len()
+        );
         eprintln!("report: {head}:");
         notes.push_str(&format!("\n**Note:** {head}:\n\n"));
         for l in checked.left_out_lines() {
@@ -80,7 +87,8 @@ fn load(dir: &Path) -> Result<(Vec<crate::sweep::EpisodeRow>, Vec<Group>, String
         }
     }
     if !checked.record_checked {
-        let note = format!("{}: no sweep.json beside it: the rows' v/c, style and seeds were not checked against their configuration", results.display());
+        let note =
+            format!("{}: no sweep.json beside it: the rows' v/c, style and seeds were not checked against their configuration", results.display());
         eprintln!("report: {note}");
         notes.push_str(&format!("\n**Note:** {note}.\n"));
     }

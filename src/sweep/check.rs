@@ -106,9 +106,8 @@ pub fn check_results(path: &Path, record: &DirectoryRecord) -> Result<CheckedRow
         let why = why.or_else(|| {
             let rule = record.seeds.get(&row.case)?;
             let want = episode_seed_of_key(rule.base_seed, rule.key, row.episode);
-            (row.seed != want).then(|| {
-                format!("seed {} is not the seed of its case and episode ({want}: base seed {}, sweep.json)", row.seed, rule.base_seed)
-            })
+            (row.seed != want)
+                .then(|| format!("seed {} is not the seed of its case and episode ({want}: base seed {}, sweep.json)", row.seed, rule.base_seed))
         });
         match why {
             Some(reason) => left_out.push(InvalidRow { line, key: row.key(), reason }),
@@ -131,7 +130,11 @@ pub fn check_results(path: &Path, record: &DirectoryRecord) -> Result<CheckedRow
                 left_out.push(InvalidRow {
                     line,
                     key: row.key(),
-                    reason: format!("seed {} differs from the seed {} of other planners' rows of this episode (planners share an episode's seed)", row.seed, others.join(", ")),
+                    reason: format!(
+                        "seed {} differs from the seed {} of other planners' rows of this episode (planners share an episode's seed)",
+                        row.seed,
+                        others.join(", ")
+                    ),
                 });
                 continue;
             }
@@ -246,7 +249,8 @@ mod tests {
         wrong_style["style"] = "normal".into();
         let mut bad_status = v(&row(7, Outcome::Success));
         bad_status["status"] = "fine".into();
-        let p = file_of(d.path(), &[v(&row(0, Outcome::Success)), bad_outcome, no_outcome, no_duration, wrong_seed, wrong_vc, wrong_style, bad_status]);
+        let p =
+            file_of(d.path(), &[v(&row(0, Outcome::Success)), bad_outcome, no_outcome, no_duration, wrong_seed, wrong_vc, wrong_style, bad_status]);
         let c = check_results(&p, &record()).unwrap();
         assert_eq!(c.rows.len(), 1, "only the valid row: {:?}", c.left_out_lines());
         let lines = c.left_out_lines();
@@ -292,7 +296,11 @@ mod tests {
         let p = file_of(d.path(), &[v(&row(0, Outcome::Success)), v(&error)]);
         let c = check_results(&p, &record()).unwrap();
         assert!(c.rows[0].is_ok());
-        assert!(c.left_out_lines()[0].starts_with("line 2 (case1 pas #0): an error row after the finished row at line 1"), "{:?}", c.left_out_lines());
+        assert!(
+            c.left_out_lines()[0].starts_with("line 2 (case1 pas #0): an error row after the finished row at line 1"),
+            "{:?}",
+            c.left_out_lines()
+        );
     }
 
     /// Without a seed rule in sweep.json (directories written before it), a row whose seed

@@ -52,7 +52,11 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeSummary, MergeError>
         for (case, rule) in shard.seeds {
             match record.seeds.get(&case) {
                 Some(other) if *other != rule => {
-                    return Err(MergeError::SharedPart { part: "seed rule", first: format!("{case}: {other:?}"), second: format!("{case}: {rule:?}") })
+                    return Err(MergeError::SharedPart {
+                        part: "seed rule",
+                        first: format!("{case}: {other:?}"),
+                        second: format!("{case}: {rule:?}"),
+                    })
                 }
                 _ => {
                     record.seeds.insert(case, rule);

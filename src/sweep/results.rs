@@ -29,8 +29,11 @@
 //! can be reported; a sweep refuses to append to version 1 (no configuration).
 //!
 //! A row is written with one `write` and flushed; a line cut short by a kill is cut off on the
-//! next open for appending, and reported (not silently skipped) by readers. Later rows for the
-//! same (case, planner, episode) supersede earlier ones.
+//! next open for appending, and reported (not silently skipped) by readers. A row that does not
+//! follow the schema is read as an [`InvalidRow`] with its line and why ([`row_problem`]);
+//! [`super::check`] checks the rest (the row against its configuration and seed, the rows of
+//! one episode against each other: a later error row does not undo a finished one, two
+//! finished ones must agree) before a report or a resumed sweep uses them.
 
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
@@ -377,7 +380,9 @@ pub(crate) fn row_problem(row: &EpisodeRow, v: &serde_json::Value) -> Option<Str
                 (1, _) | (_, Some("run")) => None,
                 (_, Some("planner")) if row.metrics.is_some() && row.planner_stats.is_some() => None,
                 (_, Some("planner")) => Some("a planner-failure row without its metrics and planner fields".into()),
-                (_, kind) => Some(format!("error kind {} is neither \"run\" nor \"planner\"", kind.map_or("(none)".to_string(), |k| format!("`{k}`")))),
+                (_, kind) => {
+                    Some(format!("error kind {} is neither \"run\" nor \"planner\"", kind.map_or("(none)".to_string(), |k| format!("`{k}`"))))
+                }
             }
         }
         other => Some(format!("status `{other}` is neither \"ok\" nor \"error\"")),

@@ -15,9 +15,9 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::job::{Job, JobKey};
 use super::check::check_results;
 use super::fingerprint::DirectoryRecord;
+use super::job::{Job, JobKey};
 use super::results::{EpisodeRow, InvalidRow, ResultsError, ResultsWriter, RowContext};
 use crate::metrics::EpisodeMetrics;
 use crate::metrics::PlannerStats;

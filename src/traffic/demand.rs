@@ -6,8 +6,8 @@ use std::fmt::Write as _;
 
 use super::scenario::{Arrivals, CaseSpec, OdFlows, StyleSpec, World};
 use crate::rng::{truncated_normal_quantile, Rng};
-use crate::tools::{xml_comment, xml_escape as esc};
 use crate::road::Network;
+use crate::tools::{xml_comment, xml_escape as esc};
 
 /// One sampled vehicle type.
 #[derive(Debug, Clone)]
@@ -72,7 +72,7 @@ pub const MAX_VEHICLES: f64 = 2.0e6;
 pub(crate) fn check_run_size(flows: &OdFlows, end_s: f64) -> Result<(), DemandError> {
     let flow_vph = flows.total();
     let vehicles = flow_vph * end_s / 3600.0;
-    if !(end_s.is_finite() && end_s >= 0.0 && end_s <= MAX_RUN_S && vehicles.is_finite() && vehicles <= MAX_VEHICLES) {
+    if !((0.0..=MAX_RUN_S).contains(&end_s) && vehicles.is_finite() && vehicles <= MAX_VEHICLES) {
         return Err(DemandError::TooLong { end_s, flow_vph, vehicles });
     }
     Ok(())
@@ -216,7 +216,13 @@ pub fn case_types(world: &World, case: &CaseSpec, seed: u64) -> Vec<SampledType>
 pub fn route_file_xml(world: &World, case: &CaseSpec, types: &[SampledType], routes: &[OdRoute], vehicles: &[Departure]) -> String {
     let mut x = String::new();
     let _ = writeln!(x, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>");
-    let _ = writeln!(x, "<!-- mpcformer demand: world {}, case {} (v/c {}) -->", xml_comment(&world.file.display().to_string()), xml_comment(&case.name), case.vc);
+    let _ = writeln!(
+        x,
+        "<!-- mpcformer demand: world {}, case {} (v/c {}) -->",
+        xml_comment(&world.file.display().to_string()),
+        xml_comment(&case.name),
+        case.vc
+    );
     let _ = writeln!(x, "<routes>");
     let total_share: f64 = case.mix.values().sum();
     for t in types {

@@ -483,7 +483,7 @@ pub fn validate(spec: &WorldSpec, file: &Path) -> Result<(), WorldError> {
             return Err(field(file, format!("{at}.name"), format!("case names are used in file names: {SAFE_NAME_RULE}")));
         }
         if !(case.vc.is_finite() && case.vc > 0.0 && case.vc <= VC_MAX) {
-            return Err(field(file, format!("{at}.vc"), format!("v/c must be in (0, {VC_MAX}], got {}", case.vc)));
+            return Err(field(file, format!("{at}.vc"), format!("v/c must be > 0 and at most {VC_MAX}, got {}", case.vc)));
         }
         if case.mix.is_empty() {
             return Err(field(file, format!("{at}.mix"), "needs at least one style"));
