@@ -198,7 +198,11 @@ pub fn turn_onnxruntime_telemetry_off() {
 }
 
 /// The ONNX Runtime shared library from the `onnxruntime` wheel, for `ort`'s load-dynamic.
+/// Asked for right before ONNX Runtime starts, so it also turns the runtime's telemetry off
+/// ([`turn_onnxruntime_telemetry_off`]: the binary has done so in `main`, a library user such as
+/// the tests or the Python extension may not have).
 pub(crate) fn onnxruntime_library() -> Result<PathBuf, ToolError> {
+    turn_onnxruntime_telemetry_off();
     tool_from_env_or("ORT_DYLIB_PATH", "libonnxruntime", || {
         let capi = site_packages()?.join("onnxruntime/capi");
         let mut libs: Vec<PathBuf> = std::fs::read_dir(&capi)

@@ -140,8 +140,6 @@ pub fn environment() -> Result<&'static Environment, OnnxError> {
             let library =
                 crate::tools::onnxruntime_library().map_err(|e| OnnxError::Runtime { library: "libonnxruntime".into(), message: e.to_string() })?;
             let shown = library.display().to_string();
-            // The binary has set it already; a library user (tests, the Python extension) may not.
-            crate::tools::turn_onnxruntime_telemetry_off();
             let builder = ort::init_from(&library).map_err(|e| OnnxError::Runtime { library: shown.clone(), message: e.to_string() })?;
             builder.with_name("mpcformer").with_telemetry(false).build().map_err(|e| OnnxError::Runtime { library: shown, message: e.to_string() })
         })
