@@ -55,6 +55,7 @@ fn stepping_decision_by_decision_gives_the_episode_that_run_gives() {
     pas.reset();
     let mut decisions = 0;
     while let Some(scene) = runner.scene() {
+        assert!(runner.final_scene().is_none(), "no final scene while the episode runs");
         let plan = pas.plan(scene);
         let before = runner.steps();
         let ended = runner.step(&Decision::from_plan(&plan, 0.0)).unwrap();
@@ -63,6 +64,12 @@ fn stepping_decision_by_decision_gives_the_episode_that_run_gives() {
         decisions += 1;
     }
     let outcome = runner.outcome().expect("ended");
+    // The scene of the step the episode ended on: the ego at its last state (the Gymnasium
+    // environment's final observation), the step's vehicles with it.
+    let last = runner.final_scene().expect("a final scene once the episode has ended");
+    assert_eq!(last.vehicles[0].as_ref().expect("the ego").state, runner.ego_state().unwrap());
+    assert_eq!(runner.observations()[0].s, runner.ego_state().unwrap()[0]);
+    assert!(runner.observations().len() > 1, "the last step's neighbours");
     let stepped = runner.finish().unwrap();
     assert_eq!(stepped.metrics.outcome, outcome);
     assert!(decisions > 10);
@@ -163,9 +170,9 @@ fn warm_states_give_the_same_episode_from_the_cache_as_when_computed() {
     let cache = tempfile::tempdir().unwrap();
     let mut runner = EpisodeRunner::new(&sc, dir.path());
     let mut pas = PasPlanner::default();
-    // Against the uninterrupted warm-up the continuation is not exact in general (SUMO's state
-    // file does not carry every internal variable of the drivers; see episode::warm), so only
-    // what holds by construction is asserted: cache hit == computed, and cold runs repeat.
+    // SUMO's state file does not carry lane changes in progress, so a run continued from a state
+    // differs from one that ran on; a run without warm states makes the same round trip through
+    // a state, so cold == computed == cached.
     let cold = runner.run("case3", 3, &mut pas).unwrap();
     runner.warm_states = Some(WarmStates::new(cache.path()));
     let computed = runner.run("case3", 3, &mut pas).unwrap();
@@ -173,6 +180,7 @@ fn warm_states_give_the_same_episode_from_the_cache_as_when_computed() {
     assert_eq!(states.iter().filter(|n| n.ends_with(".state.xml.gz")).count(), 1, "one state saved: {states:?}");
     let cached = runner.run("case3", 3, &mut pas).unwrap();
     assert_eq!(format!("{:?}", computed.metrics), format!("{:?}", cached.metrics), "the cache is not a source of truth");
+    assert_eq!(format!("{:?}", cold.metrics), format!("{:?}", computed.metrics), "the same traffic with or without warm states");
     // Another seed is another state; back to cold runs in the same runner (a fresh SUMO: loads
     // keep an earlier --load-state otherwise).
     runner.run("case3", 4, &mut pas).unwrap();
@@ -217,14 +225,26 @@ fn a_forced_collision_is_recorded_with_its_forensics() {
 
 #[test]
 fn the_ego_takes_a_background_vehicles_place_in_a_queue() {
-    // Normal drivers at v/c 0.6: the queue leaves no gap at the ego's start that SUMO's insertion
-    // check accepts (this seed fails with the replacement switched off); the ego takes a
-    // background vehicle's place instead (`EpisodeRunner::insert_ego`). Not every seed of the
-    // oversaturated cases is served yet (case6 seed 781787966 is not).
+    // Queues that leave no gap at the ego's start that SUMO's insertion check accepts: normal
+    // drivers at v/c 0.6 (this seed fails with the replacement switched off) and at v/c 0.8
+    // (seeds that failed even with the replacement by SUMO's own insertion). The ego takes a
+    // background vehicle's place (`EpisodeRunner::insert_ego`), and the place it takes is one
+    // nobody is changing lanes into: PAS, which brakes for what is on its lane, drives the
+    // first 3 s without a collision (with warm states, the case3 seeds collided 1.4 s after
+    // the start when the ego was not watched for a lane change into its place).
     let sc = scenario();
     let dir = tempfile::tempdir().unwrap();
     let mut runner = EpisodeRunner::new(&sc, dir.path());
-    runner.reset("case5", 935661882).unwrap();
-    assert!(runner.scene().is_some(), "the episode runs");
+    // PAS as the sweep builds it (the scenario's desired speed).
+    let mut pas = PasPlanner::default();
+    pas.desired_speed_mps = Some(sc.spec.episode.ego_desired_speed_mps);
+    for (case, seed) in [("case5", 935661882), ("case6", 781787966), ("case6", 1944989851), ("case3", 627041159), ("case3", 748223405)] {
+        let r = runner.run(case, seed, &mut pas).unwrap_or_else(|e| panic!("{case} seed {seed}: {e}"));
+        assert!(
+            r.metrics.outcome != Outcome::Collision || r.metrics.duration_s > 3.0,
+            "{case} seed {seed}: a collision {:.1} s after the start",
+            r.metrics.duration_s
+        );
+    }
     runner.close();
 }
