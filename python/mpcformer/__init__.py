@@ -14,11 +14,17 @@ id, ``"mpcformer:mpcformer/OffRamp-v0"``, which imports the package itself.
 """
 
 import multiprocessing
+import os
 
-from gymnasium.envs.registration import register
+# ONNX Runtime (the Rust side's and the `onnxruntime` package's) records one telemetry event per
+# process into ~/.cache/Microsoft/DeveloperTools/.onnxruntime/ unless this is set before it
+# starts; set it yourself (to anything) to decide otherwise. README "ONNX Runtime telemetry".
+os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
 
-from mpcformer.env import OBSERVATION_NAMES, OffRampEnv
-from mpcformer.vector import OffRampVectorEnv
+from gymnasium.envs.registration import register  # noqa: E402
+
+from mpcformer.env import OBSERVATION_NAMES, OffRampEnv  # noqa: E402
+from mpcformer.vector import OffRampVectorEnv  # noqa: E402
 
 __all__ = ["OBSERVATION_NAMES", "OffRampEnv", "OffRampVectorEnv", "MAX_EPISODE_STEPS"]
 

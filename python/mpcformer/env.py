@@ -65,14 +65,18 @@ this step's reward), ``v_des``; at the end also ``outcome_detail`` and ``metrics
 row records: the same keys, ``_mpcformer.METRIC_FIELDS``, and values). ``render_mode="rgb_array"``:
 ``render()`` draws the corridor around the ego from above (``mpcformer.render``);
 ``render_mode="human"``: SUMO runs as ``sumo-gui``. A SUMO that dies raises ``RuntimeError``
-naming the cause, and the next ``reset`` starts a new SUMO.
+naming the cause, and the next ``reset`` starts a new SUMO. SIGTERM
+and SIGHUP kill the SUMOs and remove the temporary folders before the process ends
+(``install_exit_cleanup``).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
@@ -87,7 +91,33 @@ from mpcformer._mpcformer import (
     SLOT_NAMES,
     SLOTS,
     EpisodeCore,
+    clean_up_before_exit,
 )
+
+_EXIT_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+_cleanup_installed = False
+
+
+def install_exit_cleanup() -> None:
+    """On SIGTERM or SIGHUP, kill this process's SUMOs and remove the environments' temporary
+    folders before the process dies of the signal (its default effect, which runs no cleanup).
+    Installed by the environments' constructors, on the main thread, for signals whose handler
+    is still the default: a program with its own handler keeps it (and should ``close()`` its
+    environments there). Python runs the handler between bytecodes of the main thread, so at
+    most one environment call later."""
+    global _cleanup_installed
+    if _cleanup_installed or threading.current_thread() is not threading.main_thread():
+        return
+    _cleanup_installed = True
+
+    def handler(signum: int, frame: Any) -> None:
+        clean_up_before_exit()
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+
+    for sig in _EXIT_SIGNALS:
+        if signal.getsignal(sig) is signal.SIG_DFL:
+            signal.signal(sig, handler)
 
 OBS_LEN = EGO_FEATURES + SLOTS * SLOT_FEATURES
 
@@ -394,6 +424,7 @@ class OffRampEnv(gym.Env):
         self.seed_pool = check_seed_pool(seed_pool)
         ws = _default_warm_states() if warm_states == "default" else warm_states
         self._cache = WarmCache(ws, default_cache_max_mb() if cache_max_mb is None else float(cache_max_mb))
+        install_exit_cleanup()
         self._core = EpisodeCore(str(scenario or _default_scenario()), ws, render_mode == "human")
         if case != "all" and case not in self._core.cases:
             raise ValueError(f"unknown case {case!r} (the scenario has: {', '.join(self._core.cases)})")

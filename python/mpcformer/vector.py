@@ -20,6 +20,12 @@ and info are in ``infos["final_obs"]`` / ``infos["final_info"]`` (masked by
 ``NormalizeObservation`` ask for): the ended episode's last observation is returned as is, and
 the next ``step`` resets that environment instead of stepping it (its action ignored, reward 0,
 not terminated).
+
+An environment whose SUMO dies (or whose step fails otherwise) ends its episode alone: it is
+``truncated`` with a zero reward, its info's ``error`` (``infos["error"]``, masked by
+``infos["_error"]``, and in same-step mode also ``final_info["error"]``) names the cause, and it
+is reset on a fresh SUMO like any ended episode; the other environments' episodes go on. A
+reset that fails twice raises.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from mpcformer.env import (
     check_seed_pool,
     default_cache_max_mb,
     draw_episode,
+    install_exit_cleanup,
     lanes_to_go,
     observation_scale,
     step_reward,
@@ -77,6 +84,7 @@ class OffRampVectorEnv(VectorEnv):
         self.reward_weights = check_reward_weights(reward_weights)
         self.seed_pool = check_seed_pool(seed_pool)
         ws = _default_warm_states() if warm_states == "default" else warm_states
+        install_exit_cleanup()
         self._cache = WarmCache(ws, default_cache_max_mb() if cache_max_mb is None else float(cache_max_mb))
         self._core = VecEpisodeCore(str(scenario or _default_scenario()), int(num_envs), ws)
         self.cases = list(self._core.cases)
@@ -216,7 +224,7 @@ class OffRampVectorEnv(VectorEnv):
         pending = np.flatnonzero(self._pending_reset).tolist()
         # Each environment's desired speed where its decision is made (the planners' rule).
         v_des = self._v_des()
-        obs, outcomes = self._core.step(np.ascontiguousarray(a), pending)
+        obs, outcomes, errors = self._core.step(np.ascontiguousarray(a), pending)
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
@@ -228,6 +236,12 @@ class OffRampVectorEnv(VectorEnv):
             if i in pending:
                 continue
             self._decision[i] += 1
+            if errors[i] is not None:
+                # This environment's step failed (its SUMO died): its episode ends here, alone.
+                truncated[i] = True
+                infos[i] = self._info(i, None, None, v_des[i]) | {"error": errors[i], "metrics": None}
+                ended.append(i)
+                continue
             detail = None
             metrics = None
             if outcome is not None:
@@ -260,6 +274,9 @@ class OffRampVectorEnv(VectorEnv):
             v_now = self._v_des()
             for k, i in enumerate(resets):
                 infos[i] = self._info(i, first_outcomes[k], None, v_now[i])
+        for i, e in enumerate(errors):
+            if e is not None and i not in pending:
+                infos[i]["error"] = e
         return obs, rewards, terminated, truncated, infos, finals
 
     @property
