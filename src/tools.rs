@@ -189,7 +189,8 @@ pub const ORT_TELEMETRY_OFF: &str = "ORT_DISABLE_TELEMETRY";
 /// process (executable, CPU, memory, VM, a device id) into
 /// `~/.cache/Microsoft/DeveloperTools/.onnxruntime/` when their environment is created, before
 /// the API's `DisableTelemetryEvents` (`ort`'s `with_telemetry(false)`) can act; only
-/// `ORT_DISABLE_TELEMETRY=1` set before then stops it (no event, no device id, no file). Call
+/// `ORT_DISABLE_TELEMETRY=1` set before then stops it (no event, no device id, no file). (ONNX
+/// Runtime also skips it where a CI service's variable such as `CI` is set.) Call
 /// before other threads run (the binary: first thing in `main`): it sets a process variable.
 pub fn turn_onnxruntime_telemetry_off() {
     if std::env::var_os(ORT_TELEMETRY_OFF).is_none() {

@@ -320,12 +320,21 @@ fn sizes_and_counts_are_refused_before_allocation() {
 /// Probe 6: ONNX Runtime wrote a telemetry database into ~/.cache/Microsoft/DeveloperTools/
 /// despite `with_telemetry(false)`. Now the binary sets ORT_DISABLE_TELEMETRY=1 (unless the
 /// user set it) before ONNX Runtime starts: nothing is written. With the variable set to 0 by
-/// the user the database appears, so this test sees it when it is there.
+/// the user the database appears, so this test sees it when it is there. ONNX Runtime itself
+/// skips telemetry where it sees a CI service's variable (`CI`, `GITHUB_ACTIONS`, `JENKINS_URL`
+/// ...), so both runs drop those: they see what a user's machine sees, in CI as well.
 #[test]
 fn onnx_runtime_writes_no_telemetry() {
+    const CI_MARKERS: [&str; 12] = [
+        "CI", "TF_BUILD", "GITHUB_ACTIONS", "GITLAB_CI", "CIRCLECI", "TRAVIS", "JENKINS_URL",
+        "CODEBUILD_BUILD_ID", "BUILDKITE", "TEAMCITY_VERSION", "APPVEYOR", "BITBUCKET_BUILD_NUMBER",
+    ];
     let run = |ort_var: Option<&str>| {
         let home = tempfile::tempdir().unwrap();
         let mut c = Command::new(BIN);
+        for v in CI_MARKERS {
+            c.env_remove(v);
+        }
         c.env("MPCFORMER_VENV", mpcformer::tools::venv().unwrap())
             .env("HOME", home.path())
             .env_remove("XDG_CACHE_HOME")
