@@ -80,12 +80,12 @@ fn eval_prediction_and_explain_write_their_tables() {
     .unwrap();
     let csv = std::fs::read_to_string(out.join("prediction.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines[0], "method,ade_1s,ade_2s,ade_3s,ade_4s,ade_5s,fde");
+    assert_eq!(lines[0], "method,ade_1s,ade_2s,ade_3s,ade_4s,ade_5s,fde,rmse_1s,rmse_2s,rmse_3s,rmse_4s,rmse_5s");
     let methods: Vec<&str> = lines[1..].iter().map(|l| l.split(',').next().unwrap()).collect();
     assert_eq!(methods, vec!["mpcformer-onnx", "constant-velocity", "decaying-accel-0.3s", "physics-only", "physics-idm"]);
     for l in &lines[1..] {
         let vals: Vec<f64> = l.split(',').skip(1).map(|x| x.parse().unwrap()).collect();
-        assert_eq!(vals.len(), 6);
+        assert_eq!(vals.len(), 11);
         assert!(vals.iter().all(|v| v.is_finite() && *v >= 0.0), "{l}");
     }
     let md = std::fs::read_to_string(out.join("prediction.md")).unwrap();
@@ -146,7 +146,7 @@ fn eval_prediction_puts_several_models_and_datasets_side_by_side() {
     eval_prediction::run(args(vec![SplitArg::All, SplitArg::All])).unwrap();
     let csv = std::fs::read_to_string(out.join("table4.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines[0], "dataset,split,samples,method,ade_1s,ade_2s,ade_3s,ade_4s,ade_5s,fde");
+    assert_eq!(lines[0], "dataset,split,samples,method,ade_1s,ade_2s,ade_3s,ade_4s,ade_5s,fde,rmse_1s,rmse_2s,rmse_3s,rmse_4s,rmse_5s");
     let methods: Vec<String> = lines[1..9].iter().map(|l| l.split(',').take(4).collect::<Vec<_>>().join(",")).collect();
     assert_eq!(
         methods,
@@ -164,7 +164,7 @@ fn eval_prediction_puts_several_models_and_datasets_side_by_side() {
     assert_eq!(lines.len(), 1 + 2 * 8);
     assert!(lines[9].starts_with("set_b,all,1,mpcformer-onnx[tiny],"));
     // The same model twice: zero spread.
-    assert!(lines[4].ends_with(",0.000,0.000,0.000,0.000,0.000,0.000"), "{}", lines[4]);
+    assert!(lines[4].ends_with(&",0.000".repeat(11)), "{}", lines[4]);
     let md = std::fs::read_to_string(out.join("table4.md")).unwrap();
     assert!(md.contains("| set_b (all, 1) | mpcformer-onnx, mean ± sd of 2 |"), "{md}");
     assert!(md.contains("| set_a (all, 1) | paper MPCFormer (NGSIM US-101, as published) | 0.12 | 0.28 | 0.48 | 0.69 | 0.86 | 2.20 |"), "{md}");
@@ -224,4 +224,132 @@ fn counterfactual_plan_is_an_accelerating_left_lane_change() {
     assert!((b[10][2] - a[10][2] - 1.83).abs() < 1e-9, "{}", b[10][2] - a[10][2]);
     // Neighbours do not move under the physics-only model.
     assert!((b[n - 1][4] - a[n - 1][4]).abs() < 1e-12);
+}
+
+/// RMSE at a step is the root of the mean square, never below the mean (Jensen): at every
+/// horizon step of every method RMSE >= the mean displacement there, so RMSE at the last step
+/// >= FDE, with equality only when every point has the same error.
+fn assert_rmse_at_least_mean(errors: &[mpcformer::eval::Errors], what: &str) {
+    for e in errors {
+        assert!(e.points() > 0, "{what}: {} has no points", e.method);
+        for k in 1..=e.per_step.len() {
+            let (rmse, mean) = (e.rmse_at(k), e.mean_at(k));
+            if e.per_step[k - 1].count == 0 {
+                assert!(rmse.is_nan() && mean.is_nan(), "{what}: {} step {k}", e.method);
+                continue;
+            }
+            assert!(rmse >= mean * (1.0 - 1e-12), "{what}: {} step {k}: RMSE {rmse} < mean {mean}", e.method);
+        }
+        let n = e.per_step.len();
+        assert!(e.rmse_at(n) >= e.fde() * (1.0 - 1e-12), "{what}: {}: RMSE@5s {} < FDE {}", e.method, e.rmse_at(n), e.fde());
+    }
+}
+
+/// Real data and the real model: NGSIM vehicles of the committed excerpt of the metric subset
+/// (four whole vehicles), the shipped ONNX model on ONNX Runtime and every baseline.
+#[test]
+fn rmse_at_the_last_horizon_is_at_least_the_fde_on_real_ngsim_vehicles_and_the_shipped_model() {
+    use mpcformer::dataset::ngsim::{read_rows, recording};
+    use mpcformer::model::onnx::{OnnxSettings, OnnxSocialModel};
+    use mpcformer::model::PhysicsModel;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let rows = read_rows(&root.join("tests/fixtures/shared/ngsim/us101_subset/trajectories.csv"), None).unwrap();
+    let rec = recording(&rows, "subset excerpt");
+    let corridor = Corridor::load(&us101_corridor_file()).unwrap();
+    let ids = rec.vehicle_ids();
+    let samples = windows(&corridor, &rec, &WindowSettings { sample_every_s: 1.0, ..WindowSettings::default() }, &|id| {
+        ids.iter().position(|x| x == id).unwrap() as i64
+    });
+    assert!(samples.len() >= 20, "{} samples", samples.len());
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path(), &samples, 25, "ngsim", &serde_json::Map::new()).unwrap();
+    let data = Dataset::read(dir.path()).unwrap();
+    let model = OnnxSocialModel::load(&root.join("models/mpcformer.onnx"), OnnxSettings { intra_threads: 1 }).unwrap();
+    let physics = PhysicsModel { geom: model.info().geometry, ..PhysicsModel::default() };
+    let methods = [
+        Method::Social { name: "mpcformer-onnx".into(), model: &model, geometry: model.info().geometry },
+        Method::ConstantVelocity,
+        Method::DecayingAcceleration { tau_s: 0.3 },
+        Method::PhysicsOnly,
+        Method::Social { name: "physics-idm".into(), model: &physics, geometry: physics.geom },
+    ];
+    let idx: Vec<usize> = (0..data.num_samples).collect();
+    let errors = evaluate(&data, &idx, &methods, dataset_road(&corridor, 29.0), &|| {});
+    assert!(errors.iter().all(|e| e.failed == 0));
+    assert_rmse_at_least_mean(&errors, "NGSIM excerpt");
+    // Real errors spread: the inequality is strict at 5 s for every method.
+    for e in &errors {
+        assert!(e.rmse_at(25) > e.fde() * 1.01, "{}: RMSE@5s {} vs FDE {}", e.method, e.rmse_at(25), e.fde());
+    }
+}
+
+/// A random recording: `n` vehicles on the corridor's main lanes with random positions, speeds,
+/// accelerations, lateral drifts and per-frame noise (seeded), 10 s at 0.1 s; vehicle 0 is in
+/// the study section for the whole time, so there is always an ego, and the others near it.
+fn random_recording(seed: u64, n: usize) -> Recording {
+    let mut state = seed ^ 0x9e37_79b9_7f4a_7c15;
+    let mut uniform = move || {
+        // SplitMix64 to [0, 1).
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (s_ego, v_ego, lane_ego) = (150.0 + 50.0 * uniform(), 8.0 + 20.0 * uniform(), 1.0 + (uniform() * 3.0).floor().min(2.0));
+    let vehicles: Vec<[f64; 5]> = (0..n)
+        .map(|i| {
+            // The others within 60 m and 4 m/s of the ego: neighbours at every window.
+            let s0 = if i == 0 { s_ego } else { s_ego + 120.0 * uniform() - 60.0 };
+            // The others in the ego's lane or one beside (the lanes of the neighbour slots).
+            let lane = if i == 0 { lane_ego } else { lane_ego + (uniform() * 3.0).floor().min(2.0) - 1.0 };
+            let v0 = if i == 0 { v_ego } else { v_ego + 8.0 * uniform() - 4.0 };
+            let a = -0.05 * v0 + 2.0 * uniform() - 0.5;
+            let drift = if uniform() < 0.3 { 0.6 * uniform() - 0.3 } else { 0.0 };
+            [s0, (lane + 0.5) * 3.66, v0, a, drift]
+        })
+        .collect();
+    let mut frames = Vec::new();
+    for f in 0..100usize {
+        let t = f as f64 * 0.1;
+        let vs = vehicles
+            .iter()
+            .enumerate()
+            .map(|(i, &[s0, y0, v0, a, drift])| {
+                let v = (v0 + a * t).max(0.5);
+                Observation {
+                    id: format!("v{i}"),
+                    s: s0 + v0 * t + 0.5 * a * t * t + 0.05 * (uniform() - 0.5),
+                    y: (y0 + drift * t).clamp(0.3, 18.0),
+                    v,
+                    psi: (drift / v).atan(),
+                    a,
+                    length_m: 4.5,
+                    width_m: 1.8,
+                }
+            })
+            .collect();
+        frames.push(Frame { time_s: t, vehicles: vs });
+    }
+    Recording { name: format!("random seed {seed}"), step_s: 0.1, frames }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::test_runner::Config { cases: 16, ..proptest::test_runner::Config::default() })]
+    /// Random traffic, every baseline: RMSE >= the mean displacement at every step, RMSE@5s >= FDE.
+    #[test]
+    fn rmse_at_the_last_horizon_is_at_least_the_fde_on_random_traffic(seed in proptest::prelude::any::<u64>(), n in 2usize..9) {
+        let corridor = Corridor::load(&us101_corridor_file()).unwrap();
+        let rec = random_recording(seed, n);
+        let ids = rec.vehicle_ids();
+        let samples = windows(&corridor, &rec, &WindowSettings::default(), &|id| ids.iter().position(|x| x == id).unwrap() as i64);
+        proptest::prop_assert!(!samples.is_empty(), "vehicle 0 is always an ego");
+        let dir = tempfile::tempdir().unwrap();
+        write_dataset(dir.path(), &samples, 25, "random", &serde_json::Map::new()).unwrap();
+        let data = Dataset::read(dir.path()).unwrap();
+        let methods = [Method::ConstantVelocity, Method::DecayingAcceleration { tau_s: 0.3 }, Method::PhysicsOnly];
+        let idx: Vec<usize> = (0..data.num_samples).collect();
+        let errors = evaluate(&data, &idx, &methods, dataset_road(&corridor, 29.0), &|| {});
+        assert_rmse_at_least_mean(&errors, &format!("seed {seed}, {n} vehicles"));
+    }
 }

@@ -4,7 +4,10 @@
 //! neighbours' states over the horizon; errors are the (s, y) displacements (m) of present
 //! neighbours at steps where the ground truth exists:
 //! - ADE@T = mean over all valid (sample, neighbour, step k < T / dt) points;
-//! - FDE = mean over valid (sample, neighbour) points at the last horizon step.
+//! - FDE = mean over valid (sample, neighbour) points at the last horizon step;
+//! - RMSE@T = the root of the mean squared displacement over the valid (sample, neighbour) points
+//!   at exactly the step T / dt (the NGSIM literature's figure, e.g. CS-LSTM's); never below
+//!   the mean displacement at that step (Jensen), so RMSE at the last step >= FDE.
 //!
 //! Methods ([`Method`]): the learned model (eq. 13 rolled out with its matrices and the most
 //! probable mode's reactions, the model's l_f/l_r, current-speed linearisation), constant
@@ -143,19 +146,47 @@ pub(crate) fn rollout_prediction(geometry: &VehicleGeometry, scene: &Scene, pred
     rollout_linear(geometry, MODEL_STEP_S, &mask, &x0, &xp, &vec![v_lin; n], &pred.matrices, &u_surr, plan)
 }
 
+/// The displacement errors at one horizon step, summed over the valid points.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepErrors {
+    /// Sum of the displacements (m).
+    pub sum_m: f64,
+    /// Sum of the squared displacements (m^2).
+    pub sum_sq_m2: f64,
+    /// Valid points.
+    pub count: usize,
+}
+
+impl StepErrors {
+    /// Adds one point's displacement `d` (m).
+    pub fn add(&mut self, d: f64) {
+        self.sum_m += d;
+        self.sum_sq_m2 += d * d;
+        self.count += 1;
+    }
+
+    /// Adds another accumulation's points.
+    pub fn merge(&mut self, other: &StepErrors) {
+        self.sum_m += other.sum_m;
+        self.sum_sq_m2 += other.sum_sq_m2;
+        self.count += other.count;
+    }
+}
+
 /// Accumulated displacement errors of one method.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Errors {
     pub method: String,
-    /// Per horizon step k: (sum of displacements m, count).
-    pub per_step: Vec<(f64, usize)>,
+    /// Per horizon step k (index k - 1): the summed displacements.
+    pub per_step: Vec<StepErrors>,
     /// Samples the method failed on (model errors).
     pub failed: usize,
 }
 
 impl Errors {
-    fn new(method: String, n: usize) -> Self {
-        Self { method, per_step: vec![(0.0, 0); n], failed: 0 }
+    /// No points yet, `n` horizon steps.
+    pub fn new(method: String, n: usize) -> Self {
+        Self { method, per_step: vec![StepErrors::default(); n], failed: 0 }
     }
 
     /// ADE over the first `steps` steps (m); NaN when there are fewer steps or no points.
@@ -163,7 +194,7 @@ impl Errors {
         if steps > self.per_step.len() {
             return f64::NAN;
         }
-        let (s, c) = self.per_step[..steps].iter().fold((0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        let (s, c) = self.per_step[..steps].iter().fold((0.0, 0), |a, b| (a.0 + b.sum_m, a.1 + b.count));
         if c == 0 {
             f64::NAN
         } else {
@@ -171,17 +202,31 @@ impl Errors {
         }
     }
 
-    /// FDE at the last step (m).
-    pub fn fde(&self) -> f64 {
-        match self.per_step.last() {
-            Some(&(s, c)) if c > 0 => s / c as f64,
+    /// Mean displacement at exactly step `step` (1-based; m); NaN beyond the horizon or without points.
+    pub fn mean_at(&self, step: usize) -> f64 {
+        match step.checked_sub(1).and_then(|k| self.per_step.get(k)) {
+            Some(e) if e.count > 0 => e.sum_m / e.count as f64,
             _ => f64::NAN,
         }
     }
 
+    /// RMSE at exactly step `step` (1-based; m): the root of the mean squared displacement there;
+    /// NaN beyond the horizon or without points.
+    pub fn rmse_at(&self, step: usize) -> f64 {
+        match step.checked_sub(1).and_then(|k| self.per_step.get(k)) {
+            Some(e) if e.count > 0 => (e.sum_sq_m2 / e.count as f64).sqrt(),
+            _ => f64::NAN,
+        }
+    }
+
+    /// FDE at the last step (m).
+    pub fn fde(&self) -> f64 {
+        self.mean_at(self.per_step.len())
+    }
+
     /// Valid (neighbour, step) points evaluated.
     pub fn points(&self) -> usize {
-        self.per_step.iter().map(|p| p.1).sum()
+        self.per_step.iter().map(|p| p.count).sum()
     }
 }
 
@@ -209,9 +254,8 @@ pub fn evaluate(data: &Dataset, indices: &[usize], methods: &[Method], road: Roa
     let mut out: Vec<Errors> = methods.iter().map(|m| Errors::new(m.name(), n)).collect();
     for chunk in chunks {
         for (acc, e) in out.iter_mut().zip(chunk) {
-            for (a, b) in acc.per_step.iter_mut().zip(e.per_step) {
-                a.0 += b.0;
-                a.1 += b.1;
+            for (a, b) in acc.per_step.iter_mut().zip(&e.per_step) {
+                a.merge(b);
             }
             acc.failed += e.failed;
         }
@@ -236,8 +280,7 @@ fn evaluate_serial(data: &Dataset, indices: &[usize], methods: &[Method], road: 
                 for j in (1..N_VEH).filter(|&j| mask[j]) {
                     let (Some(s), Some(y)) = (data.future(i, k, j, 0), data.future(i, k, j, 2)) else { continue };
                     let d = (x[4 * j] - s).hypot(x[4 * j + 2] - y);
-                    out[m].per_step[k].0 += d;
-                    out[m].per_step[k].1 += 1;
+                    out[m].per_step[k].add(d);
                 }
             }
         }

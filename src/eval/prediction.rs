@@ -97,12 +97,12 @@ fn fmt(x: f64) -> String {
     }
 }
 
-/// The CSV text (`method,ade_1s,ade_2s,ade_3s,ade_4s,ade_5s,fde`).
+/// The CSV text (`method,ade_1s,...,ade_5s,fde,rmse_1s,...,rmse_5s`, m: [`table4::figures`]).
 pub fn csv(errors: &[Errors]) -> String {
-    let mut s = String::from("method,ade_1s,ade_2s,ade_3s,ade_4s,ade_5s,fde\n");
+    let mut s = format!("method,{}\n", table4::FIGURE_NAMES.join(","));
     for e in errors {
-        let ades: Vec<String> = (1..=5).map(|t| fmt(e.ade(t * 5))).collect();
-        let _ = writeln!(s, "{},{},{}", e.method, ades.join(","), fmt(e.fde()));
+        let cells: Vec<String> = table4::figures(e).iter().map(|x| fmt(*x)).collect();
+        let _ = writeln!(s, "{},{}", e.method, cells.join(","));
     }
     s
 }
@@ -206,7 +206,7 @@ fn prediction_markdown(
         md,
         "Model{} `{}` (trained on: {}), dataset `{}` (source `{}`), split `{:?}` (seed {}), {} samples, horizon {} steps of 0.2 s. \
          Errors are (s, y) displacements in m of the present neighbours, given the ego's true future controls; \
-         points without ground truth are skipped.\n",
+         points without ground truth are skipped; RMSE@T is at exactly T.\n",
         if req.models.len() > 1 { "s" } else { "" },
         req.models.iter().map(|m| m.display().to_string()).collect::<Vec<_>>().join("`, `"),
         model.info().trained_on.as_deref().unwrap_or("nothing (untrained)"),
@@ -219,17 +219,23 @@ fn prediction_markdown(
     );
     let _ = writeln!(
         md,
-        "## Measured here\n\n| Method | ADE@1s | ADE@2s | ADE@3s | ADE@4s | ADE@5s | FDE | points | failed |\n|---|---|---|---|---|---|---|---|---|"
+        "## Measured here\n\n| Method | ADE@1s | ADE@2s | ADE@3s | ADE@4s | ADE@5s | FDE | RMSE@1s | RMSE@2s | RMSE@3s | RMSE@4s | RMSE@5s | points | failed |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for e in errors {
-        let ades: Vec<String> = (1..=5).map(|t| fmt(e.ade(t * 5))).collect();
-        let _ = writeln!(md, "| {} | {} | {} | {} | {} |", e.method, ades.join(" | "), fmt(e.fde()), e.points(), e.failed);
+        let cells: Vec<String> = table4::figures(e).iter().map(|x| fmt(*x)).collect();
+        let _ = writeln!(md, "| {} | {} | {} | {} |", e.method, cells.join(" | "), e.points(), e.failed);
     }
     let _ = writeln!(md, "\n## Paper Table 4 (NGSIM US-101, as published)\n\n| Approach | ADE@1s | ADE@2s | ADE@3s | ADE@4s | ADE@5s | FDE |\n|---|---|---|---|---|---|---|");
     for (name, v) in PAPER_TABLE4 {
         let cells: Vec<String> = v.iter().map(|x| x.map_or("-".into(), |x| format!("{x:.2}"))).collect();
         let _ = writeln!(md, "| {name} | {} |", cells.join(" | "));
     }
-    let _ = writeln!(md, "\nThe paper's figures are on NGSIM; the measured ones on the dataset above. Not the same data.");
+    let _ = writeln!(md, "\n## RMSE on NGSIM in the literature (as published)\n\n| Approach | RMSE@1s | RMSE@2s | RMSE@3s | RMSE@4s | RMSE@5s | Source |\n|---|---|---|---|---|---|---|");
+    for (name, v, source) in table4::LITERATURE_RMSE {
+        let cells: Vec<String> = v.iter().map(|x| format!("{x:.2}")).collect();
+        let _ = writeln!(md, "| {name} | {} | {source} |", cells.join(" | "));
+    }
+    let _ = writeln!(md, "\nThe paper's and the literature's figures are on NGSIM with their own processing; the measured ones on the dataset above. Not the same data.");
     md
 }
