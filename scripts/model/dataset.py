@@ -159,6 +159,54 @@ def split_by_track(track_id, seed, fractions=(0.7, 0.1, 0.2)):
     return tuple(np.flatnonzero(np.isin(track_id, g)) for g in groups)
 
 
+def split_by_reference_vehicles(vehicle_id, reference, seed, fractions=(0.7, 0.1, 0.2)):
+    """Indices (train, val, test) of samples whose ego is the NGSIM vehicle `vehicle_id[i]`, split
+    by vehicle after a reference dataset (the manifest's `split_reference`: the reference's ego
+    `track_id`s and the `vehicle_id` of each): the reference's own split of its track ids
+    (split_by_track, same seed) gives each of its vehicles a part (test over validation over train
+    where a vehicle has several tracks), so a vehicle held out there is held out here; vehicles the
+    reference does not have are split among themselves by split_by_track."""
+    vehicle_id = np.asarray(vehicle_id, dtype=np.int64)
+    ref_tracks = np.asarray(reference["track_id"], dtype=np.int64)
+    ref_vehicles = np.asarray(reference["vehicle_id"], dtype=np.int64)
+    if ref_tracks.shape != ref_vehicles.shape:
+        raise DatasetError(f"split_reference: {ref_tracks.size} track ids but {ref_vehicles.size} vehicle ids")
+    part_of = {}
+    for p, idx in enumerate(split_by_track(ref_tracks, seed, fractions)):
+        for v in ref_vehicles[idx].tolist():
+            part_of[v] = max(part_of.get(v, 0), p)
+    part = np.array([part_of.get(v, -1) for v in vehicle_id.tolist()], dtype=np.int64)
+    rest = np.flatnonzero(part < 0)
+    if rest.size:
+        for p, idx in enumerate(split_by_track(vehicle_id[rest], seed, fractions)):
+            part[rest[idx]] = p
+    return tuple(np.flatnonzero(part == p) for p in range(3))
+
+
+def split(man, track_id, seed, fractions=(0.7, 0.1, 0.2)):
+    """Indices (train, val, test) of a dataset (models/README.md "Split"): by NGSIM vehicle after
+    the manifest's `split_reference` where it has one (the complete scenes, whose track id is the
+    ego's Vehicle_ID), else by track id."""
+    reference = man.get("split_reference")
+    if reference is None:
+        return split_by_track(track_id, seed, fractions)
+    return split_by_reference_vehicles(track_id, reference, seed, fractions)
+
+
+def split_directory(directory, seed):
+    """split() of a dataset directory, reading only its manifest and track_id.npy (what the Rust
+    evaluation calls, src/dataset/split.rs)."""
+    man = read_manifest(directory)
+    path = os.path.join(directory, "track_id.npy")
+    try:
+        track_id = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: missing (array 'track_id' is required)") from None
+    _expect(track_id.dtype == np.int64 and track_id.shape == (man["num_samples"],), path,
+            f"dtype/shape is {track_id.dtype}/{track_id.shape}, expected int64/({man['num_samples']},)")
+    return split(man, track_id, seed)
+
+
 def write(directory, arrays, source, extra=None):
     """Write arrays + manifest in the contract's layout (used by the synthetic generator)."""
     os.makedirs(directory, exist_ok=True)

@@ -135,7 +135,9 @@ def evaluate(model, data, idx, args):
 
 def load_datasets(dirs, split_seed, train_every=(1,)):
     """Loads every dataset directory and splits each 70/10/20 by its own track ids (so mixing
-    NGSIM and SUMO data keeps each held-out set intact); of dataset i's training part only every
+    NGSIM and SUMO data keeps each held-out set intact), the complete NGSIM scenes by vehicle after
+    their split reference, the subset's dataset (dataset.split: a subset vehicle held out there is
+    held out in the scenes); of dataset i's training part only every
     train_every[i]-th sample is kept (one value: for all). Returns (manifests, arrays
     concatenated, {name: (train, val, test) indices into the concatenation})."""
     if len(train_every) not in (1, len(dirs)) or min(train_every) < 1:
@@ -148,7 +150,7 @@ def load_datasets(dirs, split_seed, train_every=(1,)):
             raise SystemExit(f"{d}: horizon_steps {man['horizon_steps']} exceeds the model maximum {K.HORIZON_STEPS}")
         if mans and man["horizon_steps"] != mans[0]["horizon_steps"]:
             raise SystemExit(f"{d}: horizon_steps {man['horizon_steps']} differs from {dirs[0]} ({mans[0]['horizon_steps']})")
-        tr, va, te = dataset.split_by_track(arrays["track_id"], split_seed)
+        tr, va, te = dataset.split(man, arrays["track_id"], split_seed)
         tr = tr[::train_every[0] if len(train_every) == 1 else train_every[i]]
         if len(tr) == 0 or len(va) == 0:
             raise SystemExit(f"{d}: too few track ids ({len(np.unique(arrays['track_id']))}) for a 70/10/20 split")

@@ -1,5 +1,5 @@
 //! `mpcformer record`: records trajectories of the calibrated US-101 world from SUMO (cases x
-//! seeds, in parallel), or reads an NGSIM file, cuts sliding windows with the scene builder and
+//! seeds, in parallel), or reads an NGSIM file or the complete NGSIM scenes, cuts sliding windows with the scene builder and
 //! writes the dataset directory of models/README.md section 1 ([`crate::dataset::record`]).
 
 use std::path::PathBuf;
@@ -42,6 +42,19 @@ pub struct RecordArgs {
     /// With --ngsim: read at most this many rows.
     #[arg(long)]
     pub ngsim_rows: Option<usize>,
+    /// Read the complete NGSIM scenes of this folder (scenes.csv, tracks.csv; e.g.
+    /// ../shared/ngsim/us101_scenes) instead of running SUMO (source "ngsim-scenes"); needs
+    /// --split-reference.
+    #[arg(long, requires = "split_reference")]
+    pub ngsim_scenes: Option<PathBuf>,
+    /// With --ngsim-scenes: the dataset recorded from us101_subset (`record --ngsim`) whose split
+    /// the scenes follow by vehicle: a vehicle held out there is held out in the scenes too.
+    #[arg(long, requires = "ngsim_scenes")]
+    pub split_reference: Option<PathBuf>,
+    /// Egos need this many of the most recent history rows (0.2 s apart, of 20) observed
+    /// (default 20, the full 3.8 s; 16, 3 s, with --ngsim-scenes).
+    #[arg(long)]
+    pub min_history_steps: Option<usize>,
     /// Parallel SUMO processes (default: the number of CPUs).
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -64,6 +77,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
         sample_every_s: args.sample_every_s,
         ngsim: args.ngsim,
         ngsim_rows: args.ngsim_rows,
+        ngsim_scenes: args.ngsim_scenes,
+        split_reference: args.split_reference,
+        min_history_steps: args.min_history_steps,
         jobs: args.jobs,
         keep_runs: args.keep_runs,
     };

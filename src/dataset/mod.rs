@@ -5,15 +5,18 @@
 //!
 //! - [`sumo`]: record a case and seed from SUMO (FCD every 0.1 s), convert to corridor Frenet.
 //! - [`ngsim`]: the standard 18-column NGSIM file and the shared metric subset.
+//! - [`scenes`]: the complete local NGSIM scenes (`us101_scenes`), one recording per scene.
 //! - [`windows`](mod@windows): 4 s history / N-step future windows, neighbour slots, control recovery.
 //! - [`store`]: write and read the dataset directory; [`npy`]: the `.npy` format.
-//! - [`split`]: the 70/10/20 split by track id, computed exactly as the Python side does.
+//! - [`split`]: the 70/10/20 split by track id, or by NGSIM vehicle after a reference dataset
+//!   (the scenes after the subset), computed exactly as the Python side does.
 //! - [`record`]: `mpcformer record`'s pipeline, from the world's cases (or an NGSIM file) to a
 //!   dataset directory.
 
 pub mod ngsim;
 pub mod npy;
 pub mod record;
+pub mod scenes;
 pub mod split;
 pub mod store;
 pub mod sumo;

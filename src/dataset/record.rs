@@ -1,6 +1,6 @@
 //! `mpcformer record`'s pipeline: trajectories of the calibrated US-101 world from SUMO (cases x
-//! seeds, in parallel) or an NGSIM file, cut into sliding windows with the scene builder and
-//! written as the dataset directory of models/README.md section 1.
+//! seeds, in parallel), an NGSIM file or the complete NGSIM scenes, cut into sliding windows with
+//! the scene builder and written as the dataset directory of models/README.md section 1.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -8,8 +8,11 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde_json::{json, Map};
 
+use super::scenes::{read_scenes, vehicle_id_of_track};
+use super::split::SplitReference;
 use super::sumo::{record_run, RecordRequest};
 use super::{ngsim, windows, write_dataset, DatasetError, Recording, Sample, WindowSettings};
+use crate::scene::TH;
 use crate::tools::Progress;
 use crate::traffic::scenario::{safe_name, SAFE_NAME_RULE};
 use crate::traffic::{World, WorldError};
@@ -38,6 +41,15 @@ pub struct DatasetRequest {
     pub ngsim: Option<PathBuf>,
     /// With `ngsim`: read at most this many rows.
     pub ngsim_rows: Option<usize>,
+    /// Read the complete NGSIM scenes of this folder (`scenes.csv`, `tracks.csv`) instead of
+    /// running SUMO (source "ngsim-scenes"; track id = the ego's Vehicle_ID).
+    pub ngsim_scenes: Option<PathBuf>,
+    /// With `ngsim_scenes` (required there): the dataset recorded from the metric subset whose
+    /// split by vehicle the scenes follow ([`SplitReference`]).
+    pub split_reference: Option<PathBuf>,
+    /// Egos need this many of the most recent history rows observed (1..=20; `None`: 20, the
+    /// full 3.8 s, or 16, 3 s, for `ngsim_scenes`, whose scenes mostly last 8 s).
+    pub min_history_steps: Option<usize>,
     /// Parallel SUMO processes (`None`: the number of CPUs).
     pub jobs: Option<usize>,
     /// Keep each run's SUMO files (routes, fcd.xml) under OUT/runs.
@@ -50,7 +62,7 @@ pub struct DatasetSummary {
     pub samples: usize,
     /// Distinct ego track ids.
     pub tracks: usize,
-    /// The manifest's `source` ("sumo-fcd" or "ngsim").
+    /// The manifest's `source` ("sumo-fcd", "ngsim" or "ngsim-scenes").
     pub source: &'static str,
 }
 
@@ -72,7 +84,7 @@ pub enum RecordError {
     RunDir(PathBuf, #[source] std::io::Error),
     #[error("recording {case} seed {seed}")]
     Run { case: String, seed: u64, source: DatasetError },
-    #[error("no samples: no ego had a full history and a {0}-step future in the study section")]
+    #[error("no samples: no ego had the required history and a {0}-step future in the study section")]
     NoSamples(usize),
     #[error(transparent)]
     Pool(#[from] rayon::ThreadPoolBuildError),
@@ -107,7 +119,7 @@ impl Drop for RunDir {
 
 /// Records the dataset of `req` into `req.out`. With SUMO, `progress` hears of the runs
 /// ([`Progress::Start`] with their number, a [`Progress::Step`] per finished run,
-/// [`Progress::Done`]); an NGSIM file is read without progress.
+/// [`Progress::Done`]); an NGSIM file or the scenes are read without progress.
 pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)) -> Result<DatasetSummary, RecordError> {
     if !(1..=25).contains(&req.horizon) {
         return Err(RecordError::Request(format!("--horizon must be in 1..=25, got {}", req.horizon)));
@@ -115,9 +127,24 @@ pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)
     if !(req.duration_s.is_finite() && req.duration_s > 0.0) {
         return Err(RecordError::Request(format!("--duration-s must be > 0, got {}", req.duration_s)));
     }
+    if req.ngsim.is_some() && req.ngsim_scenes.is_some() {
+        return Err(RecordError::Request("--ngsim and --ngsim-scenes: give one source".into()));
+    }
+    if req.ngsim_scenes.is_some() != req.split_reference.is_some() {
+        return Err(RecordError::Request(
+            "--ngsim-scenes needs --split-reference DIR (the dataset recorded from us101_subset, whose held-out vehicles stay held out), and \
+             --split-reference is only for --ngsim-scenes"
+                .into(),
+        ));
+    }
+    let min_history_steps = req.min_history_steps.unwrap_or(if req.ngsim_scenes.is_some() { 16 } else { TH });
+    if !(1..=TH).contains(&min_history_steps) {
+        return Err(RecordError::Request(format!("--min-history-steps must be in 1..={TH}, got {min_history_steps}")));
+    }
     let world = World::load(&req.world).map_err(|source| RecordError::World { file: req.world.clone(), source })?;
-    let settings = WindowSettings { horizon_steps: req.horizon, sample_every_s: req.sample_every_s, ..WindowSettings::default() };
+    let settings = WindowSettings { horizon_steps: req.horizon, sample_every_s: req.sample_every_s, min_history_steps, ..WindowSettings::default() };
     let mut extra = Map::new();
+    extra.insert("min_history_steps".into(), json!(min_history_steps));
     let (samples, source) = if let Some(file) = &req.ngsim {
         let rows = ngsim::read_rows(file, req.ngsim_rows)?;
         let rec = ngsim::recording(&rows, &file.display().to_string());
@@ -125,7 +152,12 @@ pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)
         let samples = windows(&world.corridor, &rec, &settings, &|id| ids.iter().position(|x| x == id).map_or(-1, |p| p as i64));
         extra.insert("ngsim_file".into(), json!(file.display().to_string()));
         extra.insert("ngsim_rows".into(), json!(rows.len()));
+        // The Vehicle_ID of each track id (the index of `ids`): what a split by vehicle reads.
+        let vehicle_ids: Vec<i64> = ids.iter().map(|t| vehicle_id_of_track(t).unwrap_or(-1)).collect();
+        extra.insert("ngsim_track_vehicle_id".into(), json!(vehicle_ids));
         (samples, "ngsim")
+    } else if let (Some(dir), Some(reference)) = (&req.ngsim_scenes, &req.split_reference) {
+        (record_scenes(dir, reference, &world, &settings, &mut extra)?, "ngsim-scenes")
     } else {
         (record_sumo(req, &world, &settings, &mut extra, progress)?, "sumo-fcd")
     };
@@ -137,6 +169,38 @@ pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)
     write_dataset(&req.out, &samples, req.horizon, source, &extra)?;
     let tracks: BTreeSet<i64> = samples.iter().map(|s| s.track_id).collect();
     Ok(DatasetSummary { samples: samples.len(), tracks: tracks.len(), source })
+}
+
+/// The windows of every anchored scene of `dir` (track id = the ego's Vehicle_ID) and their
+/// manifest entries in `extra`, with the split reference read from the dataset `reference`.
+fn record_scenes(
+    dir: &Path,
+    reference: &Path,
+    world: &World,
+    settings: &WindowSettings,
+    extra: &mut Map<String, serde_json::Value>,
+) -> Result<Vec<Sample>, RecordError> {
+    let split = SplitReference::read(reference)?;
+    let scenes = read_scenes(dir)?;
+    let mut samples = Vec::new();
+    let mut listed = Vec::new();
+    let mut vehicles = BTreeSet::new();
+    for scene in &scenes.scenes {
+        let rec = scene.recording();
+        let s = windows(&world.corridor, &rec, settings, &|id| vehicle_id_of_track(id).unwrap_or(-1));
+        let ids = rec.vehicle_ids();
+        vehicles.extend(ids.iter().filter_map(|t| vehicle_id_of_track(t)));
+        let egos: BTreeSet<i64> = s.iter().map(|x| x.track_id).collect();
+        listed.push(json!({"scene": scene.name, "frames": rec.frames.len(), "vehicles": ids.len(), "samples": s.len(), "egos": egos.len()}));
+        samples.extend(s);
+    }
+    extra.insert("ngsim_scenes_dir".into(), json!(dir.display().to_string()));
+    extra.insert("track_id".into(), json!("the ego's NGSIM Vehicle_ID"));
+    extra.insert("scenes".into(), json!(listed));
+    extra.insert("scenes_left_out".into(), json!({"not anchored (no NGSIM local metres)": scenes.left_out}));
+    extra.insert("vehicles_in_split_reference".into(), json!({"shared": split.shared_vehicles(&vehicles), "of": vehicles.len()}));
+    extra.insert("split_reference".into(), split.to_json());
+    Ok(samples)
 }
 
 /// The SUMO runs of `req` in parallel, their samples in job order, and their manifest entries in `extra`.

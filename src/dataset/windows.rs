@@ -61,8 +61,10 @@ pub struct WindowSettings {
     pub sample_every_s: f64,
     /// Egos are taken where their s lies in this range (m). Default (0, 640): the study section.
     pub ego_s_range_m: (f64, f64),
-    /// Egos need a full 4 s history (all 20 steps observed). Default true.
-    pub require_full_history: bool,
+    /// Egos need at least this many of the most recent history rows (0.2 s apart, of the 20)
+    /// observed: 20 (the default) is the full history, 3.8 s back; 16 is 3 s back, the NGSIM
+    /// literature's history. 1..=20.
+    pub min_history_steps: usize,
     /// Scene builder settings (neighbour range 100 m, step = the recording's step).
     pub builder: SceneBuilderSettings,
 }
@@ -73,7 +75,7 @@ impl Default for WindowSettings {
             horizon_steps: HORIZON_MAX,
             sample_every_s: 1.0,
             ego_s_range_m: (0.0, 640.0),
-            require_full_history: true,
+            min_history_steps: TH,
             builder: SceneBuilderSettings::default(),
         }
     }
@@ -155,7 +157,7 @@ pub fn windows(corridor: &Corridor, rec: &Recording, settings: &WindowSettings, 
             let Some(slots) = builder.assign_slots(&ego.id) else { continue };
             let route_y = ego.y;
             let scene = builder.scene_for_slots(&slots, route_y);
-            if settings.require_full_history && scene.history[0].iter().any(|r| r[5] == 0.0) {
+            if scene.history[0][TH - settings.min_history_steps.clamp(1, TH)..].iter().any(|r| r[5] == 0.0) {
                 continue;
             }
             let mask = scene.mask();
