@@ -83,3 +83,70 @@ def test_split_is_by_track_disjoint_deterministic_and_70_10_20():
     tr2, _, _ = dataset.split_by_track(track, seed=4)
     tr3, _, _ = dataset.split_by_track(track, seed=5)
     assert np.array_equal(tr, tr2) and not np.array_equal(tr, tr3)
+
+
+SCENES_FIXTURE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "fixtures", "ngsim_scenes_dataset")
+EXCERPTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "fixtures", "shared", "ngsim")
+
+
+def excerpt_vehicles(name, column):
+    """The Vehicle_IDs of an NGSIM excerpt file (column `column` of its CSV rows)."""
+    with open(os.path.join(EXCERPTS, name)) as f:
+        return {int(line.split(",")[column]) for line in list(f)[1:]}
+
+
+def test_the_complete_scenes_load_and_split_by_vehicle_after_the_subset():
+    """The complete-scene dataset `mpcformer record --ngsim-scenes` writes from the excerpt
+    (tests/fixtures/ngsim_scenes_dataset, kept current by tests/ngsim_scenes.rs): it loads under
+    the contract, its track ids are the egos' Vehicle_IDs, and for every seed a vehicle of the
+    subset's dataset (its split reference) is in the same part in both, the most held-out one
+    where it has several tracks; the others split 70/10/20 among themselves."""
+    man, a = dataset.load(SCENES_FIXTURE)
+    assert man["source"] == "ngsim-scenes" and man["num_samples"] == len(a["track_id"]) >= 8
+    scene_ids = excerpt_vehicles("us101_scenes/tracks.csv", 1)
+    assert set(a["track_id"].tolist()) <= scene_ids
+    # Egos with 3 s of history (16 rows), some without the oldest rows.
+    valid = a["traj"][:, 0, :, 5]
+    assert (valid[:, -16:] == 1).all() and (valid[:, 0] == 0).any()
+    ref = man["split_reference"]
+    assert set(ref["vehicle_id"]) == excerpt_vehicles("us101_subset/trajectories.csv", 0) == {11, 31, 37, 40}
+    shared = set(a["track_id"].tolist()) & set(ref["vehicle_id"])
+    assert shared, "the excerpts share egos"
+    held_out = trained = 0
+    for seed in range(20):
+        parts = dataset.split(man, a["track_id"], seed)
+        assert sorted(np.concatenate(parts).tolist()) == list(range(man["num_samples"]))
+        assert [p.tolist() for p in parts] == [p.tolist() for p in dataset.split_directory(SCENES_FIXTURE, seed)]
+        part_of_sample = np.empty(man["num_samples"], dtype=int)
+        for p, idx in enumerate(parts):
+            part_of_sample[idx] = p
+        # The reference's own split of its track ids, by vehicle.
+        ref_part = {}
+        for p, idx in enumerate(dataset.split_by_track(np.array(ref["track_id"]), seed)):
+            for v in np.array(ref["vehicle_id"])[idx].tolist():
+                ref_part[v] = max(ref_part.get(v, 0), p)
+        for v in shared:
+            got = set(part_of_sample[a["track_id"] == v].tolist())
+            assert got == {ref_part[v]}, (seed, v, got, ref_part[v])
+            held_out += ref_part[v] == 2
+            trained += ref_part[v] == 0
+        others = ~np.isin(a["track_id"], list(ref["vehicle_id"]))
+        want = dataset.split_by_track(a["track_id"][others], seed)
+        for p, idx in enumerate(want):
+            assert set(part_of_sample[np.flatnonzero(others)[idx]].tolist()) <= {p}
+    assert held_out and trained
+
+
+def test_a_split_reference_with_a_vehicle_in_two_parts_holds_it_out():
+    """A reference vehicle with two tracks (a gap: `id`, `id#1`) in different parts is held out
+    (test over validation over train), so none of its windows can be trained on."""
+    ref = {"track_id": list(range(10)), "vehicle_id": [100 + i for i in range(9)] + [100]}
+    for seed in range(30):
+        parts = dataset.split_by_track(np.arange(10), seed)
+        p_first = next(p for p, idx in enumerate(parts) if 0 in idx)
+        p_gap = next(p for p, idx in enumerate(parts) if 9 in idx)
+        scene_parts = dataset.split_by_reference_vehicles(np.array([100, 100, 555]), ref, seed)
+        got = {p for p, idx in enumerate(scene_parts) if 0 in idx}
+        assert got == {max(p_first, p_gap)}, (seed, p_first, p_gap, got)
+    with pytest.raises(dataset.DatasetError, match="3 track ids but 2 vehicle ids"):
+        dataset.split_by_reference_vehicles(np.array([1]), {"track_id": [0, 1, 2], "vehicle_id": [5, 6]}, 0)
