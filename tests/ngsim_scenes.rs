@@ -339,7 +339,7 @@ fn the_scene_dataset_fixture_is_current() {
     }
     let mut names: Vec<String> = std::fs::read_dir(&scenes).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     names.sort();
-    assert_eq!(names.len(), 11);
+    assert_eq!(names.len(), 12);
     for name in names.iter().filter(|n| *n != "manifest.json") {
         let want = std::fs::read(fixture.join(name)).unwrap_or_else(|e| panic!("{}: {e}", fixture.join(name).display()));
         assert!(std::fs::read(scenes.join(name)).unwrap() == want, "{name} differs from the committed fixture");

@@ -165,8 +165,21 @@ pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)
         return Err(RecordError::NoSamples(req.horizon));
     }
     extra.insert("sample_every_s".into(), json!(req.sample_every_s));
-    extra.insert("extra_arrays".into(), json!({"length_m": "float32 [S,7], vehicle length per slot (m), 0 for empty slots"}));
+    let ngsim_source = source != "sumo-fcd";
+    let mut extra_arrays = Map::new();
+    extra_arrays.insert("length_m".into(), json!("float32 [S,7], vehicle length per slot (m), 0 for empty slots"));
+    if ngsim_source {
+        extra_arrays.insert("slot_vehicle_id".into(), json!("int64 [S,7], the NGSIM Vehicle_ID in each slot, -1 for empty slots"));
+    }
+    extra.insert("extra_arrays".into(), json!(extra_arrays));
     write_dataset(&req.out, &samples, req.horizon, source, &extra)?;
+    if ngsim_source {
+        // Which vehicles the errors are measured on (the neighbours), e.g. to see which a split
+        // by ego leaves in training.
+        let ids: Vec<i64> = samples.iter().flat_map(|s| s.slot_ids.iter().map(|id| id.as_deref().and_then(vehicle_id_of_track).unwrap_or(-1))).collect();
+        let file = req.out.join("slot_vehicle_id.npy");
+        super::npy::write_i64(&file, &[samples.len(), crate::dynamics::N_VEH], &ids).map_err(DatasetError::from)?;
+    }
     let tracks: BTreeSet<i64> = samples.iter().map(|s| s.track_id).collect();
     Ok(DatasetSummary { samples: samples.len(), tracks: tracks.len(), source })
 }

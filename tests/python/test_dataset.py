@@ -108,6 +108,11 @@ def test_the_complete_scenes_load_and_split_by_vehicle_after_the_subset():
     # Egos with 3 s of history (16 rows), some without the oldest rows.
     valid = a["traj"][:, 0, :, 5]
     assert (valid[:, -16:] == 1).all() and (valid[:, 0] == 0).any()
+    # The extra slot_vehicle_id array: the ego's Vehicle_ID in slot 0, a vehicle of the scene in
+    # every present slot, -1 in the empty ones.
+    slots = np.load(os.path.join(SCENES_FIXTURE, "slot_vehicle_id.npy"), allow_pickle=False)
+    assert slots.shape == (man["num_samples"], 7) and (slots[:, 0] == a["track_id"]).all()
+    assert ((slots >= 0) == a["mask"]).all() and set(slots[a["mask"]].tolist()) <= scene_ids
     ref = man["split_reference"]
     assert set(ref["vehicle_id"]) == excerpt_vehicles("us101_subset/trajectories.csv", 0) == {11, 31, 37, 40}
     shared = set(a["track_id"].tolist()) & set(ref["vehicle_id"])
