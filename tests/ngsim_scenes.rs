@@ -101,8 +101,11 @@ fn the_excerpt_scenes_map_onto_the_corridor_frame() {
 
 #[test]
 fn the_full_scenes_map_onto_the_corridor_frame() {
-    let Some(ngsim) = common::full_ngsim("us101_scenes/tracks.csv", "the_full_scenes_map_onto_the_corridor_frame", "the_excerpt_scenes_map_onto_the_corridor_frame")
-    else {
+    let Some(ngsim) = common::full_ngsim(
+        "us101_scenes/tracks.csv",
+        "the_full_scenes_map_onto_the_corridor_frame",
+        "the_excerpt_scenes_map_onto_the_corridor_frame",
+    ) else {
         return;
     };
     let dir = ngsim.join("us101_scenes");
@@ -183,8 +186,11 @@ fn record_both(base: &Path, scenes_dir: &Path) -> (PathBuf, PathBuf) {
     let (subset, scenes) = (base.join("subset_ds"), base.join("scenes_ds"));
     let subset_file = common::fixture_shared().join("ngsim/us101_subset/trajectories.csv");
     record_dataset(&DatasetRequest { ngsim: Some(subset_file), sample_every_s: 0.4, ..request(&subset) }, &|_| {}).unwrap();
-    record_dataset(&DatasetRequest { ngsim_scenes: Some(scenes_dir.to_path_buf()), split_reference: Some(subset.clone()), ..request(&scenes) }, &|_| {})
-        .unwrap();
+    record_dataset(
+        &DatasetRequest { ngsim_scenes: Some(scenes_dir.to_path_buf()), split_reference: Some(subset.clone()), ..request(&scenes) },
+        &|_| {},
+    )
+    .unwrap();
     (subset, scenes)
 }
 
@@ -256,15 +262,19 @@ fn record_ngsim_scenes_refuses_what_it_cannot_use() {
     let out = tmp.path().join("ds");
     let e = record_dataset(&DatasetRequest { ngsim_scenes: Some(excerpt()), ..request(&out) }, &|_| {}).unwrap_err().to_string();
     assert!(e.contains("--ngsim-scenes needs --split-reference DIR"), "{e}");
-    let e = record_dataset(&DatasetRequest { ngsim_scenes: Some(excerpt()), split_reference: Some(tmp.path().into()), min_history_steps: Some(21), ..request(&out) }, &|_| {})
-        .unwrap_err()
-        .to_string();
+    let e = record_dataset(
+        &DatasetRequest { ngsim_scenes: Some(excerpt()), split_reference: Some(tmp.path().into()), min_history_steps: Some(21), ..request(&out) },
+        &|_| {},
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("--min-history-steps must be in 1..=20, got 21"), "{e}");
     // A reference without the Vehicle_IDs of its tracks (a SUMO or an older NGSIM dataset).
     let reference = tmp.path().join("ref");
     std::fs::create_dir_all(&reference).unwrap();
     std::fs::write(reference.join("manifest.json"), "{\"source\": \"sumo-fcd\"}").unwrap();
-    let e = record_dataset(&DatasetRequest { ngsim_scenes: Some(excerpt()), split_reference: Some(reference.clone()), ..request(&out) }, &|_| {}).unwrap_err();
+    let e = record_dataset(&DatasetRequest { ngsim_scenes: Some(excerpt()), split_reference: Some(reference.clone()), ..request(&out) }, &|_| {})
+        .unwrap_err();
     let e = format!("{:#}", anyhow::Error::from(e));
     assert!(e.contains("ref/manifest.json") && e.contains("no `ngsim_track_vehicle_id`") && e.contains("record --ngsim FILE"), "{e}");
     // The material absent (MPCFORMER_SHARED pointing at an empty folder): what to do about it.

@@ -176,7 +176,8 @@ pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)
     if ngsim_source {
         // Which vehicles the errors are measured on (the neighbours), e.g. to see which a split
         // by ego leaves in training.
-        let ids: Vec<i64> = samples.iter().flat_map(|s| s.slot_ids.iter().map(|id| id.as_deref().and_then(vehicle_id_of_track).unwrap_or(-1))).collect();
+        let ids: Vec<i64> =
+            samples.iter().flat_map(|s| s.slot_ids.iter().map(|id| id.as_deref().and_then(vehicle_id_of_track).unwrap_or(-1))).collect();
         let file = req.out.join("slot_vehicle_id.npy");
         super::npy::write_i64(&file, &[samples.len(), crate::dynamics::N_VEH], &ids).map_err(DatasetError::from)?;
     }
