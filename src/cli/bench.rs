@@ -91,7 +91,8 @@ enum Which {
         #[arg(long)]
         model: Option<std::path::PathBuf>,
     },
-    /// Episodes per minute of the off-ramp sweep with 1 and with W workers, cold and from warm states.
+    /// Episodes per minute of the off-ramp sweep with 1 and with W workers, cold and from warm
+    /// states; then per planner against SUMO alone on the same episodes (`sumo_alone_ratio`).
     Sweep {
         /// The scenario file.
         #[arg(long, default_value = "scenarios/offramp.toml", value_parser = crate::tools::shipped_path)]

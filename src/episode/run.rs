@@ -519,6 +519,38 @@ impl<'s> EpisodeRunner<'s> {
         Ok(self.client.as_mut().expect("client present"))
     }
 
+    /// The warm-state key of (case, seed) run with `args` (asks SUMO its version once).
+    fn warm_key(&mut self, case: &str, seed: u64, args: &[String], cache: &WarmStates) -> Result<WarmKey, EpisodeError> {
+        if self.sumo_version.is_none() {
+            let v = self.client(args)?.version()?;
+            self.sumo_version = Some(v.sumo);
+        }
+        let version = self.sumo_version.clone().unwrap_or_default();
+        WarmKey::new(&version, case, seed, self.scenario.spec.episode.warmup_s, args)
+            .map_err(|source| EpisodeError::Io { file: cache.dir().to_path_buf(), source })
+    }
+
+    /// The SUMO command line, without TraCI, that simulates what an episode of (case, seed)
+    /// simulates: its warm state loaded, then `sim_s` (s) more. For `mpcformer bench sweep`'s
+    /// SUMO-alone row; the state must already be in [`EpisodeRunner::warm_states`] (a sweep with
+    /// that cache saved it). The route files stay in this runner's folder.
+    pub fn sumo_alone_args(&mut self, case: &str, seed: u64, sim_s: f64) -> anyhow::Result<Vec<String>> {
+        let cache = self.warm_states.clone().ok_or_else(|| anyhow::anyhow!("SUMO alone runs from warm states: none set"))?;
+        let args = self.prepare(case, seed)?;
+        let key = self.warm_key(case, seed, &args, &cache)?;
+        let warm::Lookup::Hit(state) = cache.lookup(&key) else {
+            anyhow::bail!("no warm state of case {case}, seed {seed} in {}", cache.dir().display());
+        };
+        let warmup_s = self.scenario.spec.episode.warmup_s;
+        let mut out = warm::load_args(&args, &state, warmup_s);
+        let end = (warmup_s + sim_s).to_string();
+        match out.iter().position(|a| a == "--end") {
+            Some(i) if i + 1 < out.len() => out[i + 1] = end,
+            _ => out.extend(["--end".to_string(), end]),
+        }
+        Ok(out)
+    }
+
     /// Loads the traffic of `args` warmed up to the scenario's warm-up time: by running the
     /// warm-up, or, with warm states, from the state of (case, seed), saved first if missing.
     fn warm_up(&mut self, case: &str, seed: u64, args: &[String]) -> Result<(), EpisodeError> {
@@ -540,12 +572,7 @@ impl<'s> EpisodeRunner<'s> {
             std::fs::remove_file(&state).map_err(io(state.clone()))?;
             return Ok(());
         };
-        if self.sumo_version.is_none() {
-            let v = self.client(args)?.version()?;
-            self.sumo_version = Some(v.sumo);
-        }
-        let version = self.sumo_version.clone().unwrap_or_default();
-        let key = WarmKey::new(&version, case, seed, warmup_s, args).map_err(io(cache.dir().to_path_buf()))?;
+        let key = self.warm_key(case, seed, args, &cache)?;
         let rebuild = match cache.lookup(&key) {
             warm::Lookup::Hit(state) => Ok(state),
             warm::Lookup::Miss => Err(None),
