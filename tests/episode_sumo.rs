@@ -193,6 +193,63 @@ fn warm_states_give_the_same_episode_from_the_cache_as_when_computed() {
     runner.close();
 }
 
+/// A sweep's worker keeps one SUMO for all its episodes (`simulation.load` over the open
+/// connection, network and state read again, no new process). On a mix of cases and seeds, run
+/// back to back in one runner, every episode is the episode a freshly started SUMO gives: the
+/// same measures and the same ego trace step by step. (Saving a missing warm state after a
+/// simulation that loaded one needs a new process, see `EpisodeRunner::client`: the cache is
+/// filled first, as a sweep's is after its first episode of each (case, seed).)
+#[test]
+fn one_sumo_for_many_episodes_gives_what_a_fresh_sumo_per_episode_gives() {
+    use mpcformer::episode::WarmStates;
+    let sc = scenario();
+    let cache = tempfile::tempdir().unwrap();
+    let episodes = [("case1", 5), ("case3", 7), ("case6", 2), ("case3", 7), ("case4", 9), ("case2", 1), ("case5", 11), ("case1", 5)];
+    let fill_dir = tempfile::tempdir().unwrap();
+    let mut fill = EpisodeRunner::new(&sc, fill_dir.path());
+    fill.warm_states = Some(WarmStates::new(cache.path()));
+    for (case, seed) in episodes {
+        fill.run(case, seed, &mut PasPlanner::default()).unwrap();
+    }
+    fill.close();
+    let dir = tempfile::tempdir().unwrap();
+    let mut shared = EpisodeRunner::new(&sc, dir.path());
+    shared.warm_states = Some(WarmStates::new(cache.path()));
+    shared.record_trace = true;
+    let mut pas = PasPlanner::default();
+    let pid = |r: &EpisodeRunner| r.sumo_pid().expect("a SUMO runs");
+    let mut pids = Vec::new();
+    let mut back_to_back = Vec::new();
+    for (case, seed) in episodes {
+        let r = shared.run(case, seed, &mut pas).unwrap();
+        pids.push(pid(&shared));
+        back_to_back.push(r);
+    }
+    shared.close();
+    assert!(pids.windows(2).all(|w| w[0] == w[1]), "one SUMO process for every episode: {pids:?}");
+    for ((case, seed), a) in episodes.iter().zip(&back_to_back) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut fresh = EpisodeRunner::new(&sc, dir.path());
+        fresh.warm_states = Some(WarmStates::new(cache.path()));
+        fresh.record_trace = true;
+        let b = fresh.run(case, *seed, &mut PasPlanner::default()).unwrap();
+        fresh.close();
+        assert_eq!(format!("{:?}", a.metrics), format!("{:?}", b.metrics), "{case} seed {seed}: measures");
+        assert_eq!(a.trace.len(), b.trace.len(), "{case} seed {seed}: trace length");
+        // Everything but the planner's wall time per step.
+        let steps = |r: &mpcformer::episode::EpisodeResult| -> Vec<String> {
+            r.trace
+                .iter()
+                .map(|t| format!("{} {:?} {:?} {:?} {:?} {:?} {} {}", t.time_s, t.ego, t.control, t.slots, t.social_norm, t.neighbour_states, t.planner_status, t.lane))
+                .collect()
+        };
+        assert_eq!(steps(a), steps(&b), "{case} seed {seed}: ego trace");
+        assert_eq!(a.teleports, b.teleports);
+    }
+    // The mix is not degenerate: the episodes differ from one another.
+    assert_ne!(format!("{:?}", back_to_back[0].metrics), format!("{:?}", back_to_back[1].metrics));
+}
+
 /// A forced collision: the ego holds full throttle in its lane through dense traffic (case 3)
 /// until it runs into someone; the row's forensics name the partner and say how it happened.
 #[test]
