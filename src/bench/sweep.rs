@@ -58,6 +58,10 @@ pub struct AloneRate {
     pub sim_s: f64,
     pub sweep_per_min: f64,
     pub alone_per_min: f64,
+    /// Wall time of SUMO alone (s) on those episodes, and of the same commands with nothing
+    /// simulated (network, routes and state read; s): what a reused process could save at most.
+    pub alone_s: f64,
+    pub alone_load_s: f64,
 }
 
 impl AloneRate {
@@ -153,6 +157,8 @@ pub fn run(scenario: &OffRampScenario, planners: &[String], cases: &[String], ep
                 rows.iter().filter_map(|r| r.metrics.as_ref().map(|m| (r.case.clone(), r.seed, m.duration_s))).collect();
             anyhow::ensure!(jobs.len() == s.ok, "{planner}: {} rows with measures for {} episodes", jobs.len(), s.ok);
             let alone_s = sumo_alone(scenario, &states, &jobs, w)?;
+            let loads: Vec<(String, u64, f64)> = jobs.iter().map(|(c, seed, _)| (c.clone(), *seed, 0.0)).collect();
+            let alone_load_s = sumo_alone(scenario, &states, &loads, w)?;
             alone.push(AloneRate {
                 planner: planner.clone(),
                 workers: w,
@@ -160,6 +166,8 @@ pub fn run(scenario: &OffRampScenario, planners: &[String], cases: &[String], ep
                 sim_s: jobs.iter().map(|j| j.2).sum(),
                 sweep_per_min: s.ok as f64 / wall_s * 60.0,
                 alone_per_min: s.ok as f64 / alone_s * 60.0,
+                alone_s,
+                alone_load_s,
             });
         }
     }
@@ -189,17 +197,19 @@ pub(crate) fn render(bench: &SweepBench) -> String {
     s.push_str(&last.join(" "));
     s.push('\n');
     if !bench.alone.is_empty() {
-        s.push_str("\n| planner | workers | episodes | simulated (s) | sweep episodes/min | SUMO alone episodes/min | ratio |\n|---|---|---|---|---|---|---|\n");
+        s.push_str("\n| planner | workers | episodes | simulated (s) | sweep episodes/min | SUMO alone episodes/min | ratio | SUMO alone wall (s) | of it loading (s) |\n|---|---|---|---|---|---|---|---|---|\n");
         for a in &bench.alone {
             s.push_str(&format!(
-                "| {} | {} | {} | {:.0} | {:.2} | {:.2} | {:.3} |\n",
+                "| {} | {} | {} | {:.0} | {:.2} | {:.2} | {:.3} | {:.1} | {:.1} |\n",
                 a.planner,
                 a.workers,
                 a.episodes,
                 a.sim_s,
                 a.sweep_per_min,
                 a.alone_per_min,
-                a.ratio()
+                a.ratio(),
+                a.alone_s,
+                a.alone_load_s
             ));
         }
         for a in &bench.alone {
