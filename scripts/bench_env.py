@@ -6,9 +6,11 @@ GIL released), and reset time with and without the warm state; where a decision'
 with 1 environment: Python (gymnasium wrapper, action check, reward), the Rust client's CPU
 (episode step, bicycle, scene and observation, TraCI encoding; the calling thread's CPU inside
 the Rust call), SUMO's CPU (its two 0.1 s steps), and the rest of the wall time (waiting for a
-round trip or for a core). Last line: ``env_steps_per_s=<x> ratio_vs_1env=<r> reset_ms=<y>
-load=<l>`` (x with 2 native environments, r = x over the 1-environment rate of the same run,
-y the median reset from the warm state, l the 1-minute load average at the start).
+round trip or for a core). Last line: ``case=<c> env_steps_per_s=<x> ratio_vs_sumo_cpu=<s> sumo_cpu_rate=<m>
+ratio_vs_1env=<r> reset_ms=<y> load=<l>`` (x with 2 native environments; m the rate the cores
+allow from SUMO's own CPU per step with 2 native environments, cores / SUMO CPU per step, and
+s = x / m; r = x over the 1-environment rate of the same run, y the median reset from the warm
+state, l the 1-minute load average at the start).
 
     .venv/bin/python scripts/bench_env.py [--steps N] [--resets N] [--case C]
 """
@@ -203,11 +205,16 @@ def main() -> None:
     print(f"| reset of both native envs at once, from warm states (ms, median of {args.resets}) | {hot2:.0f} |")
     print(f"| one decision, 1 env (ms): wall / Python / Rust client CPU / SUMO CPU / wait | {b['wall']:.2f} / {b['python']:.2f} / "
           f"{b['rust']:.2f} / {b['sumo']:.2f} / {b['wait']:.2f} |")
+    sumo_rate = None
     if CPU_PER_STEP:
         cpu = CPU_PER_STEP["client"] + CPU_PER_STEP["sumo"]
-        print(f"| CPU per env step, 2 native envs (ms): client (all threads) / SUMO; the rate {os.cpu_count()} free cores would allow | "
-              f"{CPU_PER_STEP['client']:.2f} / {CPU_PER_STEP['sumo']:.2f}; {1e3 * os.cpu_count() / cpu:.0f} steps/s |")
-    print(f"case={CASE} env_steps_per_s={two:.0f} ratio_vs_1env={two / peer:.2f} reset_ms={hot:.0f} load={load[0]:.2f}")
+        sumo_rate = 1e3 * os.cpu_count() / CPU_PER_STEP["sumo"]
+        print(f"| CPU per env step, 2 native envs (ms): client (all threads) / SUMO | "
+              f"{CPU_PER_STEP['client']:.2f} / {CPU_PER_STEP['sumo']:.2f} |")
+        print(f"| the rate {os.cpu_count()} free cores allow from SUMO's CPU alone / from SUMO's and the client's (steps/s) | "
+              f"{sumo_rate:.0f} / {1e3 * os.cpu_count() / cpu:.0f} |")
+    ratio = f" ratio_vs_sumo_cpu={two / sumo_rate:.2f} sumo_cpu_rate={sumo_rate:.0f}" if sumo_rate else ""
+    print(f"case={CASE} env_steps_per_s={two:.0f}{ratio} ratio_vs_1env={two / peer:.2f} reset_ms={hot:.0f} load={load[0]:.2f}")
 
 
 if __name__ == "__main__":
