@@ -240,7 +240,12 @@ fn one_sumo_for_many_episodes_gives_what_a_fresh_sumo_per_episode_gives() {
         let steps = |r: &mpcformer::episode::EpisodeResult| -> Vec<String> {
             r.trace
                 .iter()
-                .map(|t| format!("{} {:?} {:?} {:?} {:?} {:?} {} {}", t.time_s, t.ego, t.control, t.slots, t.social_norm, t.neighbour_states, t.planner_status, t.lane))
+                .map(|t| {
+                    format!(
+                        "{} {:?} {:?} {:?} {:?} {:?} {} {}",
+                        t.time_s, t.ego, t.control, t.slots, t.social_norm, t.neighbour_states, t.planner_status, t.lane
+                    )
+                })
                 .collect()
         };
         assert_eq!(steps(a), steps(&b), "{case} seed {seed}: ego trace");
@@ -297,7 +302,7 @@ fn the_ego_takes_a_background_vehicles_place_in_a_queue() {
     let mut runner = EpisodeRunner::new(&sc, dir.path());
     // PAS as the sweep builds it (the scenario's desired speed).
     let mut pas = PasPlanner::default();
-    pas.desired_speed_mps = Some(sc.spec.episode.ego_desired_speed_mps);
+    pas.desired_speed_mps = sc.planner_context().desired_speed_setting_mps;
     for (case, seed) in [("case5", 935661882), ("case6", 781787966), ("case6", 1944989851), ("case3", 627041159), ("case3", 748223405)] {
         let r = runner.run(case, seed, &mut pas).unwrap_or_else(|e| panic!("{case} seed {seed}: {e}"));
         assert!(

@@ -279,6 +279,33 @@ fn the_planners_take_lanes_from_the_lane_table() {
     assert!(source(&all, "planner/pas").code.contains("lane_centre_beside"), "the check sees the scene's lane queries");
 }
 
+/// One desired-speed rule (issue 28): the planners and the MPC's targets take the ego's desired
+/// speed from `RoadFacts::desired_speed_mps`, never from the speed limit directly (the MPC's
+/// speed bound, `speed_limit_factor` times the limit, is a bound, not a desire), and the Python
+/// environments ask Rust for it instead of capping a setting themselves.
+#[test]
+fn the_desired_speed_is_decided_by_one_function() {
+    let all = all_sources();
+    let mut found = naming(&all, |s| within(s, &["planner"]), &["speed_limit_mps"]);
+    for s in all.iter().filter(|s| within(s, &["mpc"])) {
+        for line in s.code.lines().filter(|l| l.contains("speed_limit_mps") && !l.contains("speed_limit_factor")) {
+            found.push(format!("{}: `{}`", s.file.display(), line.trim()));
+        }
+    }
+    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/mpcformer");
+    for f in ["env.py", "vector.py"] {
+        let text = std::fs::read_to_string(python.join(f)).unwrap();
+        if text.contains("speed_limit_mps") {
+            found.push(format!("python/mpcformer/{f}: names `speed_limit_mps`"));
+        }
+        assert!(text.contains("desired_speed_with"), "python/mpcformer/{f} asks Rust for the desired speed");
+    }
+    assert!(found.is_empty(), "the desired speed decided outside `RoadFacts::desired_speed_mps`:\n  {}", found.join("\n  "));
+    for (module, call) in [("planner/pas", "desired_speed_mps("), ("planner/ns", "desired_speed_mps("), ("mpc/problem", "desired_speed_mps(")] {
+        assert!(source(&all, module).code.contains(call), "the check sees {module} use the rule");
+    }
+}
+
 /// One hash and one random source: FNV-1a's offset basis appears only in `tools`, SplitMix64's
 /// increment only in `rng`, and no random-number crate is a dependency.
 #[test]

@@ -56,7 +56,7 @@ fn ns_episodes_run_to_an_outcome_on_the_policy_and_repeat_for_a_seed() {
     let dir = tempfile::tempdir().unwrap();
     let mut runner = EpisodeRunner::new(&sc, dir.path());
     let policy = OnnxPolicy::load(&project("models/ns_ppo.onnx")).unwrap();
-    let mut ns = NsPlanner::new(policy, sc.policy_observation());
+    let mut ns = NsPlanner::new(policy, &sc.planner_context());
     ns.seen = Some(Vec::new());
     assert_eq!(ns.name(), NS);
     let a = runner.run("case4", 5, &mut ns).unwrap();

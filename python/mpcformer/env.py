@@ -534,13 +534,11 @@ class OffRampEnv(gym.Env):
 
     @property
     def v_des(self) -> float:
-        """The reward's desired speed (m/s) at the current planning instant: the constructor's
-        ``desired_speed_mps`` capped at the road's speed limit, else the planners' rule (the
-        scenario's setting capped at the limit), computed in Rust."""
-        if self.desired_speed_setting_mps is None:
-            return self._core.desired_speed_mps
-        limit = self._core.speed_limit_mps
-        return min(self.desired_speed_setting_mps, limit) if math.isfinite(limit) else self.desired_speed_setting_mps
+        """The reward's desired speed (m/s) at the current planning instant: the planners' rule
+        (``RoadFacts::desired_speed_mps`` in Rust, the one rule) on the constructor's
+        ``desired_speed_mps`` if given, else on the scenario's setting: the road's speed limit
+        by default, or a number capped at it."""
+        return self._core.desired_speed_with(self.desired_speed_setting_mps)
 
     @property
     def sumo_pid(self) -> Optional[int]:

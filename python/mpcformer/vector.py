@@ -125,11 +125,8 @@ class OffRampVectorEnv(VectorEnv):
         return self._rngs[i]
 
     def _v_des(self) -> list[float]:
-        rule = self._core.desired_speed_mps
-        if self.desired_speed_setting_mps is None:
-            return list(rule)
-        return [min(self.desired_speed_setting_mps, lim) if np.isfinite(lim) else self.desired_speed_setting_mps
-                for lim in self._core.speed_limit_mps]
+        # The planners' rule, in Rust (as OffRampEnv.v_des).
+        return list(self._core.desired_speed_with(self.desired_speed_setting_mps))
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:
         return obs / self._scale if self.normalize_obs else obs

@@ -181,12 +181,14 @@ impl Session {
     }
 
     /// The ego's desired speed (m/s) at the current planning instant (the last one after the
-    /// episode ended): the planners' rule, [`PlannerContext::desired_speed_mps`]; before any
-    /// episode, the scenario's setting.
-    fn desired_speed_mps(&self) -> f64 {
+    /// episode ended) under `setting_mps` (m/s; `None`: the scenario's setting): the planners'
+    /// rule, [`mpcformer::scene::RoadFacts::desired_speed_mps`]; before any episode, the
+    /// setting (NaN for the speed limit, which needs a road).
+    fn desired_speed_mps(&self, setting_mps: Option<f64>) -> f64 {
+        let setting = setting_mps.or(self.context.desired_speed_setting_mps);
         match self.last_road {
-            Some(road) => self.context.desired_speed_mps(&road),
-            None => self.context.desired_speed_setting_mps.unwrap_or(f64::NAN),
+            Some(road) => road.desired_speed_mps(setting),
+            None => setting.unwrap_or(f64::NAN),
         }
     }
 
@@ -206,7 +208,7 @@ impl Session {
     fn step(&mut self, accel: f64, lateral: f64) -> Result<Observed, String> {
         let scene =
             self.runner.scene().ok_or("no episode is waiting for a decision: call reset first (the last episode has ended or none was started)")?;
-        let control = NsAction { accel, lateral }.control(scene, &self.lateral);
+        let control = NsAction { accel, lateral }.control(scene, &self.lateral, self.context.desired_speed_setting_mps);
         self.apply(control)
     }
 
@@ -305,7 +307,15 @@ impl EpisodeCore {
     /// scenario's setting capped at the road's speed limit), the reward's v_des.
     #[getter]
     fn desired_speed_mps(&self) -> f64 {
-        self.session.desired_speed_mps()
+        self.session.desired_speed_mps(None)
+    }
+
+    /// The desired speed (m/s) at the current planning instant under `setting_mps` instead of
+    /// the scenario's setting (m/s, capped at the road's limit; None: the scenario's): the same
+    /// rule, for a reward with its own v_des.
+    #[pyo3(signature = (setting_mps))]
+    fn desired_speed_with(&self, setting_mps: Option<f64>) -> f64 {
+        self.session.desired_speed_mps(setting_mps)
     }
 
     /// Starts an episode; returns the first observation and the outcome if it already ended.
@@ -346,7 +356,7 @@ impl EpisodeCore {
     fn run_ns_planner<'py>(&mut self, py: Python<'py>, case: &str, seed: u64, policy_file: PathBuf) -> PyResult<(Vec<Vec<f32>>, Bound<'py, PyDict>)> {
         check_seed(seed)?;
         let policy = OnnxPolicy::load(&policy_file).map_err(|e| PyValueError::new_err(format!("{e}")))?;
-        let mut planner = NsPlanner::new(policy, self.session.context.policy_observation);
+        let mut planner = NsPlanner::new(policy, &self.session.context);
         planner.seen = Some(Vec::new());
         let r = self.session.runner.run(case, seed, &mut planner).map_err(err)?;
         let seen = planner.seen.take().unwrap_or_default().into_iter().map(|o| o.to_vec()).collect();
@@ -520,7 +530,14 @@ impl VecEpisodeCore {
     /// `EpisodeCore.desired_speed_mps`).
     #[getter]
     fn desired_speed_mps(&self) -> Vec<f64> {
-        self.sessions.iter().map(Session::desired_speed_mps).collect()
+        self.sessions.iter().map(|s| s.desired_speed_mps(None)).collect()
+    }
+
+    /// Each environment's desired speed (m/s) under `setting_mps` (as
+    /// `EpisodeCore.desired_speed_with`).
+    #[pyo3(signature = (setting_mps))]
+    fn desired_speed_with(&self, setting_mps: Option<f64>) -> Vec<f64> {
+        self.sessions.iter().map(|s| s.desired_speed_mps(setting_mps)).collect()
     }
 
     /// Starts an episode in each environment `indices[k]` with `cases[k]` and `seeds[k]`, all

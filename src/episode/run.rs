@@ -945,7 +945,8 @@ impl<'s> EpisodeRunner<'s> {
             }
             None => (i32::MIN, f64::INFINITY),
         };
-        e.recorder.push(x[0], x[1], leader_gap, lane_index, offset);
+        let met = super::met::traffic_sample(corridor, &e.observations[0], &e.observations[1..], e.lane, offset, self.metric_settings.settle_m);
+        e.recorder.push_with_traffic(x[0], x[1], leader_gap, lane_index, offset, &met);
         if self.record_trace {
             e.trace.push(TraceStep {
                 time_s: e.t_start + e.k as f64 * step,

@@ -43,11 +43,63 @@ pub struct EpisodeSpec {
     pub missed_exit_margin_m: f64,
     /// Longest wait for SUMO to find room for the ego at its start (s).
     pub insert_timeout_s: f64,
-    /// The ego's desired speed for every planner (m/s; capped by the speed limit).
-    pub ego_desired_speed_mps: f64,
+    /// The ego's desired speed for every planner, the NS speed governor and the Gymnasium
+    /// reward: `"limit"` (the default, also when absent) for the speed limit of the road at the
+    /// ego, or a number of m/s, capped at that limit. Applied by
+    /// [`crate::scene::RoadFacts::desired_speed_mps`], the one rule.
+    #[serde(default)]
+    pub ego_desired_speed_mps: DesiredSpeed,
     /// Use SUMO's sublane model (`--lateral-resolution`, m); 0 = off.
     #[serde(default)]
     pub lateral_resolution_m: f64,
+}
+
+/// The scenario's desired-speed setting (`episode.ego_desired_speed_mps`): the road's speed
+/// limit, or a number of m/s (capped at the limit where it is applied). Written in the file as
+/// `"limit"` or a number; serialised the same way (the fingerprint's case part).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum DesiredSpeed {
+    /// The speed limit of the road at the ego (the default).
+    #[default]
+    Limit,
+    /// This many m/s, capped at the speed limit.
+    Mps(f64),
+}
+
+impl DesiredSpeed {
+    /// The setting as [`crate::scene::RoadFacts::desired_speed_mps`] takes it (m/s; `None`: the
+    /// speed limit).
+    pub fn setting_mps(self) -> Option<f64> {
+        match self {
+            Self::Limit => None,
+            Self::Mps(v) => Some(v),
+        }
+    }
+}
+
+impl serde::Serialize for DesiredSpeed {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Self::Limit => s.serialize_str("limit"),
+            Self::Mps(v) => s.serialize_f64(*v),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for DesiredSpeed {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Written {
+            Number(f64),
+            Word(String),
+        }
+        match Written::deserialize(d).map_err(|_| serde::de::Error::custom("ego_desired_speed_mps: expected \"limit\" or a number of m/s"))? {
+            Written::Number(v) => Ok(Self::Mps(v)),
+            Written::Word(w) if w == "limit" => Ok(Self::Limit),
+            Written::Word(w) => Err(serde::de::Error::custom(format!("ego_desired_speed_mps: expected \"limit\" or a number of m/s, got \"{w}\""))),
+        }
+    }
 }
 
 /// The longest warm-up, time limit or insertion wait of an episode (s of simulated time).
@@ -115,11 +167,15 @@ impl OffRampScenario {
             ("episode.context_range_m", ep.context_range_m),
             ("episode.neighbour_range_m", ep.neighbour_range_m),
             ("episode.insert_timeout_s", ep.insert_timeout_s),
-            ("episode.ego_desired_speed_mps", ep.ego_desired_speed_mps),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return Err(field(name, format!("must be a positive number, got {v}")));
+            }
+        }
+        if let DesiredSpeed::Mps(v) = ep.ego_desired_speed_mps {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(field("episode.ego_desired_speed_mps", format!("must be \"limit\" or a positive number of m/s, got {v}")));
             }
         }
         // An episode's route file holds its whole demand: bounded before it is generated.
@@ -227,7 +283,7 @@ impl OffRampScenario {
     /// setting and the `ns` observation's facts.
     pub fn planner_context(&self) -> crate::planner::PlannerContext {
         crate::planner::PlannerContext {
-            desired_speed_setting_mps: Some(self.spec.episode.ego_desired_speed_mps),
+            desired_speed_setting_mps: self.spec.episode.ego_desired_speed_mps.setting_mps(),
             policy_observation: self.policy_observation(),
         }
     }
@@ -281,6 +337,37 @@ mod tests {
         assert!(no_normal.with_grid(&Grid::parse("0.4", "1").unwrap()).is_ok(), "share 1 needs no normal drivers");
         let e = g.with_grid(&Grid::parse("0.4", "0.5").unwrap()).unwrap_err().to_string();
         assert!(e.contains("already has a case of that name"), "{e}");
+    }
+
+    /// Issue 28: the desired speed is the road's limit unless the scenario names a number;
+    /// `"limit"` and an absent setting are the same, anything else is refused naming the field.
+    #[test]
+    fn the_desired_speed_setting_is_the_limit_by_default_or_a_positive_number() {
+        let shipped = OffRampScenario::load(&offramp_scenario_file()).unwrap();
+        assert_eq!(shipped.spec.episode.ego_desired_speed_mps, DesiredSpeed::Limit, "the shipped scenario drives at the limit");
+        assert_eq!(shipped.planner_context().desired_speed_setting_mps, None);
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("s.toml");
+        let good = std::fs::read_to_string(offramp_scenario_file()).unwrap();
+        let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/us101_world.toml");
+        let text = good.replace("world = \"us101_world.toml\"", &format!("world = \"{}\"", world.display()));
+        let line = text.lines().find(|l| l.starts_with("ego_desired_speed_mps")).expect("the shipped file sets it").to_string();
+        let with = |setting: &str| {
+            let t = if setting.is_empty() { text.replace(&line, "") } else { text.replace(&line, &format!("ego_desired_speed_mps = {setting}")) };
+            std::fs::write(&f, t).unwrap();
+            OffRampScenario::load(&f).map(|s| (s.spec.episode.ego_desired_speed_mps, s.planner_context().desired_speed_setting_mps))
+        };
+        assert_eq!(with("").unwrap(), (DesiredSpeed::Limit, None), "absent: the limit");
+        assert_eq!(with("\"limit\"").unwrap(), (DesiredSpeed::Limit, None));
+        assert_eq!(with("15.0").unwrap(), (DesiredSpeed::Mps(15.0), Some(15.0)));
+        assert_eq!(with("12").unwrap(), (DesiredSpeed::Mps(12.0), Some(12.0)), "an integer is a number of m/s");
+        for bad in ["-3.0", "0.0", "\"fast\""] {
+            let e = with(bad).unwrap_err().to_string();
+            assert!(e.contains("ego_desired_speed_mps") && e.contains("\"limit\""), "{bad}: {e}");
+        }
+        // Serialised as written (the fingerprint's case part follows the setting).
+        assert_eq!(serde_json::to_string(&DesiredSpeed::Limit).unwrap(), "\"limit\"");
+        assert_eq!(serde_json::to_string(&DesiredSpeed::Mps(15.0)).unwrap(), "15.0");
     }
 
     #[test]

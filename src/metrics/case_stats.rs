@@ -2,6 +2,7 @@
 
 use super::outcome::Outcome;
 use super::recorder::EpisodeMetrics;
+use super::significance::{mean_interval95, MeanInterval};
 
 /// Statistics of the episodes of one (case, planner).
 #[derive(Debug, Clone, PartialEq)]
@@ -23,6 +24,16 @@ pub struct CaseStats {
     pub lane_change_distances_m: Vec<f64>,
     /// All speed samples (m/s).
     pub speed_samples_mps: Vec<f64>,
+    /// What the ego met ([`super::traffic`]), each a mean with its 95 % Student t interval:
+    /// the episodes' `traffic_speed_mps` (m/s) and `traffic_density_veh_per_km` (vehicles per
+    /// km of lane) over the episodes that have one (rows before schema 4 have none), and the
+    /// target-lane gaps at the start of a lane change (m) over every lane change with that
+    /// gap measured, all episodes pooled.
+    pub traffic_speed_mps: MeanInterval,
+    pub traffic_density_veh_per_km: MeanInterval,
+    pub lane_change_gap_m: MeanInterval,
+    pub lane_change_front_gap_m: MeanInterval,
+    pub lane_change_rear_gap_m: MeanInterval,
 }
 
 /// The mean of the finite values; NaN when there are none.
@@ -30,9 +41,16 @@ fn mean(xs: impl Iterator<Item = f64>) -> f64 {
     super::stats::mean(&xs.filter(|x| x.is_finite()).collect::<Vec<_>>())
 }
 
+/// The mean and 95 % interval of the finite values.
+fn interval(xs: impl Iterator<Item = f64>) -> MeanInterval {
+    mean_interval95(&xs.filter(|x| x.is_finite()).collect::<Vec<_>>())
+}
+
 impl CaseStats {
     pub fn of<'a>(episodes: impl IntoIterator<Item = &'a EpisodeMetrics>) -> Self {
         let eps: Vec<&EpisodeMetrics> = episodes.into_iter().collect();
+        let met = || eps.iter().filter_map(|e| e.traffic.as_ref());
+        let gaps = |f: fn(&super::TrafficMet) -> &Vec<Option<f64>>| interval(met().flat_map(move |t| f(t).iter().flatten().copied()));
         let n = eps.len();
         let pct =
             |f: &dyn Fn(&Outcome) -> bool| if n == 0 { f64::NAN } else { 100.0 * eps.iter().filter(|e| f(&e.outcome)).count() as f64 / n as f64 };
@@ -47,6 +65,11 @@ impl CaseStats {
             mean_headway_power_above_cutoff: mean(eps.iter().map(|e| e.headway_power_above_cutoff)),
             lane_change_distances_m: eps.iter().flat_map(|e| e.lane_change_distances_m.iter().copied()).collect(),
             speed_samples_mps: eps.iter().flat_map(|e| e.speed_samples_mps.iter().copied()).collect(),
+            traffic_speed_mps: interval(met().map(|t| t.traffic_speed_mps)),
+            traffic_density_veh_per_km: interval(met().map(|t| t.traffic_density_veh_per_km)),
+            lane_change_gap_m: gaps(|t| &t.lane_change_gaps_m),
+            lane_change_front_gap_m: gaps(|t| &t.lane_change_front_gaps_m),
+            lane_change_rear_gap_m: gaps(|t| &t.lane_change_rear_gaps_m),
         }
     }
 }

@@ -5,6 +5,7 @@ use super::lane_change::LaneChangeTracker;
 use super::outcome::Outcome;
 use super::serde_nan::{nan, nan_as_null, nan_bands, nans_as_nulls, not_finite};
 use super::stats;
+use super::traffic::{TrafficMet, TrafficRecorder, TrafficSample};
 
 /// How samples are turned into metrics.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,6 +60,10 @@ pub struct EpisodeMetrics {
     /// Ego speed every `speed_sample_period_s` (m/s).
     #[serde(default)]
     pub speed_samples_mps: Vec<f64>,
+    /// What the ego met: the traffic around it and the gaps it changed lanes into
+    /// ([`super::traffic`]); `None` in rows written before schema 4.
+    #[serde(flatten)]
+    pub traffic: Option<TrafficMet>,
 }
 
 impl EpisodeMetrics {
@@ -151,6 +156,7 @@ pub struct EpisodeRecorder {
     lane_changes: LaneChangeTracker,
     speed_samples: Vec<f64>,
     sample_every: usize,
+    traffic: TrafficRecorder,
 }
 
 impl EpisodeRecorder {
@@ -164,19 +170,36 @@ impl EpisodeRecorder {
             lane_changes: LaneChangeTracker::new(settings.settle_m),
             speed_samples: Vec::new(),
             sample_every,
+            traffic: TrafficRecorder::new(settings.settle_m),
         }
     }
 
     /// One simulation step of the ego: its s (m), speed (m/s), bumper gap to the leader in its
-    /// lane (m, `None` without a leader), the nearest lane and the offset from its centre (m).
+    /// lane (m, `None` without a leader), the nearest lane and the offset from its centre (m),
+    /// with no traffic measured (see [`Self::push_with_traffic`]).
     pub fn push(&mut self, s_m: f64, speed_mps: f64, leader_gap_m: Option<f64>, nearest_lane: i32, offset_from_centre_m: f64) {
+        self.push_with_traffic(s_m, speed_mps, leader_gap_m, nearest_lane, offset_from_centre_m, &TrafficSample::default());
+    }
+
+    /// [`Self::push`] with the traffic the ego met at this step ([`super::traffic`]).
+    pub fn push_with_traffic(
+        &mut self,
+        s_m: f64,
+        speed_mps: f64,
+        leader_gap_m: Option<f64>,
+        nearest_lane: i32,
+        offset_from_centre_m: f64,
+        traffic: &TrafficSample,
+    ) {
         if self.steps.is_multiple_of(self.sample_every) {
             self.speed_samples.push(speed_mps);
         }
         self.steps += 1;
         self.speed_sum += speed_mps;
         self.headways.push(leader_gap_m.and_then(|g| time_headway(g, speed_mps)));
+        let changes = self.lane_changes.distances_m().len();
         self.lane_changes.push(s_m, nearest_lane, offset_from_centre_m);
+        self.traffic.push(traffic, offset_from_centre_m, self.lane_changes.distances_m().len() > changes);
     }
 
     /// Steps recorded so far.
@@ -204,6 +227,7 @@ impl EpisodeRecorder {
             headway_band_power: bands,
             lane_change_distances_m: self.lane_changes.distances_m().to_vec(),
             speed_samples_mps: self.speed_samples,
+            traffic: Some(self.traffic.finish()),
         }
     }
 }

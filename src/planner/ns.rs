@@ -26,10 +26,10 @@ pub const NS: &str = "ns";
 const NS_FALLBACK_DECEL_MPS2: f64 = 3.0;
 
 /// The registry's builder of `ns`: the trained policy of `opts.ns_policy_file` on the
-/// context's observation.
+/// context's observation, governed at the context's desired speed.
 pub(crate) fn build(ctx: &PlannerContext, opts: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerError> {
     let policy = OnnxPolicy::load(&opts.ns_policy_file).map_err(|source| PlannerError::Policy { file: opts.ns_policy_file.clone(), source })?;
-    Ok(Box::new(NsPlanner::new(policy, ctx.policy_observation)))
+    Ok(Box::new(NsPlanner::new(policy, ctx)))
 }
 
 /// A policy action: both parts in [-1, 1] (see [`crate::model::policy`]).
@@ -69,20 +69,21 @@ impl NsAction {
 
     /// The acceleration (m/s^2) held for one decision of [`MODEL_STEP_S`] at speed `v_mps`:
     /// [`NsAction::accel_mps2`], lowered where it would take the ego above `limit_mps` (the
-    /// road's speed limit) by the next decision, never below [`A_MIN_MPS2`]. A speed governor,
-    /// as the MPC's speed bound and PAS's IDM (v0 at most the limit) have one: the policy's
-    /// reward, like [17]'s, does not stop it from speeding, and the ego is placed by
-    /// `moveToXY`, so SUMO's limits do not apply to it.
+    /// desired speed, at most the road's speed limit) by the next decision, never below
+    /// [`A_MIN_MPS2`]. A speed governor, as the MPC's speed bound and PAS's IDM (v0 the desired
+    /// speed) have one: the policy's reward, like [17]'s, does not stop it from speeding, and
+    /// the ego is placed by `moveToXY`, so SUMO's limits do not apply to it.
     pub(crate) fn governed_accel_mps2(&self, v_mps: f64, limit_mps: f64) -> f64 {
         self.accel_mps2().min((limit_mps - v_mps) / MODEL_STEP_S).max(A_MIN_MPS2)
     }
 
-    /// The control held until the next decision: the governed acceleration
-    /// ([`NsAction::governed_accel_mps2`]), and the steering of `lateral` towards
-    /// [`NsAction::target_y_m`].
-    pub fn control(&self, scene: &Scene, lateral: &LateralController) -> Control {
+    /// The control held until the next decision: the acceleration governed at the desired
+    /// speed ([`NsAction::governed_accel_mps2`] at [`crate::scene::RoadFacts::desired_speed_mps`]
+    /// of `desired_speed_setting_mps`, m/s, `None` the speed limit: the rule of every planner),
+    /// and the steering of `lateral` towards [`NsAction::target_y_m`].
+    pub fn control(&self, scene: &Scene, lateral: &LateralController, desired_speed_setting_mps: Option<f64>) -> Control {
         let ego = scene.ego();
-        let accel = self.governed_accel_mps2(ego.state[1], scene.road.speed_limit_mps);
+        let accel = self.governed_accel_mps2(ego.state[1], scene.road.desired_speed_mps(desired_speed_setting_mps));
         Control::new(accel, lateral.steer(ego.state[2], ego.state[3], ego.state[1], self.target_y_m(scene)))
     }
 }
@@ -93,6 +94,9 @@ impl NsAction {
 pub struct NsPlanner {
     policy: OnnxPolicy,
     observation: PolicyObservation,
+    /// The desired-speed setting the governor follows (m/s; `None`: the speed limit), as
+    /// [`NsAction::control`] takes it.
+    desired_speed_setting_mps: Option<f64>,
     pub lateral: LateralController,
     /// Every observation the planner was given, when recording (tests compare them with the
     /// environment's).
@@ -100,8 +104,16 @@ pub struct NsPlanner {
 }
 
 impl NsPlanner {
-    pub fn new(policy: OnnxPolicy, observation: PolicyObservation) -> Self {
-        Self { policy, observation, lateral: LateralController::default(), seen: None }
+    /// The policy on the scenario's observation (`ctx.policy_observation`), governed at its
+    /// desired speed (`ctx.desired_speed_setting_mps`).
+    pub fn new(policy: OnnxPolicy, ctx: &PlannerContext) -> Self {
+        Self {
+            policy,
+            observation: ctx.policy_observation,
+            desired_speed_setting_mps: ctx.desired_speed_setting_mps,
+            lateral: LateralController::default(),
+            seen: None,
+        }
     }
 
     /// The loaded policy.
@@ -135,7 +147,12 @@ fn outcome(control: Control, status: PlanStatus) -> PlanOutcome {
 
 impl Planner for NsPlanner {
     fn config(&self) -> serde_json::Value {
-        serde_json::json!({ "policy_fnv1a": self.policy.content_hash(), "observation": self.observation, "lateral": self.lateral })
+        serde_json::json!({
+            "policy_fnv1a": self.policy.content_hash(),
+            "observation": self.observation,
+            "lateral": self.lateral,
+            "desired_speed_setting_mps": self.desired_speed_setting_mps,
+        })
     }
 
     fn name(&self) -> &str {
@@ -154,7 +171,7 @@ impl Planner for NsPlanner {
             Ok(a) => {
                 let action = NsAction::clipped(a[0]);
                 let manoeuvre = format!("policy a = {:.2} m/s^2, lateral target {:+.2} lanes", action.accel_mps2(), action.lateral);
-                outcome(action.control(scene, &self.lateral), PlanStatus::Solved { manoeuvre })
+                outcome(action.control(scene, &self.lateral, self.desired_speed_setting_mps), PlanStatus::Solved { manoeuvre })
             }
             Err(e) => self.fallback(scene, FallbackReason::ModelFailed(e.to_string())),
         }

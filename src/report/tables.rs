@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use crate::metrics::significance::{mcnemar_exact, wilson, RateInterval, Z95};
+use crate::metrics::significance::{mcnemar_exact, wilson, MeanInterval, RateInterval, Z95};
 use crate::metrics::{stats, CaseStats, EpisodeMetrics, Outcome, PlannerStats};
 use crate::sweep::EpisodeRow;
 
@@ -331,7 +331,7 @@ type Column = (&'static str, fn(&Group) -> String);
 
 /// The columns of `metrics.csv`: efficiency (Figs. 12-13), safety (Figs. 14-15), flexibility
 /// (Fig. 16), the planner's health.
-const METRICS_CSV: [Column; 14] = [
+const METRICS_CSV: [Column; 25] = [
     ("case", |g| g.case.clone()),
     ("vc", |g| g.vc.to_string()),
     ("style", |g| g.style.clone()),
@@ -346,10 +346,21 @@ const METRICS_CSV: [Column; 14] = [
     ("lane_changes", |g| g.stats.lane_change_distances_m.len().to_string()),
     ("planner_fallbacks", |g| g.fallbacks.to_string()),
     ("planner_ms_mean", |g| num(g.planner_ms_mean, 3)),
+    ("traffic_speed_mps", |g| num(g.stats.traffic_speed_mps.mean, 3)),
+    ("traffic_speed_lo", |g| num(g.stats.traffic_speed_mps.lo, 3)),
+    ("traffic_speed_hi", |g| num(g.stats.traffic_speed_mps.hi, 3)),
+    ("traffic_density_veh_per_km", |g| num(g.stats.traffic_density_veh_per_km.mean, 3)),
+    ("traffic_density_lo", |g| num(g.stats.traffic_density_veh_per_km.lo, 3)),
+    ("traffic_density_hi", |g| num(g.stats.traffic_density_veh_per_km.hi, 3)),
+    ("lane_change_gap_m", |g| num(g.stats.lane_change_gap_m.mean, 2)),
+    ("lane_change_gap_lo", |g| num(g.stats.lane_change_gap_m.lo, 2)),
+    ("lane_change_gap_hi", |g| num(g.stats.lane_change_gap_m.hi, 2)),
+    ("lane_change_front_gap_m", |g| num(g.stats.lane_change_front_gap_m.mean, 2)),
+    ("lane_change_rear_gap_m", |g| num(g.stats.lane_change_rear_gap_m.mean, 2)),
 ];
 
 /// The columns of `metrics.md` (rounded for reading; the CSV keeps more digits).
-const METRICS_MD: [Column; 15] = [
+const METRICS_MD: [Column; 19] = [
     ("case", |g| g.case.clone()),
     ("planner", |g| g.planner.clone()),
     ("episodes", |g| g.stats.episodes.to_string()),
@@ -358,6 +369,10 @@ const METRICS_MD: [Column; 15] = [
     ("headway < 1 s (s)", |g| num(g.stats.mean_actual_safety_headway_s, 2)),
     ("headway power >= 1 Hz (s^2)", |g| num(g.stats.mean_headway_power_above_cutoff, 4)),
     ("median lane-change distance (m)", |g| num(median(&g.stats.lane_change_distances_m), 1)),
+    ("traffic speed (m/s)", |g| interval_cell(g.stats.traffic_speed_mps, 1)),
+    ("traffic density (veh/km/lane)", |g| interval_cell(g.stats.traffic_density_veh_per_km, 1)),
+    ("target-lane gap at lane-change start (m)", |g| interval_cell(g.stats.lane_change_gap_m, 1)),
+    ("front / rear gap (m)", |g| front_rear_cell(&g.stats)),
     ("fallbacks", |g| g.fallbacks.to_string()),
     ("fallback share (%)", |g| num(100.0 * g.fallback_share(), 2)),
     ("plan time mean (ms)", |g| num(g.planner_ms_mean, 2)),
@@ -366,6 +381,27 @@ const METRICS_MD: [Column; 15] = [
     ("max (ms)", |g| num(g.planner_ms_max, 1)),
     ("deadline cuts", |g| g.deadline_cuts.to_string()),
 ];
+
+/// A mean with its 95 % interval, "21.3 [19.8, 22.9]"; the mean alone with one value, empty
+/// without values.
+fn interval_cell(m: MeanInterval, digits: usize) -> String {
+    match (m.mean.is_finite(), m.lo.is_finite() && m.hi.is_finite()) {
+        (false, _) => String::new(),
+        (true, false) => num(m.mean, digits),
+        (true, true) => format!("{} [{}, {}]", num(m.mean, digits), num(m.lo, digits), num(m.hi, digits)),
+    }
+}
+
+/// The mean front and rear gaps at the start of a lane change, "7.5 / 15.0" (empty when
+/// neither was measured).
+fn front_rear_cell(st: &CaseStats) -> String {
+    let (front, rear) = (st.lane_change_front_gap_m.mean, st.lane_change_rear_gap_m.mean);
+    if front.is_finite() || rear.is_finite() {
+        format!("{} / {}", num(front, 1), num(rear, 1))
+    } else {
+        String::new()
+    }
+}
 
 /// `metrics.csv` ([`METRICS_CSV`]).
 pub(crate) fn metrics_csv(groups: &[Group]) -> String {
@@ -382,6 +418,7 @@ pub(crate) fn metrics_csv(groups: &[Group]) -> String {
 pub(crate) fn metrics_md(groups: &[Group]) -> String {
     let mut s = String::from("# Closed-loop metrics by case and planner\n\n");
     s.push_str("Off-ramp duration: successes only. Actual safety: mean time headway below 1 s, collision-free episodes (paper Fig. 14). Perceived safety: headway oscillation power at or above 1 Hz (Fig. 15). Lane-change distance: s covered per lane change (Fig. 16).\n\n");
+    s.push_str("What the ego met (rows of schema 4 on; `crate::metrics::traffic`): traffic speed, the space-mean speed of the vehicles within 100 m ahead and behind on the ego's lane and, during a lane change, the lane it moves into; traffic density, their number per km of those lanes, a time mean over the episode; both the mean over episodes with its 95 % t interval. Target-lane gap: at the start of each lane change, the space between the target lane's follower and leader around the ego (both within 100 m), with the ego's front and rear gaps to them; over all lane changes of the episodes pooled, with its 95 % t interval.\n\n");
     s.push_str("Plan time: mean over the episodes' decisions; p50 the median of the episodes' medians; p99 the worst episode's 99th percentile; max the slowest decision. Deadline cuts: decisions whose search the per-step deadline stopped early.\n\n");
     let headings: Vec<&str> = METRICS_MD.iter().map(|(name, _)| *name).collect();
     let _ = writeln!(s, "| {} |\n|{}", headings.join(" | "), "---|".repeat(headings.len()));
@@ -531,8 +568,57 @@ mod tests {
         assert!(md.contains("| pas (2) | 50.0 [9.5, 90.5] | 0.0 | 50.0 [9.5, 90.5] | 25.0 | 39 / 44 / 17 |"), "{md}");
         assert!(!md.contains("All cases pooled"), "one case each: nothing to pool: {md}");
         let m = metrics_csv(&g);
-        assert!(m.starts_with("case,vc,style,planner,episodes,errors,mean_offramp_duration_s,mean_avg_speed_mps,mean_actual_safety_headway_s,mean_headway_power_above_1hz_s2,median_lane_change_distance_m,lane_changes,planner_fallbacks,planner_ms_mean\n"));
+        assert!(m.starts_with("case,vc,style,planner,episodes,errors,mean_offramp_duration_s,mean_avg_speed_mps,mean_actual_safety_headway_s,mean_headway_power_above_1hz_s2,median_lane_change_distance_m,lane_changes,planner_fallbacks,planner_ms_mean,traffic_speed_mps,"));
         assert!(m.lines().nth(2).unwrap().contains(",2,0,3.000,10.000,0.800,"), "{m}");
+    }
+}
+
+#[cfg(test)]
+mod traffic_tests {
+    use super::*;
+    use crate::metrics::{EpisodeRecorder, LaneGap, MetricSettings, TrafficSample};
+    use crate::sweep::{PlannerStats, RowContext};
+
+    /// An episode that met `vehicles` on one lane (0.2 km) at `speed_mps`, with one lane change
+    /// into a gap of `gap_m`.
+    fn met(ep: u32, vehicles: u32, speed_mps: f64, gap_m: f64) -> EpisodeRow {
+        let mut r = EpisodeRecorder::new(MetricSettings::default());
+        let at = TrafficSample { vehicles, lane_km: 0.2, speed_sum_mps: f64::from(vehicles) * speed_mps, target_gap: None };
+        let gap = TrafficSample { target_gap: Some(LaneGap { gap_m: Some(gap_m), front_m: Some(gap_m / 4.0), rear_m: Some(gap_m / 2.0) }), ..at };
+        for (i, (lane, off, s)) in [(2, 0.0, &at), (2, -0.5, &gap), (1, 0.5, &at), (1, 0.0, &at)].into_iter().enumerate() {
+            r.push_with_traffic(i as f64, 10.0, None, lane, off, s);
+        }
+        let ctx = RowContext { episode: ep, ..RowContext::test("case3", "pas") };
+        EpisodeRow::ok(&ctx, &r.finish(Outcome::Success), &PlannerStats { plans: 2, ..PlannerStats::default() })
+    }
+
+    #[test]
+    fn the_traffic_met_is_reported_with_its_interval_per_case_and_planner() {
+        // Densities 20, 30, 40 veh/km: mean 30, t(2) 4.3027 x 10 / sqrt(3) = 24.84 each side.
+        let rows = vec![met(0, 4, 8.0, 20.0), met(1, 6, 8.0, 30.0), met(2, 8, 8.0, 40.0)];
+        let g = group(&rows);
+        let st = &g[0].stats;
+        assert_eq!(st.lane_change_distances_m.len(), 3);
+        assert!((st.traffic_density_veh_per_km.mean - 30.0).abs() < 1e-9 && (st.traffic_density_veh_per_km.hi - 54.84).abs() < 0.01, "{st:?}");
+        let md = metrics_md(&g);
+        assert!(
+            md.contains("traffic speed (m/s) | traffic density (veh/km/lane) | target-lane gap at lane-change start (m) | front / rear gap (m)"),
+            "{md}"
+        );
+        assert!(md.contains("| 8.0 [8.0, 8.0] | 30.0 [5.2, 54.8] | 30.0 [5.2, 54.8] | 7.5 / 15.0 |"), "{md}");
+        let csv = metrics_csv(&g);
+        assert!(csv.lines().next().unwrap().ends_with(",traffic_speed_mps,traffic_speed_lo,traffic_speed_hi,traffic_density_veh_per_km,traffic_density_lo,traffic_density_hi,lane_change_gap_m,lane_change_gap_lo,lane_change_gap_hi,lane_change_front_gap_m,lane_change_rear_gap_m"), "{csv}");
+        // Rows without what the ego met (schema 3) leave the cells empty.
+        let old = vec![row_without_traffic()];
+        let md = metrics_md(&group(&old));
+        assert!(md.contains("| 3.0 |  |  |  |  | 0 |"), "{md}");
+    }
+
+    fn row_without_traffic() -> EpisodeRow {
+        let mut r = met(0, 4, 8.0, 20.0);
+        r.schema = 3;
+        r.metrics.as_mut().unwrap().traffic = None;
+        r
     }
 }
 

@@ -27,6 +27,13 @@
 //! (`version_2_rows_read_back_and_are_written_byte_for_byte_as_before`). Versions 1 and 2 are
 //! still read (version 1's missing fields empty, the configuration unknown), so old results
 //! can be reported; a sweep refuses to append to version 1 (no configuration).
+//! 4 (issue 28) added what the ego met ([`crate::metrics::TrafficMet`], defined in
+//! [`crate::metrics::traffic`]): `traffic_speed_mps` (m/s) and `traffic_density_veh_per_km`
+//! (vehicles per km of lane; both `null` where nothing was measured), and per completed lane
+//! change, in the order of `lane_change_distances_m`, `lane_change_gaps_m`,
+//! `lane_change_front_gaps_m` and `lane_change_rear_gaps_m` (m; `null` entries where the target
+//! lane had no leader or follower within 100 m). Rows of versions 1-3 have none of them and
+//! are read and written back as they were; from version 4 on a row with metrics must have them.
 //!
 //! A row is written with one `write` and flushed; a line cut short by a kill is cut off on the
 //! next open for appending, and reported (not silently skipped) by readers. A row that does not
@@ -45,9 +52,9 @@ use serde::{Deserialize, Serialize};
 use super::job::JobKey;
 use crate::metrics::{CollisionForensics, EpisodeMetrics, PlannerStats};
 
-pub const SCHEMA_VERSION: u32 = 3;
+pub const SCHEMA_VERSION: u32 = 4;
 /// Older schema versions this program still reads.
-pub(crate) const READABLE_SCHEMAS: [u32; 3] = [1, 2, 3];
+pub(crate) const READABLE_SCHEMAS: [u32; 4] = [1, 2, 3, 4];
 
 /// One line of `episodes.jsonl`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -336,6 +343,25 @@ pub(crate) fn row_problem(row: &EpisodeRow, v: &serde_json::Value) -> Option<Str
         let why = EpisodeMetrics::deserialize(v).err().map_or_else(String::new, |e| e.to_string());
         return Some(format!("the metrics do not parse: {why}"));
     }
+    const TRAFFIC_KEYS: [&str; 5] =
+        ["traffic_speed_mps", "traffic_density_veh_per_km", "lane_change_gaps_m", "lane_change_front_gaps_m", "lane_change_rear_gaps_m"];
+    if let Some(m) = &row.metrics {
+        match &m.traffic {
+            None if TRAFFIC_KEYS.iter().any(|k| v.get(*k).is_some()) => {
+                let why = crate::metrics::TrafficMet::deserialize(v).err().map_or_else(String::new, |e| e.to_string());
+                return Some(format!("the traffic fields do not parse: {why}"));
+            }
+            None if row.schema >= 4 => {
+                return Some("a schema-4 row with metrics but without what the ego met (`traffic_density_veh_per_km`, ...)".into())
+            }
+            Some(t) => {
+                if let Some(why) = t.problem(m.lane_change_distances_m.len()) {
+                    return Some(why);
+                }
+            }
+            None => {}
+        }
+    }
     if has("planner_fallbacks") && row.planner_stats.is_none() {
         let why = PlannerStats::deserialize(v).err().map_or_else(String::new, |e| e.to_string());
         return Some(format!("the planner fields do not parse: {why}"));
@@ -623,6 +649,58 @@ mod tests {
         for (row, line) in rows.iter().zip(text.lines()) {
             assert_eq!(serde_json::to_string(row).unwrap(), line);
         }
+    }
+
+    /// Issue 28: rows of schema 4 carry what the ego met; older rows, without it, are still
+    /// valid; a schema-4 row without it, with a field that does not parse or with a gap list
+    /// that does not match its lane changes is left out, naming why.
+    #[test]
+    fn what_the_ego_met_is_required_from_schema_4_and_checked() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("e.jsonl");
+        let mut rec = EpisodeRecorder::new(MetricSettings::default());
+        let sample = crate::metrics::TrafficSample { vehicles: 3, lane_km: 0.2, speed_sum_mps: 45.0, target_gap: None };
+        for i in 0..20 {
+            rec.push_with_traffic(i as f64, 15.0, Some(10.0), 1, 0.0, &sample);
+        }
+        let m = rec.finish(Outcome::Failure(crate::metrics::FailureReason::Timeout));
+        let row = serde_json::to_value(EpisodeRow::ok(&ctx(0), &m, &PlannerStats { plans: 5, ..PlannerStats::default() })).unwrap();
+        assert_eq!(row["schema"], 4);
+        assert_eq!((row["traffic_speed_mps"].as_f64(), row["traffic_density_veh_per_km"].as_f64()), (Some(15.0), Some(15.0)));
+        assert_eq!(row["lane_change_gaps_m"], serde_json::json!([]));
+        let edited = |edit: &dyn Fn(&mut serde_json::Value)| {
+            let mut r = row.clone();
+            edit(&mut r);
+            std::fs::write(&p, format!("{r}\n")).unwrap();
+            read_results(&p).unwrap()
+        };
+        let good = edited(&|_| {});
+        assert_eq!((good.rows.len(), good.invalid.len()), (1, 0));
+        assert_eq!(good.rows[0].ok_metrics().and_then(|m| m.traffic.as_ref()), m.traffic.as_ref());
+        let reason = |f: &ResultsFile| f.invalid.first().map(|r| r.reason.clone()).unwrap_or_default();
+        let strip = |r: &mut serde_json::Value| {
+            let o = r.as_object_mut().unwrap();
+            for k in ["traffic_speed_mps", "traffic_density_veh_per_km", "lane_change_gaps_m", "lane_change_front_gaps_m", "lane_change_rear_gaps_m"]
+            {
+                o.remove(k);
+            }
+        };
+        let old = edited(&|r| {
+            strip(r);
+            r["schema"] = 3.into();
+        });
+        assert_eq!((old.rows.len(), old.rows[0].metrics.as_ref().map(|m| m.traffic.is_none())), (1, Some(true)), "a schema-3 row has none");
+        assert_eq!(serde_json::to_value(&old.rows[0]).unwrap().get("traffic_speed_mps"), None, "and is written back without them");
+        let missing = edited(&strip);
+        assert!(reason(&missing).contains("schema-4 row with metrics but without what the ego met"), "{}", reason(&missing));
+        let bad = edited(&|r| r["traffic_density_veh_per_km"] = "dense".into());
+        assert!(reason(&bad).contains("the traffic fields do not parse"), "{}", reason(&bad));
+        let negative = edited(&|r| r["traffic_speed_mps"] = (-2.0).into());
+        assert!(reason(&negative).contains("`traffic_speed_mps` -2 is not a non-negative number"), "{}", reason(&negative));
+        let longer = edited(&|r| r["lane_change_front_gaps_m"] = serde_json::json!([3.0]));
+        assert!(reason(&longer).contains("`lane_change_front_gaps_m` has 1 entries for 0 lane changes"), "{}", reason(&longer));
+        let nothing_met = edited(&|r| r["traffic_speed_mps"] = serde_json::Value::Null);
+        assert_eq!(nothing_met.invalid.len(), 0, "null: no vehicle met");
     }
 
     #[test]

@@ -197,7 +197,7 @@ def test_reward_weights_and_desired_speed_are_options_with_clear_errors(tmp_path
             assert np.array_equal(oa, ob), "the reward options do not change the episode"
             assert ia["rewards"]["progress"] == ib["rewards"]["progress"]
             assert ib["rewards"]["comfort"] == 0.0 and ia["rewards"]["comfort"] < 0.0
-            assert ia["v_des"] == 15.0 and ib["v_des"] == 10.0
+            assert ia["v_des"] == a._core.speed_limit_mps and ib["v_des"] == 10.0
             assert ib["rewards"]["speed"] == pytest.approx(-0.1 * min(1.0, abs(float(ob[0]) - 10.0) / 10.0))
     finally:
         a.close()
@@ -209,6 +209,37 @@ def test_reward_weights_and_desired_speed_are_options_with_clear_errors(tmp_path
     for bad in (0.0, -3.0, float("inf"), "15"):
         with pytest.raises(ValueError, match="desired_speed_mps"):
             mpcformer.OffRampEnv(case="case4", warm_states=ws, desired_speed_mps=bad)
+
+
+def test_the_reward_uses_the_planners_desired_speed_rule(tmp_path):
+    """Issue 28: the reward's v_des is the planners' one rule (RoadFacts::desired_speed_mps in
+    Rust): the road's speed limit by default (US-101: 65 mph), the scenario's number where it
+    names one, and a constructor's number capped at the limit by the same rule."""
+    ws = str(tmp_path / "warm")
+    root = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+    text = open(os.path.join(root, "scenarios", "offramp.toml")).read()
+    assert 'ego_desired_speed_mps = "limit"' in text
+    text = text.replace('world = "us101_world.toml"', f'world = "{os.path.join(root, "scenarios", "us101_world.toml")}"')
+    twelve = tmp_path / "twelve.toml"
+    twelve.write_text(text.replace('ego_desired_speed_mps = "limit"', "ego_desired_speed_mps = 12.0"))
+    envs = {"default": mpcformer.OffRampEnv(case="case4", warm_states=ws),
+            "scenario 12": mpcformer.OffRampEnv(case="case4", warm_states=ws, scenario=str(twelve)),
+            "option 40": mpcformer.OffRampEnv(case="case4", warm_states=ws, desired_speed_mps=40.0)}
+    try:
+        for name, e in envs.items():
+            _, info = e.reset(seed=3)
+            limit = e._core.speed_limit_mps
+            assert limit == pytest.approx(65 * 0.44704, abs=0.01), f"{name}: US-101's limit: {limit}"
+            want = 12.0 if name == "scenario 12" else limit
+            assert info["v_des"] == want, f"{name}: {info['v_des']} != {want}"
+            for _ in range(5):
+                obs, _, _, _, info = e.step(np.array([0.2, 0.0], dtype=np.float32))
+                assert info["v_des"] == want
+                weight = mpcformer.env.DEFAULT_REWARD_WEIGHTS["speed"]
+                assert info["rewards"]["speed"] == pytest.approx(-weight * min(1.0, abs(float(obs[0]) - want) / want)), name
+    finally:
+        for e in envs.values():
+            e.close()
 
 
 def test_info_has_the_episode_facts_every_step(env):
