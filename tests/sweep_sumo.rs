@@ -339,6 +339,15 @@ fn a_rerun_with_another_configuration_is_refused_with_the_difference_named() {
     assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("holds results of another configuration") && err.contains("scenario file contents"), "{err}");
     assert!(err.contains("--restart"), "{err}");
+    // Issue 28: the desired speed is part of the configuration: the limit (the shipped
+    // setting) and a number are different results.
+    let setting = text.lines().find(|l| l.starts_with("ego_desired_speed_mps")).unwrap().to_string();
+    assert_eq!(setting, "ego_desired_speed_mps = \"limit\"");
+    std::fs::write(&sc, text.replace(&setting, "ego_desired_speed_mps = 15.0")).unwrap();
+    let (code, err) = one(&sc, &[]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("holds results of another configuration") && err.contains("scenario file contents"), "{err}");
+    assert!(err.contains("\"ego_desired_speed_mps\":\"limit\"") && err.contains("\"ego_desired_speed_mps\":15.0"), "the setting is named: {err}");
     std::fs::write(&sc, text).unwrap();
     let world = d.path().join("us101_world.toml");
     let w = std::fs::read_to_string(&world).unwrap();
