@@ -82,7 +82,7 @@ impl TrafficMet {
     /// infinite gap.
     pub fn problem(&self, lane_changes: usize) -> Option<String> {
         for (name, v) in [("traffic_speed_mps", self.traffic_speed_mps), ("traffic_density_veh_per_km", self.traffic_density_veh_per_km)] {
-            if !v.is_nan() && !(v.is_finite() && v >= 0.0) {
+            if !(v.is_nan() || (v.is_finite() && v >= 0.0)) {
                 return Some(format!("`{name}` {v} is not a non-negative number"));
             }
         }
@@ -94,7 +94,7 @@ impl TrafficMet {
             if gaps.len() != lane_changes {
                 return Some(format!("`{name}` has {} entries for {lane_changes} lane changes", gaps.len()));
             }
-            if gaps.iter().flatten().any(|g| not_finite(g)) {
+            if gaps.iter().flatten().any(not_finite) {
                 return Some(format!("`{name}` holds a value that is not finite"));
             }
         }
