@@ -7,23 +7,16 @@ use std::path::PathBuf;
 
 use crate::model::policy::PolicyObservation;
 use crate::mpc::MpcSettings;
-use crate::scene::RoadFacts;
 
 /// The scenario's facts every planner sees.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlannerContext {
     /// The scenario's desired-speed setting (m/s, `episode.ego_desired_speed_mps`); `None`: the
-    /// road's speed limit. Applied by [`PlannerContext::desired_speed_mps`], the one rule.
+    /// road's speed limit. Applied by [`crate::scene::RoadFacts::desired_speed_mps`], the one
+    /// rule, in every planner that drives to it.
     pub desired_speed_setting_mps: Option<f64>,
     /// The `ns` observation's facts: the route's exit and the neighbour range.
     pub policy_observation: PolicyObservation,
-}
-
-impl PlannerContext {
-    /// The ego's desired speed on `road` (m/s): [`RoadFacts::desired_speed_mps`] of the setting.
-    pub fn desired_speed_mps(&self, road: &RoadFacts) -> f64 {
-        road.desired_speed_mps(self.desired_speed_setting_mps)
-    }
 }
 
 /// How planners are built: the user's choices (the scenario's facts are the [`PlannerContext`]).
