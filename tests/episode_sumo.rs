@@ -240,7 +240,12 @@ fn one_sumo_for_many_episodes_gives_what_a_fresh_sumo_per_episode_gives() {
         let steps = |r: &mpcformer::episode::EpisodeResult| -> Vec<String> {
             r.trace
                 .iter()
-                .map(|t| format!("{} {:?} {:?} {:?} {:?} {:?} {} {}", t.time_s, t.ego, t.control, t.slots, t.social_norm, t.neighbour_states, t.planner_status, t.lane))
+                .map(|t| {
+                    format!(
+                        "{} {:?} {:?} {:?} {:?} {:?} {} {}",
+                        t.time_s, t.ego, t.control, t.slots, t.social_norm, t.neighbour_states, t.planner_status, t.lane
+                    )
+                })
                 .collect()
         };
         assert_eq!(steps(a), steps(&b), "{case} seed {seed}: ego trace");
