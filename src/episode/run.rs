@@ -543,11 +543,7 @@ impl<'s> EpisodeRunner<'s> {
         };
         let warmup_s = self.scenario.spec.episode.warmup_s;
         let mut out = warm::load_args(&args, &state, warmup_s);
-        let end = (warmup_s + sim_s).to_string();
-        match out.iter().position(|a| a == "--end") {
-            Some(i) if i + 1 < out.len() => out[i + 1] = end,
-            _ => out.extend(["--end".to_string(), end]),
-        }
+        warm::set_option(&mut out, "--end", &(warmup_s + sim_s).to_string());
         Ok(out)
     }
 

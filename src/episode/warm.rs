@@ -116,13 +116,19 @@ fn state_record(bytes: &[u8]) -> String {
 /// random number generators) at full precision.
 pub(crate) const SAVE_ARGS: [&str; 4] = ["--save-state.rng", "true", "--save-state.precision", "17"];
 
+/// Sets SUMO option `name` to `value` in `args`: replaces its value where it is given, else
+/// appends it.
+pub(crate) fn set_option(args: &mut Vec<String>, name: &str, value: &str) {
+    match args.iter().position(|a| a == name) {
+        Some(i) if i + 1 < args.len() => args[i + 1] = value.to_string(),
+        _ => args.extend([name.to_string(), value.to_string()]),
+    }
+}
+
 /// `args` with the simulation starting from `state` at `time_s` (its save time).
 pub(crate) fn load_args(args: &[String], state: &Path, time_s: f64) -> Vec<String> {
     let mut out = args.to_vec();
-    match out.iter().position(|a| a == "--begin") {
-        Some(i) if i + 1 < out.len() => out[i + 1] = time_s.to_string(),
-        _ => out.extend(["--begin".to_string(), time_s.to_string()]),
-    }
+    set_option(&mut out, "--begin", &time_s.to_string());
     out.extend(SAVE_ARGS.iter().map(|s| s.to_string()));
     out.extend(["--load-state".to_string(), state.display().to_string()]);
     out
