@@ -159,7 +159,8 @@ def check_subproc_vec_env(warm: str, start_method: str = "forkserver") -> None:
         script.write_text(textwrap.dedent(code))
         # The child finds the same mpcformer as this process.
         pkg = str(Path(sys.modules["mpcformer"].__file__).resolve().parents[1]) if "mpcformer" in sys.modules else None
-        env = dict(os.environ)
+        # As a user's shell has it: no MPCFORMER_VENV (the package finds its own environment).
+        env = {k: v for k, v in os.environ.items() if k != "MPCFORMER_VENV"}
         if pkg:
             env["PYTHONPATH"] = pkg + os.pathsep + env.get("PYTHONPATH", "")
         r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=d, env=env)

@@ -15,11 +15,30 @@ id, ``"mpcformer:mpcformer/OffRamp-v0"``, which imports the package itself.
 
 import multiprocessing
 import os
+import sys
+from pathlib import Path
 
 # ONNX Runtime (the Rust side's and the `onnxruntime` package's) records one telemetry event per
 # process into ~/.cache/Microsoft/DeveloperTools/.onnxruntime/ unless this is set before it
 # starts; set it yourself (to anything) to decide otherwise. README "ONNX Runtime telemetry".
 os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
+
+
+def _this_environment_for_sumo() -> None:
+    """Tells the Rust side (and the processes this one starts) which Python environment holds
+    SUMO: this interpreter's, ``sys.prefix``, where its site-packages has the ``eclipse-sumo``
+    binary and ``MPCFORMER_VENV`` is not set. Without it the Rust side looks for ``.venv`` from the
+    working directory upwards, which a script run from elsewhere (or a SubprocVecEnv worker in a
+    temporary folder) does not have."""
+    if "MPCFORMER_VENV" in os.environ:
+        return
+    for sumo in Path(sys.prefix).glob("lib/python*/site-packages/sumo/bin/sumo"):
+        if sumo.is_file():
+            os.environ["MPCFORMER_VENV"] = sys.prefix
+            return
+
+
+_this_environment_for_sumo()
 
 from gymnasium.envs.registration import register  # noqa: E402
 
