@@ -69,6 +69,44 @@ fn variable_subscriptions_match_individual_gets() {
     assert_eq!(out.vehicles().len() as i32, c.vehicle_count().unwrap() - count_unsubscribed(&mut c, &out));
 }
 
+#[test]
+fn batched_getters_match_individual_gets_and_name_a_failing_object() {
+    let road = StraightRoad { flow_veh_h: 3000.0, flow_end_s: 60.0, ..StraightRoad::default() };
+    let (_d, built) = build(&road);
+    let mut c = start(&built, 7, &[]);
+    for _ in 0..200 {
+        c.step().unwrap();
+    }
+    let lanes = c.lane_ids().unwrap();
+    let per_lane = c.lanes_vehicle_ids(&lanes).unwrap();
+    assert_eq!(per_lane.len(), lanes.len());
+    for (lane, ids) in lanes.iter().zip(&per_lane) {
+        assert_eq!(&c.lane_vehicle_ids(lane).unwrap(), ids, "lane {lane}");
+    }
+    let ids: Vec<String> = per_lane.into_iter().flatten().collect();
+    assert!(ids.len() > 10, "only {} vehicles to check", ids.len());
+    let positions = c.vehicle_lane_positions(&ids).unwrap();
+    let speeds = c.vehicle_speeds(&ids).unwrap();
+    let offsets = c.vehicle_lateral_lane_positions(&ids).unwrap();
+    let outlines = c.vehicle_outlines(&ids).unwrap();
+    for (i, id) in ids.iter().enumerate() {
+        assert_eq!(c.vehicle_lane_position(id).unwrap(), positions[i], "{id}");
+        assert_eq!(c.vehicle_speed(id).unwrap(), speeds[i], "{id}");
+        assert_eq!(c.vehicle_lateral_lane_position(id).unwrap(), offsets[i], "{id}");
+        assert_eq!(outlines[i].id, *id);
+        assert_eq!(c.vehicle_position(id).unwrap(), (outlines[i].x, outlines[i].y), "{id}");
+        assert_eq!(c.vehicle_angle(id).unwrap(), outlines[i].angle, "{id}");
+        assert_eq!(c.vehicle_length(id).unwrap(), outlines[i].length, "{id}");
+        assert_eq!(c.vehicle_width(id).unwrap(), outlines[i].width, "{id}");
+    }
+    assert!(c.vehicle_speeds(&[] as &[&str]).unwrap().is_empty());
+    // One unknown vehicle among known ones: an error naming it, and the connection stays usable.
+    let err = c.vehicle_speeds(&[ids[0].as_str(), "no_such_vehicle", ids[1].as_str()]).unwrap_err();
+    assert!(format!("{err}").contains("no_such_vehicle"), "{err}");
+    assert_eq!(c.vehicle_speed(&ids[0]).unwrap(), c.vehicle_speeds(&ids[..1]).unwrap()[0]);
+    c.step().unwrap();
+}
+
 /// Vehicles that departed in the last step are in the network but not yet subscribed.
 fn count_unsubscribed(c: &mut mpcformer::traci::Client, out: &StepResults) -> i32 {
     let ids = c.vehicle_ids().unwrap();

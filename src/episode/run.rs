@@ -286,11 +286,14 @@ fn try_insert(
         let (x, y) = p.front_xy;
         client.move_to_xy(EGO_ID, p.edge, p.lane_index, x, y, p.angle_deg, move_to_xy::KEEP_ROUTE, move_to_xy::DEFAULT_MATCH_RADIUS_M)?;
     }
+    // A vehicle still waiting for insertion answers getters with invalid values: the ego is in
+    // once SUMO reports it inserted, in the answer of the step that inserted it (the network's
+    // vehicle list, asked after each step, says the same at one more round trip per step).
+    client.subscribe_departures()?;
+    let mut out = StepResults::new();
     for _ in 0..wait_steps {
-        client.step()?;
-        // A vehicle still waiting for insertion answers getters with invalid values: the ego is
-        // in only once it is in the network's vehicle list.
-        if client.vehicle_ids()?.iter().any(|id| id == EGO_ID) {
+        client.step_into(0.0, &mut out)?;
+        if out.departed_vehicles().iter().any(|id| id == EGO_ID) {
             client.set_vehicle_speed_mode(EGO_ID, speed_mode::ALL_CHECKS_OFF)?;
             client.set_vehicle_lane_change_mode(EGO_ID, lane_change_mode::NONE)?;
             return Ok(Some(ego_state_now(client, corridor)?));
@@ -323,77 +326,54 @@ fn ego_state_now(client: &mut Client, corridor: &Corridor) -> Result<State, Epis
 /// the ego's place longitudinally: one that began a change into the place the ego took (the
 /// vacated gap invited it) completes it whatever is there.
 fn lane_change_beside_ego(client: &mut Client, corridor: &Corridor, lanes: &[String]) -> Result<bool, EpisodeError> {
-    let (s0, _, ego_length, _) = frenet_box(client, corridor, EGO_ID)?;
-    for lane in lanes {
-        for id in client.lane_vehicle_ids(lane)? {
-            if id == EGO_ID || client.vehicle_lateral_lane_position(&id)?.abs() <= CUT_IN_OFFSET_M {
-                continue;
-            }
-            let (s, _, length, _) = frenet_box(client, corridor, &id)?;
-            if (s - s0).abs() < 0.5 * (ego_length + length) + CUT_IN_LONGITUDINAL_M {
-                return Ok(true);
-            }
-        }
-    }
-    Ok(false)
+    let (s0, _, ego_length, _) = frenet_box(corridor, &client.vehicle_outlines(&[EGO_ID])?[0]);
+    let others: Vec<String> = client.lanes_vehicle_ids(lanes)?.into_iter().flatten().filter(|id| id != EGO_ID).collect();
+    let offsets = client.vehicle_lateral_lane_positions(&others)?;
+    let changing: Vec<&String> = others.iter().zip(offsets).filter(|(_, off)| off.abs() > CUT_IN_OFFSET_M).map(|(id, _)| id).collect();
+    Ok(client.vehicle_outlines(&changing)?.iter().any(|rec| {
+        let (s, _, length, _) = frenet_box(corridor, rec);
+        (s - s0).abs() < 0.5 * (ego_length + length) + CUT_IN_LONGITUDINAL_M
+    }))
 }
 
 /// The background vehicles on `lane` within [`REPLACE_WITHIN_M`] of `pos_m` (m along the
 /// lane), nearest first: (id, position m, speed m/s).
 fn nearest_on_lane(client: &mut Client, lane: &str, pos_m: f64) -> Result<Vec<(String, f64, f64)>, EpisodeError> {
-    let mut near = Vec::new();
-    for id in client.lane_vehicle_ids(lane)? {
-        if id == EGO_ID {
-            continue;
-        }
-        let pos = client.vehicle_lane_position(&id)?;
-        if (pos - pos_m).abs() <= REPLACE_WITHIN_M {
-            let speed = client.vehicle_speed(&id)?;
-            near.push((id, pos, speed));
-        }
-    }
+    let ids: Vec<String> = client.lane_vehicle_ids(lane)?.into_iter().filter(|id| id != EGO_ID).collect();
+    let positions = client.vehicle_lane_positions(&ids)?;
+    let (ids, positions): (Vec<String>, Vec<f64>) = ids.into_iter().zip(positions).filter(|(_, pos)| (pos - pos_m).abs() <= REPLACE_WITHIN_M).unzip();
+    let speeds = client.vehicle_speeds(&ids)?;
+    let mut near: Vec<(String, f64, f64)> = ids.into_iter().zip(positions).zip(speeds).map(|((id, pos), speed)| (id, pos, speed)).collect();
     near.sort_by(|a, b| (a.1 - pos_m).abs().total_cmp(&(b.1 - pos_m).abs()).then_with(|| a.0.cmp(&b.0)));
     Ok(near)
 }
 
 /// A vehicle's centre in the corridor's frame: (s, y, length, width), m.
-fn frenet_box(client: &mut Client, corridor: &Corridor, id: &str) -> Result<(f64, f64, f64, f64), EpisodeError> {
-    let (x, y) = client.vehicle_position(id)?;
-    let rec = VehicleRecord {
-        id: id.into(),
-        x,
-        y,
-        angle: client.vehicle_angle(id)?,
-        length: client.vehicle_length(id)?,
-        width: client.vehicle_width(id)?,
-        ..VehicleRecord::default()
-    };
-    let o = observation(corridor, &rec);
-    Ok((o.s, o.y, rec.length, rec.width))
+fn frenet_box(corridor: &Corridor, rec: &VehicleRecord) -> (f64, f64, f64, f64) {
+    let o = observation(corridor, rec);
+    (o.s, o.y, rec.length, rec.width)
 }
 
 /// Whether the ego (length, width m) can take `taken`'s place: no other vehicle on `lanes`
 /// (the lane and those beside it) overlaps that place laterally with [`REPLACE_LATERAL_MARGIN_M`]
 /// or longitudinally with [`REPLACE_LONGITUDINAL_MARGIN_M`]. A vehicle changing lanes into or out of
 /// the place (SUMO completes a started change whatever is beside it) makes it unclear.
+/// SUMO is asked in a few round trips whatever the number of vehicles (nothing moves between
+/// them: no step is taken).
 fn place_is_clear(client: &mut Client, corridor: &Corridor, lanes: &[String], taken: &str, ego: (f64, f64)) -> Result<bool, EpisodeError> {
-    let (s0, y0, _, _) = frenet_box(client, corridor, taken)?;
+    let (s0, y0, _, _) = frenet_box(corridor, &client.vehicle_outlines(&[taken])?[0]);
     let (ego_length, ego_width) = ego;
     let taken_pos = client.vehicle_lane_position(taken)?;
-    for lane in lanes {
-        for id in client.lane_vehicle_ids(lane)? {
-            if id == taken || id == EGO_ID || (client.vehicle_lane_position(&id)? - taken_pos).abs() > REPLACE_WITHIN_M {
-                continue;
-            }
-            let (s, y, length, width) = frenet_box(client, corridor, &id)?;
-            let overlaps_s = (s - s0).abs() < 0.5 * (ego_length + length) + REPLACE_LONGITUDINAL_MARGIN_M;
-            let overlaps_y = (y - y0).abs() < 0.5 * (ego_width + width) + REPLACE_LATERAL_MARGIN_M;
-            if overlaps_s && overlaps_y {
-                return Ok(false);
-            }
-        }
-    }
-    Ok(true)
+    let others: Vec<String> = client.lanes_vehicle_ids(lanes)?.into_iter().flatten().filter(|id| id != taken && id != EGO_ID).collect();
+    let positions = client.vehicle_lane_positions(&others)?;
+    let near: Vec<&String> = others.iter().zip(positions).filter(|(_, pos)| (pos - taken_pos).abs() <= REPLACE_WITHIN_M).map(|(id, _)| id).collect();
+    let clear = client.vehicle_outlines(&near)?.iter().all(|rec| {
+        let (s, y, length, width) = frenet_box(corridor, rec);
+        let overlaps_s = (s - s0).abs() < 0.5 * (ego_length + length) + REPLACE_LONGITUDINAL_MARGIN_M;
+        let overlaps_y = (y - y0).abs() < 0.5 * (ego_width + width) + REPLACE_LATERAL_MARGIN_M;
+        !(overlaps_s && overlaps_y)
+    });
+    Ok(clear)
 }
 
 /// The centre (Frenet y) of the lane the route wants at (s, y): approaching the off-ramp on a

@@ -441,4 +441,29 @@ impl Client {
         let v = self.get(domain, var, object, params)?;
         typed(v, || format!("variable 0x{var:02x} of '{object}' (domain 0x{domain:02x})"))
     }
+
+    /// The same typed GET of `var` for each of `objects`, in one round trip; the values in the
+    /// objects' order. SUMO answers each command on its own: the first that fails (SUMO's error
+    /// or a wrong type) is the error, as the GETs one by one would give.
+    pub(crate) fn get_each<T: FromValue>(&mut self, domain: u8, var: u8, objects: &[impl AsRef<str>]) -> Result<Vec<T>> {
+        if objects.is_empty() {
+            return Ok(Vec::new());
+        }
+        let mut batch = std::mem::take(&mut self.batch);
+        batch.clear();
+        for object in objects {
+            batch.get(domain, var, object.as_ref(), &[]);
+        }
+        let replies = self.run(&batch);
+        self.batch = batch;
+        replies?
+            .into_iter()
+            .zip(objects)
+            .map(|(reply, object)| {
+                let object = object.as_ref();
+                let v = reply?.ok_or_else(|| TraciError::Malformed(DecodeError { offset: 0, what: format!("no value for '{object}'") }))?;
+                typed(v, || format!("variable 0x{var:02x} of '{object}' (domain 0x{domain:02x})"))
+            })
+            .collect()
+    }
 }

@@ -31,6 +31,10 @@ impl Client {
     pub fn lane_vehicle_ids(&mut self, lane: &str) -> Result<Vec<String>> {
         self.get_as(domain::LANE, var::LAST_STEP_VEHICLE_ID_LIST, lane, &[])
     }
+    /// [`Client::lane_vehicle_ids`] of each of `lanes`, in one round trip.
+    pub fn lanes_vehicle_ids(&mut self, lanes: &[impl AsRef<str>]) -> Result<Vec<Vec<String>>> {
+        self.get_each(domain::LANE, var::LAST_STEP_VEHICLE_ID_LIST, lanes)
+    }
     /// m/s, last step.
     pub fn lane_mean_speed(&mut self, lane: &str) -> Result<f64> {
         self.get_as(domain::LANE, var::LAST_STEP_MEAN_SPEED, lane, &[])

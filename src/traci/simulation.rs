@@ -89,6 +89,13 @@ impl Client {
     pub(crate) fn subscribe_simulation_events(&mut self) -> Result<()> {
         self.subscribe(SIMULATION, "", &EVENT_VARS)
     }
+    /// Subscribes to the vehicles SUMO inserted in each step (read them with
+    /// [`StepResults::departed_vehicles`]): whether a vehicle waiting for insertion is in, with
+    /// the step's own answer. Replaces [`Client::subscribe_simulation_events`] (one subscription
+    /// per object), and is replaced by it.
+    pub(crate) fn subscribe_departures(&mut self) -> Result<()> {
+        self.subscribe(SIMULATION, "", &[var::DEPARTED_VEHICLES_IDS])
+    }
 }
 
 impl StepResults {
@@ -107,6 +114,10 @@ impl StepResults {
     /// [`Client::subscribe_simulation_events`]).
     pub(crate) fn teleport_starting_vehicles(&self) -> &[String] {
         self.simulation_list(var::TELEPORT_STARTING_VEHICLES_IDS)
+    }
+    /// Vehicles SUMO inserted in this step (empty without [`Client::subscribe_departures`]).
+    pub(crate) fn departed_vehicles(&self) -> &[String] {
+        self.simulation_list(var::DEPARTED_VEHICLES_IDS)
     }
 }
 

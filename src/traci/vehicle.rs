@@ -4,6 +4,7 @@ use super::client::{typed, Client, GetDecoder};
 use super::codec::{Value, Writer};
 use super::constants::{domain, move_to_xy, remove_reason, var};
 use super::error::Result;
+use super::subscription::VehicleRecord;
 
 const GET: u8 = domain::VEHICLE;
 const SET: u8 = domain::set(domain::VEHICLE);
@@ -108,6 +109,37 @@ impl Client {
     }
     pub fn vehicle_road_id(&mut self, id: &str) -> Result<String> {
         self.vget(var::ROAD_ID, id)
+    }
+    /// [`Client::vehicle_lane_position`] of each of `ids`, in one round trip (m).
+    pub fn vehicle_lane_positions(&mut self, ids: &[impl AsRef<str>]) -> Result<Vec<f64>> {
+        self.get_each(GET, var::LANE_POSITION, ids)
+    }
+    /// [`Client::vehicle_lateral_lane_position`] of each of `ids`, in one round trip (m).
+    pub fn vehicle_lateral_lane_positions(&mut self, ids: &[impl AsRef<str>]) -> Result<Vec<f64>> {
+        self.get_each(GET, var::LATERAL_LANE_POSITION, ids)
+    }
+    /// [`Client::vehicle_speed`] of each of `ids`, in one round trip (m/s).
+    pub fn vehicle_speeds(&mut self, ids: &[impl AsRef<str>]) -> Result<Vec<f64>> {
+        self.get_each(GET, var::SPEED, ids)
+    }
+    /// Each of `ids` as a [`VehicleRecord`] with its position, angle, length and width (the rest
+    /// default), in four round trips whatever their number.
+    pub fn vehicle_outlines(&mut self, ids: &[impl AsRef<str>]) -> Result<Vec<VehicleRecord>> {
+        let positions: Vec<(f64, f64)> = self.get_each(GET, var::POSITION, ids)?;
+        let angles: Vec<f64> = self.get_each(GET, var::ANGLE, ids)?;
+        let lengths: Vec<f64> = self.get_each(GET, var::LENGTH, ids)?;
+        let widths: Vec<f64> = self.get_each(GET, var::WIDTH, ids)?;
+        Ok((0..ids.len())
+            .map(|i| VehicleRecord {
+                id: ids[i].as_ref().to_string(),
+                x: positions[i].0,
+                y: positions[i].1,
+                angle: angles[i],
+                length: lengths[i],
+                width: widths[i],
+                ..VehicleRecord::default()
+            })
+            .collect())
     }
     /// m.
     pub fn vehicle_length(&mut self, id: &str) -> Result<f64> {
