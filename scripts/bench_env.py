@@ -2,7 +2,7 @@
 with 1 environment (the ratio peer, measured in the same run), 2 environments in
 AsyncVectorEnv (one Python process and one SUMO each) and 2 environments in the native
 ``OffRampVectorEnv`` (one process, the Rust step of every environment on its own thread with the
-GIL released), and reset time with and without the warm state; where a decision's time goes
+GIL released; its default prefetch: a standby SUMO per environment prepares its next episode), and reset time with and without the warm state; where a decision's time goes
 with 1 environment: Python (gymnasium wrapper, action check, reward), the Rust client's CPU
 (episode step, bicycle, scene and observation, TraCI encoding; the calling thread's CPU inside
 the Rust call), SUMO's CPU (its two 0.1 s steps), and the rest of the wall time (waiting for a
@@ -110,12 +110,12 @@ class SeedPool(gym.Wrapper):
 CPU_PER_STEP: dict = {}
 
 
-def steps_per_s(n_envs: int, steps: int, warm: str, native: bool = False) -> float:
+def steps_per_s(n_envs: int, steps: int, warm: str, native: bool = False, prefetch: bool = True) -> float:
     def make() -> gym.Env:
         return SeedPool(mpcformer.OffRampEnv(case=CASE, warm_states=warm), [1, 2, 3, 4])
 
     if native:
-        venv = mpcformer.OffRampVectorEnv(n_envs, case=CASE, warm_states=warm, seed_pool=[1, 2, 3, 4])
+        venv = mpcformer.OffRampVectorEnv(n_envs, case=CASE, warm_states=warm, seed_pool=[1, 2, 3, 4], prefetch=prefetch)
     else:
         venv = gym.vector.AsyncVectorEnv([make] * n_envs) if n_envs > 1 else gym.vector.SyncVectorEnv([make])
     try:
@@ -124,19 +124,26 @@ def steps_per_s(n_envs: int, steps: int, warm: str, native: bool = False) -> flo
             for s in (1, 2, 3, 4):
                 venv.reset(options={"cases": [CASE] * n_envs, "seeds": [s] * n_envs})
             venv.reset(seed=0)
+            # The next episodes prepared (prefetch) before timing, as in a long run's steady state.
+            venv.wait_prepared()
         else:
             for _ in range(5):
                 venv.reset()
         # Hold the speed in lane: episodes run to the missed exit (about 200-250 decisions), so
         # resets weigh in about as often as in training.
         action = np.zeros((n_envs, 2), dtype=np.float32)
-        pids = venv.sumo_pids if native else []
+        # Every SUMO of the run: each environment's and (prefetch) its standby's, which swap
+        # roles at each reset.
+        def all_sumos() -> set:
+            return {p for p in venv.sumo_pids + venv.standby_sumo_pids if p is not None} if native else set()
+
+        pids = sorted(all_sumos())
         c0, s0 = time.process_time(), [cpu_s(p) for p in pids]
         t0 = time.perf_counter()
         for _ in range(steps):
             venv.step(action)
         rate = steps * n_envs / (time.perf_counter() - t0)
-        if native and venv.sumo_pids == pids:
+        if native and sorted(all_sumos()) == pids:
             # CPU per environment step: this process (all its threads) and the SUMOs.
             CPU_PER_STEP["client"] = 1e3 * (time.process_time() - c0) / (steps * n_envs)
             CPU_PER_STEP["sumo"] = 1e3 * sum(cpu_s(p) - s for p, s in zip(pids, s0)) / (steps * n_envs)
@@ -187,19 +194,22 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as warm:
         one = steps_per_s(1, args.steps, warm)
         two_async = steps_per_s(2, args.steps, warm)
+        two_no_prefetch = steps_per_s(2, args.steps, warm, native=True, prefetch=False)
         two = steps_per_s(2, args.steps, warm, native=True)
         one_again = steps_per_s(1, args.steps, warm)
         cold = reset_ms(args.resets, None)
         hot = reset_ms(args.resets, warm)
         hot2 = vector_reset_ms(2, args.resets, warm)
         b = step_breakdown(args.steps, warm)
+    # The CPU per step below is the last native run's: prefetch on (4 SUMOs).
     peer = (one + one_again) / 2
     print(f"load average at the start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} ({os.cpu_count()} cores); at the end: "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print("| measure | value |\n|---|---|")
     print(f"| env steps/s, 1 env (one decision = 0.2 s, two SUMO steps; before / after the others) | {one:.0f} / {one_again:.0f} |")
     print(f"| env steps/s, 2 envs, AsyncVectorEnv (a process each) | {two_async:.0f} ({two_async / peer:.2f}x 1 env) |")
-    print(f"| env steps/s, 2 envs, OffRampVectorEnv (Rust threads) | {two:.0f} ({two / peer:.2f}x 1 env) |")
+    print(f"| env steps/s, 2 envs, OffRampVectorEnv (Rust threads), prefetch off | {two_no_prefetch:.0f} ({two_no_prefetch / peer:.2f}x 1 env) |")
+    print(f"| env steps/s, 2 envs, OffRampVectorEnv (Rust threads), prefetch on (default) | {two:.0f} ({two / peer:.2f}x 1 env) |")
     print(f"| reset, warm-up simulated (ms, median of {args.resets}) | {cold:.0f} |")
     print(f"| reset, from the warm state (ms, median of {args.resets}) | {hot:.0f} |")
     print(f"| reset of both native envs at once, from warm states (ms, median of {args.resets}) | {hot2:.0f} |")

@@ -21,6 +21,15 @@ and info are in ``infos["final_obs"]`` / ``infos["final_info"]`` (masked by
 the next ``step`` resets that environment instead of stepping it (its action ignored, reward 0,
 not terminated).
 
+Prefetch (``prefetch=True``, the default): each environment keeps a second session (its own
+SUMO) that starts its next episode in the background as soon as the current one has started, so
+an autoreset swaps to it instead of every environment waiting for one environment's reset (40-400
+ms: the warm state loaded, the ego inserted; a vector step waits for its slowest environment).
+The next episode is drawn from the environment's generator when the current one starts instead
+of when it ends: the same draws in the same order, so the same seeds give the same episodes with
+or without it. It costs a second SUMO per environment (memory, and the CPU of the preparation,
+which runs while the environments step); ``prefetch=False`` turns it off.
+
 An environment whose SUMO dies (or whose step fails otherwise) ends its episode alone: it is
 ``truncated`` with a zero reward, its info's ``error`` (``infos["error"]``, masked by
 ``infos["_error"]``, and in same-step mode also ``final_info["error"]``) names the cause, and it
@@ -70,7 +79,7 @@ class OffRampVectorEnv(VectorEnv):
                  seed_pool: Optional[Sequence[int]] = None, reward_weights: Optional[dict] = None,
                  desired_speed_mps: Optional[float] = None, normalize_obs: bool = False,
                  autoreset_mode: Union[str, AutoresetMode] = AutoresetMode.SAME_STEP, max_episode_steps: Optional[int] = None,
-                 cache_max_mb: Optional[float] = None, render_mode: Optional[str] = None) -> None:
+                 cache_max_mb: Optional[float] = None, render_mode: Optional[str] = None, prefetch: bool = True) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r}: OffRampVectorEnv does not render (OffRampEnv does)")
         modes = {"same_step": AutoresetMode.SAME_STEP, "next_step": AutoresetMode.NEXT_STEP,
@@ -109,6 +118,10 @@ class OffRampVectorEnv(VectorEnv):
         self._decision = np.zeros(self.num_envs, dtype=int)
         self._episodes: list[dict] = [{} for _ in range(self.num_envs)]
         self._rngs: list[Optional[np.random.Generator]] = [None] * self.num_envs
+        self.prefetch = bool(prefetch)
+        # Each environment's next episode (case, seed), drawn when the current one started and
+        # being prepared on its standby session (module docs, "Prefetch").
+        self._next: list[Optional[tuple[str, int]]] = [None] * self.num_envs
         self._pending_reset = np.zeros(self.num_envs, dtype=bool)
         self._started = False
 
@@ -141,6 +154,12 @@ class OffRampVectorEnv(VectorEnv):
         obs, outcomes = self._core.reset(indices, cases, [sumo_seed(s) for s in seeds])
         for _ in indices:
             self._cache.after_reset()
+        if self.prefetch:
+            # The next episode of each, drawn now (in the order the resets would draw it).
+            for i in indices:
+                self._next[i] = draw_episode(self._rng(i), self.case, self.cases, self.seed_pool, None)
+            nxt = [self._next[i] for i in indices]
+            self._core.prepare(indices, [c for c, _ in nxt], [sumo_seed(s) for _, s in nxt])
         for k, i in enumerate(indices):
             f = facts[cases[k]]
             self._lanes_to_go[i] = lanes_to_go(obs[k], self._core.lane_width_m)
@@ -151,6 +170,11 @@ class OffRampVectorEnv(VectorEnv):
         return obs, outcomes
 
     def _draw(self, i: int, seed: Optional[int] = None) -> tuple[str, int]:
+        """Environment i's next episode: the one drawn in advance (prefetch) if any and no
+        `seed` is given, else a draw from its generator."""
+        if seed is None and self._next[i] is not None:
+            drawn, self._next[i] = self._next[i], None
+            return drawn
         return draw_episode(self._rng(i), self.case, self.cases, self.seed_pool, seed)
 
     def reset(self, *, seed: Optional[Union[int, Sequence[Optional[int]]]] = None, options: Optional[dict] = None) -> tuple[np.ndarray, dict]:
@@ -168,6 +192,7 @@ class OffRampVectorEnv(VectorEnv):
         for i, s in enumerate(seeds):
             if s is not None:
                 self._rngs[i], _ = gym.utils.seeding.np_random(s)
+                self._next[i] = None
         options = options or {}
         drawn = [self._draw(i, None if self.seed_pool is not None else s) for i, s in enumerate(seeds)]
         cases = list(options.get("cases") or [c for c, _ in drawn])
@@ -275,6 +300,16 @@ class OffRampVectorEnv(VectorEnv):
             if e is not None and i not in pending:
                 infos[i]["error"] = e
         return obs, rewards, terminated, truncated, infos, finals
+
+    def wait_prepared(self) -> None:
+        """Waits until every environment's next episode is prepared (prefetch; for timing a
+        steady state: otherwise the preparations run beside the first steps)."""
+        self._core.wait_prepared()
+
+    @property
+    def standby_sumo_pids(self) -> list[Optional[int]]:
+        """Process ids of the environments' standby SUMOs (prefetch; None where there is none)."""
+        return list(self._core.standby_sumo_pids)
 
     @property
     def sumo_pids(self) -> list[Optional[int]]:

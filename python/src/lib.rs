@@ -26,6 +26,9 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+mod standby;
+use standby::Standby;
+
 /// Scenarios are loaded once per file and process and shared by every environment of it.
 fn scenario(file: &Path) -> PyResult<&'static OffRampScenario> {
     static LOADED: OnceLock<Mutex<HashMap<PathBuf, &'static OffRampScenario>>> = OnceLock::new();
@@ -410,6 +413,9 @@ fn on_all<T: Send>(sessions: &mut [&mut Session], f: impl Fn(usize, &mut Session
 #[pyclass(unsendable)]
 struct VecEpisodeCore {
     sessions: Vec<Session>,
+    /// Each environment's second session ([`Standby`]), once [`VecEpisodeCore::prepare`] made one.
+    standbys: Vec<Option<Standby>>,
+    warm_states: Option<PathBuf>,
 }
 
 /// (observations `[n, OBS_LEN]`, the outcome of each environment, None while it runs).
@@ -470,7 +476,7 @@ impl VecEpisodeCore {
         }
         let scenario = scenario(&scenario_file)?;
         let sessions = (0..num_envs).map(|_| Session::new(scenario, warm_states.as_deref(), false)).collect::<PyResult<_>>()?;
-        Ok(Self { sessions })
+        Ok(Self { sessions, standbys: (0..num_envs).map(|_| None).collect(), warm_states })
     }
 
     /// Number of environments.
@@ -561,13 +567,81 @@ impl VecEpisodeCore {
                 return Err(PyValueError::new_err(format!("reset: environment {i} listed twice")));
             }
         }
+        // Environments whose standby prepared exactly this episode swap to it (its preparation
+        // finished, or waited for with the GIL released); the others reset here.
+        let mut swapped: Vec<(usize, Result<Observed, String>)> = Vec::new();
+        for (k, &i) in indices.iter().enumerate() {
+            if !self.standbys[i].as_ref().is_some_and(|s| s.prepares(&cases[k], seeds[k])) {
+                continue;
+            }
+            let standby = self.standbys[i].take().expect("checked");
+            let (session, prepared) = py.allow_threads(|| standby.wait());
+            match prepared {
+                Some(Ok(observed)) => {
+                    let old = std::mem::replace(&mut self.sessions[i], *session);
+                    self.standbys[i] = Some(Standby::Idle(Box::new(old)));
+                    swapped.push((i, Ok(observed)));
+                    seen[i] = false;
+                }
+                // A preparation that failed is redone here, on the active session, which
+                // reports the failure as a reset does (and retries it on a fresh SUMO).
+                _ => self.standbys[i] = Some(Standby::Idle(session)),
+            }
+        }
         let mut chosen: Vec<(usize, &mut Session)> = self.sessions.iter_mut().enumerate().filter(|(i, _)| seen[*i]).collect();
         // In the order of `indices`.
         chosen.sort_by_key(|(i, _)| indices.iter().position(|j| j == i));
         let order: Vec<usize> = chosen.iter().map(|(i, _)| *i).collect();
         let mut refs: Vec<&mut Session> = chosen.into_iter().map(|(_, s)| s).collect();
-        let results = py.allow_threads(|| on_all(&mut refs, |k, s| s.reset(&cases[k], seeds[k])));
-        Self::gather(py, order.into_iter().zip(results).collect())
+        let position = |i: usize| indices.iter().position(|&j| j == i).expect("listed");
+        let results = py.allow_threads(|| on_all(&mut refs, |k, s| s.reset(&cases[position(order[k])], seeds[position(order[k])])));
+        let mut all: Vec<(usize, Result<Observed, String>)> = order.into_iter().zip(results).chain(swapped).collect();
+        all.sort_by_key(|(i, _)| position(*i));
+        Self::gather(py, all)
+    }
+
+    /// Starts the next episode of each environment `indices[k]` (`cases[k]`, `seeds[k]`) in the
+    /// background on its standby session (created at the first call: a second SUMO per
+    /// environment), while the environments step; a later [`VecEpisodeCore::reset`] of that
+    /// environment with the same case and seed swaps to it instead of waiting for a reset. A
+    /// standby still preparing something else goes on to this one when that is done (that
+    /// episode dropped); the call does not wait.
+    fn prepare(&mut self, indices: Vec<usize>, cases: Vec<String>, seeds: Vec<u64>) -> PyResult<()> {
+        if cases.len() != indices.len() || seeds.len() != indices.len() {
+            return Err(PyValueError::new_err(format!(
+                "prepare: {} indices, {} cases and {} seeds (one of each per environment)",
+                indices.len(),
+                cases.len(),
+                seeds.len()
+            )));
+        }
+        for ((&i, case), &seed) in indices.iter().zip(&cases).zip(&seeds) {
+            check_seed(seed)?;
+            self.session(i)?.check_case(case)?;
+            let standby = match self.standbys[i].take() {
+                Some(standby) => standby,
+                None => Standby::Idle(Box::new(Session::new(self.sessions[i].scenario, self.warm_states.as_deref(), false)?)),
+            };
+            self.standbys[i] = Some(standby.prepare(case.clone(), seed));
+        }
+        Ok(())
+    }
+
+    /// Waits until every standby's preparation has finished (the prepared episodes are kept).
+    fn wait_prepared(&mut self, py: Python<'_>) {
+        let standbys = &mut self.standbys;
+        py.allow_threads(|| {
+            for slot in standbys.iter_mut() {
+                *slot = slot.take().map(Standby::finished);
+            }
+        });
+    }
+
+    /// Process ids of the standby sessions' SUMOs (None where an environment has none, or its
+    /// standby has not started SUMO yet).
+    #[getter]
+    fn standby_sumo_pids(&self) -> Vec<Option<u32>> {
+        self.standbys.iter().map(|s| s.as_ref().and_then(Standby::sumo_pid)).collect()
     }
 
     /// Applies one NS action per environment (`actions[i] = (accel, lateral)`, each in [-1, 1])
@@ -610,9 +684,11 @@ impl VecEpisodeCore {
         self.sessions.iter().map(|s| s.runner.sumo_pid()).collect()
     }
 
-    /// Closes every SUMO.
+    /// Closes every SUMO (the standbys' too, after their preparations finish).
     fn close(&mut self, py: Python<'_>) {
-        let mut refs: Vec<&mut Session> = self.sessions.iter_mut().collect();
+        let standbys: Vec<Standby> = self.standbys.iter_mut().filter_map(Option::take).collect();
+        let mut spare: Vec<Session> = py.allow_threads(|| standbys.into_iter().map(|s| *s.wait().0).collect());
+        let mut refs: Vec<&mut Session> = self.sessions.iter_mut().chain(spare.iter_mut()).collect();
         py.allow_threads(|| on_all(&mut refs, |_, s| s.close()));
     }
 }

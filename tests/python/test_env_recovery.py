@@ -78,7 +78,9 @@ def test_sigterm_removes_the_temporary_folders_and_kills_the_sumos(tmp_path):
         import mpcformer
         v = mpcformer.OffRampVectorEnv(2, warm_states=None, seed_pool=[1])
         v.reset(seed=0)
-        print(" ".join(str(p) for p in v.sumo_pids), flush=True)
+        v.wait_prepared()
+        # The environments' SUMOs and their standbys' (prefetch).
+        print(" ".join(str(p) for p in v.sumo_pids + v.standby_sumo_pids), flush=True)
         while True:
             v.step(np.zeros((2, 2)))
     """)
@@ -88,7 +90,7 @@ def test_sigterm_removes_the_temporary_folders_and_kills_the_sumos(tmp_path):
         line = p.stdout.readline()
         assert line, p.stderr.read()
         pids = [int(x) for x in line.split()]
-        assert len(pids) == 2 and all(_alive(x) for x in pids)
+        assert len(set(pids)) == 4 and all(_alive(x) for x in pids)
         assert any(tmp.iterdir()), "the environments' folders are in TMPDIR"
         p.send_signal(signal.SIGTERM)
         code = p.wait(timeout=30)

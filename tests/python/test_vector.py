@@ -62,6 +62,39 @@ def test_each_environment_equals_the_single_environment_step_by_step(warm):
             e.close()
 
 
+def test_prefetched_episodes_equal_reset_ones_over_autoresets_and_explicit_resets(warm):
+    """prefetch=True (each environment's next episode prepared on a second SUMO) gives what
+    prefetch=False gives, step by step, over several same-step autoresets per environment with
+    drawn cases and seeds, a reset without a seed (which takes the prefetched episode) and one
+    that reseeds one environment (which drops it)."""
+    rng = np.random.default_rng(3)
+    actions = np.stack([np.ones(400), rng.choice([-1.0, 1.0], 400)], axis=1).astype(np.float32)
+    envs = [mpcformer.OffRampVectorEnv(2, case="all", warm_states=warm, prefetch=p) for p in (True, False)]
+    try:
+        outs = [e.reset(seed=5) for e in envs]
+        assert np.array_equal(outs[0][0], outs[1][0])
+        ends = 0
+        for k, a in enumerate(actions):
+            if k == 150:
+                outs = [e.reset() for e in envs]
+                assert np.array_equal(outs[0][0], outs[1][0]) and list(outs[0][1]["seed"]) == list(outs[1][1]["seed"])
+            if k == 250:
+                outs = [e.reset(seed=[None, 77]) for e in envs]
+                assert np.array_equal(outs[0][0], outs[1][0]) and list(outs[0][1]["seed"]) == list(outs[1][1]["seed"])
+            (o0, r0, te0, tr0, i0), (o1, r1, te1, tr1, i1) = (e.step(np.stack([a, -a])) for e in envs)
+            assert np.array_equal(o0, o1), f"decision {k}"
+            assert np.array_equal(r0, r1) and np.array_equal(te0, te1) and np.array_equal(tr0, tr1), f"decision {k}"
+            assert list(i0["case"]) == list(i1["case"]) and list(i0["seed"]) == list(i1["seed"]), f"decision {k}"
+            ends += int(np.sum(te0 | tr0))
+        assert ends >= 4, f"only {ends} episodes ended: the prefetched ones were barely used"
+        assert all(p is not None for p in envs[0].standby_sumo_pids), envs[0].standby_sumo_pids
+        assert envs[1].standby_sumo_pids == [None, None]
+        assert not set(envs[0].sumo_pids) & set(envs[0].standby_sumo_pids), "a standby runs its own SUMO"
+    finally:
+        for e in envs:
+            e.close()
+
+
 def test_same_seed_same_episodes(warm):
     def run(seed: int) -> tuple[np.ndarray, list]:
         v = mpcformer.OffRampVectorEnv(2, warm_states=warm, seed_pool=[1, 2, 3])
