@@ -22,7 +22,8 @@ fn ngsim_standard_file_maps_onto_the_corridor_frame() {
     assert_eq!(rows.len(), 12 + 12 + 10);
     let rec = recording(&rows, "tiny");
     assert_eq!(rec.frames.len(), 12);
-    assert!((rec.frames[1].time_s - rec.frames[0].time_s - 0.1).abs() < 1e-9);
+    // Global_Time in s: about 1.1e9, where an f64 resolves 2.4e-7 s.
+    assert!((rec.frames[1].time_s - rec.frames[0].time_s - 0.1).abs() < 1e-6);
     let ids = rec.vehicle_ids();
     assert_eq!(ids, vec!["1", "2", "3", "3#1"]);
     let f0 = &rec.frames[0].vehicles;
@@ -41,6 +42,30 @@ fn ngsim_standard_file_maps_onto_the_corridor_frame() {
     // Vehicle 3's gap splits it; frames 6 and 7 hold no vehicle 3.
     assert!(rec.frames[5].vehicles.iter().all(|o| !o.id.starts_with('3')));
     assert!(rec.frames[7].vehicles.iter().any(|o| o.id == "3#1"));
+}
+
+/// Regression: Frame_ID restarts in each 15-minute period of US-101, so in a file holding two
+/// periods (the metric subset holds three) rows with the same Frame_ID 15 minutes apart were put
+/// on the road together, each vehicle the other's neighbour. The recording's clock is
+/// Global_Time: they are 15 minutes apart.
+#[test]
+fn ngsim_rows_of_two_periods_with_the_same_frame_ids_are_not_on_the_road_together() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("two_periods.csv");
+    let head = "Vehicle_ID,Frame_ID,Total_Frames,Global_Time,local_x(m),local_y(m),v_Vel(m),v_Acc(m)\n";
+    let mut text = head.to_string();
+    for k in 0..3 {
+        // Vehicle 1 in the first period, vehicle 2 in the second, 10 m behind it at the same Frame_IDs.
+        text += &format!("1,{},3,{},5.5,{},10,0\n", 100 + k, 1118846978900_i64 + 100 * (100 + k), 100 + k);
+        text += &format!("2,{},3,{},5.5,{},10,0\n", 100 + k, 1118847842000_i64 + 100 * (100 + k), 90 + k);
+    }
+    std::fs::write(&f, text).unwrap();
+    let rows = read_rows(&f, None).unwrap();
+    assert_eq!(rows[1].time_ms, 1118847852000);
+    let rec = recording(&rows, "two periods");
+    assert!(rec.frames.iter().all(|fr| fr.vehicles.len() <= 1), "a frame holds vehicles of two periods");
+    let (first, last) = (rec.frames.first().unwrap(), rec.frames.last().unwrap());
+    assert!((first.time_s - 1118846988.9).abs() < 1e-3 && (last.time_s - first.time_s - 863.3).abs() < 1e-3, "{} {}", first.time_s, last.time_s);
 }
 
 #[test]

@@ -1,19 +1,19 @@
 //! The complete NGSIM scenes (`us101_scenes`): the loader on the committed excerpt (two whole
 //! scenes, `tests/fixtures/shared/ngsim/us101_scenes`, always) and on the full material where
 //! `$MPCFORMER_SHARED/ngsim` or `../shared/ngsim` holds it; malformed files named by file and
-//! line; `record --ngsim-scenes` split by vehicle after the subset's dataset (a vehicle held out
-//! there is held out in the scenes); `eval-prediction` on the complete-scene test set with the
+//! line; `record --ngsim` and `--ngsim-scenes` split by the same blocks of NGSIM's clock, so that
+//! no test neighbour's future lies in a training window of either dataset; `eval-prediction` on the complete-scene test set with the
 //! shipped model on ONNX Runtime; the scene dataset the Python loader's test reads.
 
 mod common;
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use mpcformer::cli::eval_prediction::{self, EvalPredictionArgs, SplitArg};
 use mpcformer::dataset::record::{record_dataset, DatasetRequest};
 use mpcformer::dataset::scenes::{read_scenes, vehicle_id_of_track, Scenes};
-use mpcformer::dataset::Dataset;
+use mpcformer::dataset::{npy, Dataset};
 use mpcformer::eval::prediction::{select, Split};
 use mpcformer::eval::EvalError;
 use mpcformer::scene::TH;
@@ -150,8 +150,10 @@ fn malformed_scene_files_are_named_by_file_and_line() {
     assert!(e.contains("column/tracks.csv:1") && e.contains("no column `v_mps`"), "{e}");
     let e = error_of(tmp.path(), "short", scenes, &format!("{head}A,7,0,0.0,0,0,0,10\n"));
     assert!(e.contains("short/tracks.csv:2") && e.contains("missing column 12 (`local_x_m_est`)"), "{e}");
-    let e = error_of(tmp.path(), "fit", "scene,fit_vehicles\nA,two\n", head);
+    let e = error_of(tmp.path(), "fit", "scene,fit_vehicles,t0_global_time_ms\nA,two,0\n", head);
     assert!(e.contains("fit/scenes.csv:2") && e.contains("`two` is not a count"), "{e}");
+    let e = error_of(tmp.path(), "start", "scene,fit_vehicles,t0_global_time_ms\nA,2,\n", head);
+    assert!(e.contains("start/scenes.csv:2") && e.contains("`` is not a Global_Time in ms"), "{e}");
     let e = error_of(tmp.path(), "size", scenes, &format!("{head}A,7,0,0.0,0,0,0,10,0,0,1.8,5.5,100\n"));
     assert!(e.contains("size/tracks.csv:2") && e.contains("must be positive"), "{e}");
     // The material absent: what to do about it.
@@ -173,7 +175,6 @@ fn request(out: &Path) -> DatasetRequest {
         ngsim: None,
         ngsim_rows: None,
         ngsim_scenes: None,
-        split_reference: None,
         min_history_steps: None,
         jobs: None,
         keep_runs: false,
@@ -181,20 +182,17 @@ fn request(out: &Path) -> DatasetRequest {
 }
 
 /// The subset excerpt's dataset (`record --ngsim`) and the scene excerpt's (`record
-/// --ngsim-scenes --split-reference` it), in `base`.
+/// --ngsim-scenes`), in `base`.
 fn record_both(base: &Path, scenes_dir: &Path) -> (PathBuf, PathBuf) {
     let (subset, scenes) = (base.join("subset_ds"), base.join("scenes_ds"));
     let subset_file = common::fixture_shared().join("ngsim/us101_subset/trajectories.csv");
     record_dataset(&DatasetRequest { ngsim: Some(subset_file), sample_every_s: 0.4, ..request(&subset) }, &|_| {}).unwrap();
-    record_dataset(
-        &DatasetRequest { ngsim_scenes: Some(scenes_dir.to_path_buf()), split_reference: Some(subset.clone()), ..request(&scenes) },
-        &|_| {},
-    )
-    .unwrap();
+    record_dataset(&DatasetRequest { ngsim_scenes: Some(scenes_dir.to_path_buf()), ..request(&scenes) }, &|_| {}).unwrap();
     (subset, scenes)
 }
 
-/// Part (0 train, 1 validation, 2 test) of every sample index of `dir` with `seed`.
+/// Part (0 train, 1 validation, 2 test; u8::MAX: a window across two parts, in none) of every
+/// sample index of `dir` with `seed`.
 fn parts(dir: &Path, data: &Dataset, seed: u64) -> Vec<u8> {
     let mut part = vec![u8::MAX; data.num_samples];
     for (p, split) in [Split::Train, Split::Validation, Split::Test].into_iter().enumerate() {
@@ -208,79 +206,122 @@ fn parts(dir: &Path, data: &Dataset, seed: u64) -> Vec<u8> {
             part[i] = p as u8;
         }
     }
-    assert!(part.iter().all(|&p| p != u8::MAX), "every sample in a part");
     part
 }
 
+/// What a dataset's samples read of NGSIM's timeline: per sample its time (ms, Global_Time) and
+/// the Vehicle_ID in each slot (-1 empty), and which neighbour future points are valid.
+struct Timeline {
+    time_ms: Vec<i64>,
+    slot_vehicle: Vec<i64>,
+    future_valid: Vec<bool>,
+    horizon: usize,
+}
+
+impl Timeline {
+    fn read(dir: &Path, data: &Dataset) -> Self {
+        let time_ms = npy::read(&dir.join("time_ms.npy")).unwrap().i64();
+        let slot_vehicle = npy::read(&dir.join("slot_vehicle_id.npy")).unwrap().i64();
+        assert_eq!((time_ms.len(), slot_vehicle.len()), (data.num_samples, 7 * data.num_samples));
+        Self { time_ms, slot_vehicle, future_valid: data.future_valid.clone(), horizon: data.horizon_steps }
+    }
+}
+
+/// The test neighbour points (vehicle, time) of `parts` (per dataset, 0 train / 2 test per
+/// sample) that lie inside a training window of any dataset: a window with current time t reads
+/// [t - 3.8 s, t + horizon] of every vehicle in its slots. Returns (test neighbour points, of
+/// them inside a training window).
+fn test_points_inside_training_windows(sets: &[(&Timeline, &[u8])]) -> (usize, usize) {
+    let mut spans: BTreeMap<i64, Vec<(i64, i64)>> = BTreeMap::new();
+    for (tl, part) in sets {
+        for (i, _) in part.iter().enumerate().filter(|(_, &p)| p == 0) {
+            let t = tl.time_ms[i];
+            for j in 0..7 {
+                let v = tl.slot_vehicle[i * 7 + j];
+                if v >= 0 {
+                    spans.entry(v).or_default().push((t - 3800, t + 200 * tl.horizon as i64));
+                }
+            }
+        }
+    }
+    let (mut points, mut inside) = (0, 0);
+    for (tl, part) in sets {
+        for (i, _) in part.iter().enumerate().filter(|(_, &p)| p == 2) {
+            for j in 1..7 {
+                let v = tl.slot_vehicle[i * 7 + j];
+                for k in 0..tl.horizon {
+                    if !tl.future_valid[(i * tl.horizon + k) * 7 + j] {
+                        continue;
+                    }
+                    assert!(v >= 0, "a valid neighbour point has a vehicle");
+                    let tau = tl.time_ms[i] + 200 * (k as i64 + 1);
+                    points += 1;
+                    inside += usize::from(spans.get(&v).is_some_and(|s| s.iter().any(|&(a, b)| a <= tau && tau <= b)));
+                }
+            }
+        }
+    }
+    (points, inside)
+}
+
 #[test]
-fn the_scene_windows_keep_the_subsets_held_out_vehicles_held_out() {
+fn no_test_neighbour_point_lies_in_a_training_window_of_either_ngsim_dataset() {
     let tmp = tempfile::tempdir().unwrap();
     let (subset, scenes) = record_both(tmp.path(), &excerpt());
     let (a, b) = (Dataset::read(&subset).unwrap(), Dataset::read(&scenes).unwrap());
     assert_eq!(b.manifest["source"], "ngsim-scenes");
-    // The subset's track ids are indices into its manifest's Vehicle_IDs.
-    let track_vehicle: Vec<i64> = a.manifest["ngsim_track_vehicle_id"].as_array().unwrap().iter().map(|v| v.as_i64().unwrap()).collect();
-    assert_eq!(track_vehicle.iter().copied().collect::<BTreeSet<i64>>(), BTreeSet::from([11, 31, 37, 40]));
+    for man in [&a.manifest, &b.manifest] {
+        assert_eq!(man["split_rule"]["rule"], "time-blocks", "both NGSIM datasets carry the split by time block");
+        assert_eq!(man["split_rule"], a.manifest["split_rule"], "one rule for both");
+    }
     // The scene windows: egos of the 8 s scene with 3 s of history (16 rows), so some lack the
     // oldest rows; the 4.8 s scene has none.
     assert!(b.num_samples >= 8, "{} scene windows", b.num_samples);
-    let scene_vehicles: BTreeSet<i64> = b.track_id.iter().copied().collect();
     let valid = |i: usize, h: usize| b.traj[((i * 7) * TH + h) * 6 + 5] == 1.0;
     assert!((0..b.num_samples).all(|i| (TH - 16..TH).all(|h| valid(i, h))));
     assert!((0..b.num_samples).any(|i| !valid(i, 0)), "some egos have only 3 s of history");
-    let shared: BTreeSet<i64> = scene_vehicles.iter().copied().filter(|v| track_vehicle.contains(v)).collect();
-    assert!(!shared.is_empty(), "the excerpts share egos: {scene_vehicles:?}");
-    let (mut held_out, mut trained) = (0, 0);
+    let (ta, tb) = (Timeline::read(&subset, &a), Timeline::read(&scenes, &b));
+    // The scene excerpt's 8 s scene and three of the subset excerpt's vehicles share the road
+    // (Global_Time 1118847000.4-1118847008.4 s).
+    let overlap = tb.time_ms.iter().any(|&t| ta.time_ms.iter().any(|&u| (t - u).abs() < 8000));
+    assert!(overlap, "the excerpts share time");
+    let (mut tested, mut trained) = (0, 0);
     for seed in 0..10 {
         let (pa, pb) = (parts(&subset, &a, seed), parts(&scenes, &b, seed));
-        // Each subset vehicle's part (its most held-out track's).
-        let mut of_vehicle: BTreeMap<i64, u8> = BTreeMap::new();
-        for (i, &t) in a.track_id.iter().enumerate() {
-            let v = track_vehicle[t as usize];
-            let p = of_vehicle.entry(v).or_insert(0);
-            *p = (*p).max(pa[i]);
-        }
-        let mut in_scenes: BTreeMap<i64, BTreeSet<u8>> = BTreeMap::new();
-        for (i, &v) in b.track_id.iter().enumerate() {
-            in_scenes.entry(v).or_default().insert(pb[i]);
-        }
-        for (v, ps) in &in_scenes {
-            assert_eq!(ps.len(), 1, "seed {seed}: vehicle {v} in parts {ps:?} of the scenes");
-            if let Some(&p) = of_vehicle.get(v) {
-                assert_eq!(ps.first(), Some(&p), "seed {seed}: vehicle {v} is in part {p} of the subset, {ps:?} of the scenes");
-                held_out += usize::from(p == 2);
-                trained += usize::from(p == 0);
+        let (points, inside) = test_points_inside_training_windows(&[(&ta, &pa), (&tb, &pb)]);
+        assert_eq!(inside, 0, "seed {seed}: {inside} of {points} test neighbour points lie in a training window");
+        tested += points;
+        trained += pa.iter().chain(&pb).filter(|&&p| p == 0).count();
+        // A window across two parts is in none, so every window of a part lies in its blocks.
+        for (tl, p) in [(&ta, &pa), (&tb, &pb)] {
+            for (i, &part) in p.iter().enumerate() {
+                if part == 2 {
+                    let other = tl.time_ms.iter().zip(p.iter()).filter(|(_, &q)| q == 0).any(|(&u, _)| (tl.time_ms[i] - u).abs() < 8800 + 8000);
+                    assert!(!other, "seed {seed}: test sample {i} within the window length and the guard of a training sample");
+                }
             }
         }
     }
-    assert!(held_out > 0 && trained > 0, "over the seeds the shared vehicles were held out {held_out} and trained {trained} times");
+    assert!(tested > 1000 && trained > 100, "over the seeds {tested} test neighbour points and {trained} training windows");
+    // The same check finds the leak of a split by ego (every second ego track held out, its
+    // neighbours left in training): it can fail.
+    let by_ego = |d: &Dataset| d.track_id.iter().map(|&t| if t % 2 == 0 { 2 } else { 0 }).collect::<Vec<u8>>();
+    let (pa, pb) = (by_ego(&a), by_ego(&b));
+    let (points, inside) = test_points_inside_training_windows(&[(&ta, &pa), (&tb, &pb)]);
+    assert!(inside > points / 4, "a split by ego leaves {inside} of {points} test neighbour points in training windows");
 }
 
 #[test]
 fn record_ngsim_scenes_refuses_what_it_cannot_use() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("ds");
-    let e = record_dataset(&DatasetRequest { ngsim_scenes: Some(excerpt()), ..request(&out) }, &|_| {}).unwrap_err().to_string();
-    assert!(e.contains("--ngsim-scenes needs --split-reference DIR"), "{e}");
-    let e = record_dataset(
-        &DatasetRequest { ngsim_scenes: Some(excerpt()), split_reference: Some(tmp.path().into()), min_history_steps: Some(21), ..request(&out) },
-        &|_| {},
-    )
-    .unwrap_err()
-    .to_string();
+    let e = record_dataset(&DatasetRequest { ngsim_scenes: Some(excerpt()), min_history_steps: Some(21), ..request(&out) }, &|_| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--min-history-steps must be in 1..=20, got 21"), "{e}");
-    // A reference without the Vehicle_IDs of its tracks (a SUMO or an older NGSIM dataset).
-    let reference = tmp.path().join("ref");
-    std::fs::create_dir_all(&reference).unwrap();
-    std::fs::write(reference.join("manifest.json"), "{\"source\": \"sumo-fcd\"}").unwrap();
-    let e = record_dataset(&DatasetRequest { ngsim_scenes: Some(excerpt()), split_reference: Some(reference.clone()), ..request(&out) }, &|_| {})
-        .unwrap_err();
-    let e = format!("{:#}", anyhow::Error::from(e));
-    assert!(e.contains("ref/manifest.json") && e.contains("no `ngsim_track_vehicle_id`") && e.contains("record --ngsim FILE"), "{e}");
     // The material absent (MPCFORMER_SHARED pointing at an empty folder): what to do about it.
-    let (subset, _) = record_both(tmp.path(), &excerpt());
     let empty = tmp.path().join("empty/ngsim/us101_scenes");
-    let e = record_dataset(&DatasetRequest { ngsim_scenes: Some(empty), split_reference: Some(subset), ..request(&out) }, &|_| {}).unwrap_err();
+    let e = record_dataset(&DatasetRequest { ngsim_scenes: Some(empty), ..request(&out) }, &|_| {}).unwrap_err();
     let e = format!("{:#}", anyhow::Error::from(e));
     assert!(e.contains("us101_scenes/scenes.csv: missing") && e.contains("scripts/get_ngsim --verify"), "{e}");
 }
@@ -326,7 +367,6 @@ fn eval_prediction_evaluates_the_complete_scene_test_set() {
 fn portable_manifest(dir: &Path) -> serde_json::Value {
     let mut man: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).unwrap()).unwrap();
     man["ngsim_scenes_dir"] = "tests/fixtures/shared/ngsim/us101_scenes".into();
-    man["split_reference"]["dataset"] = "the dataset of tests/fixtures/shared/ngsim/us101_subset (record --ngsim --sample-every-s 0.4)".into();
     man["note"] = "tests/ngsim_scenes.rs the_scene_dataset_fixture_is_current (regenerate with MPCFORMER_REGEN_FIXTURES=1)".into();
     man
 }
@@ -349,7 +389,7 @@ fn the_scene_dataset_fixture_is_current() {
     }
     let mut names: Vec<String> = std::fs::read_dir(&scenes).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     names.sort();
-    assert_eq!(names.len(), 12);
+    assert_eq!(names.len(), 13);
     for name in names.iter().filter(|n| *n != "manifest.json") {
         let want = std::fs::read(fixture.join(name)).unwrap_or_else(|e| panic!("{}: {e}", fixture.join(name).display()));
         assert!(std::fs::read(scenes.join(name)).unwrap() == want, "{name} differs from the committed fixture");

@@ -183,14 +183,60 @@ def split_by_reference_vehicles(vehicle_id, reference, seed, fractions=(0.7, 0.1
     return tuple(np.flatnonzero(part == p) for p in range(3))
 
 
-def split(man, track_id, seed, fractions=(0.7, 0.1, 0.2)):
-    """Indices (train, val, test) of a dataset (models/README.md "Split"): by NGSIM vehicle after
-    the manifest's `split_reference` where it has one (the complete scenes, whose track id is the
-    ego's Vehicle_ID), else by track id."""
+PARTS = ("train", "validation", "test")
+
+
+def split_by_time_blocks(time_ms, rule, seed):
+    """Indices (train, val, test) by time block of NGSIM's clock (the manifest's `split_rule`,
+    src/dataset/split.rs TimeBlocks): block b = floor(t / block_s) is in part
+    pattern[(b + seed) % len(pattern)]; a window with current time t is in a part when
+    [t - window_before_s - guard_s / 2, t + window_after_s + guard_s / 2] lies in blocks of that
+    part only, else in none (so windows of two parts share no instant and are guard_s apart)."""
+    t = np.asarray(time_ms, dtype=np.int64)
+    block_ms = int(round(float(rule["block_s"]) * 1000))
+    half_guard = float(rule["guard_s"]) / 2
+    lo = np.floor_divide(t - int(round((float(rule["window_before_s"]) + half_guard) * 1000)), block_ms)
+    hi = np.floor_divide(t + int(round((float(rule["window_after_s"]) + half_guard) * 1000)), block_ms)
+    pattern = np.array([PARTS.index(p) for p in rule["pattern"]], dtype=np.int64)
+    of_block = lambda b: pattern[(b + seed) % len(pattern)]  # noqa: E731
+    part = of_block(lo)
+    for k in range(1, int((hi - lo).max(initial=0)) + 1):
+        b = np.minimum(lo + k, hi)
+        part = np.where(of_block(b) == part, part, -1)
+    return tuple(np.flatnonzero(part == p) for p in range(3))
+
+
+def split(man, track_id, seed, fractions=(0.7, 0.1, 0.2), time_ms=None):
+    """Indices (train, val, test) of a dataset (models/README.md "Split"): by time block of
+    NGSIM's clock where the manifest has a `split_rule` (the NGSIM datasets; `time_ms`, the
+    samples' times, needed); by NGSIM vehicle after the manifest's `split_reference` where it has
+    one (complete-scene datasets recorded before 2026-12-22); else by track id."""
+    rule = man.get("split_rule")
+    if rule is not None:
+        if rule.get("rule") != "time-blocks":
+            raise DatasetError(f"split_rule: unknown rule {rule.get('rule')!r} (this version knows 'time-blocks')")
+        if time_ms is None:
+            raise DatasetError("split_rule 'time-blocks' needs the samples' times (time_ms.npy)")
+        return split_by_time_blocks(time_ms, rule, seed)
     reference = man.get("split_reference")
     if reference is None:
         return split_by_track(track_id, seed, fractions)
     return split_by_reference_vehicles(track_id, reference, seed, fractions)
+
+
+def load_times(directory, man):
+    """The samples' times (time_ms.npy, int64 [S]) where the manifest's split rule needs them, else None."""
+    rule = man.get("split_rule")
+    if rule is None:
+        return None
+    path = os.path.join(directory, rule.get("time_array", "time_ms") + ".npy")
+    try:
+        t = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: missing (the manifest's split_rule needs it)") from None
+    _expect(t.dtype == np.int64 and t.shape == (man["num_samples"],), path,
+            f"dtype/shape is {t.dtype}/{t.shape}, expected int64/({man['num_samples']},)")
+    return t
 
 
 def split_directory(directory, seed):
@@ -204,7 +250,7 @@ def split_directory(directory, seed):
         raise DatasetError(f"{path}: missing (array 'track_id' is required)") from None
     _expect(track_id.dtype == np.int64 and track_id.shape == (man["num_samples"],), path,
             f"dtype/shape is {track_id.dtype}/{track_id.shape}, expected int64/({man['num_samples']},)")
-    return split(man, track_id, seed)
+    return split(man, track_id, seed, time_ms=load_times(directory, man))
 
 
 def write(directory, arrays, source, extra=None):

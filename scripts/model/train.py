@@ -150,10 +150,12 @@ def load_datasets(dirs, split_seed, train_every=(1,)):
             raise SystemExit(f"{d}: horizon_steps {man['horizon_steps']} exceeds the model maximum {K.HORIZON_STEPS}")
         if mans and man["horizon_steps"] != mans[0]["horizon_steps"]:
             raise SystemExit(f"{d}: horizon_steps {man['horizon_steps']} differs from {dirs[0]} ({mans[0]['horizon_steps']})")
-        tr, va, te = dataset.split(man, arrays["track_id"], split_seed)
+        tr, va, te = dataset.split(man, arrays["track_id"], split_seed, time_ms=dataset.load_times(d, man))
         tr = tr[::train_every[0] if len(train_every) == 1 else train_every[i]]
-        if len(tr) == 0 or len(va) == 0:
+        if len(tr) == 0 or (len(va) == 0 and "split_rule" not in man):
             raise SystemExit(f"{d}: too few track ids ({len(np.unique(arrays['track_id']))}) for a 70/10/20 split")
+        if len(tr) == 0:
+            raise SystemExit(f"{d}: no training samples in its split")
         name = f"{os.path.basename(os.path.normpath(d))} ({man['source']})"
         splits[name] = (tr + offset, va + offset, te + offset)
         offset += man["num_samples"]
@@ -238,7 +240,9 @@ def train(args, log=print):
             if args.progress and (bi + 1) % max(1, nb // 10) == 0:
                 log(f"  epoch {epoch} batch {bi + 1}/{nb} loss {run['loss'] / (bi + 1):.4f} "
                     f"({time.time() - t0:.0f} s)")
-        vals = {name: evaluate(model, data, s[1], args) for name, s in splits.items()}
+        # A dataset split by time blocks may have no validation time (the complete scenes span
+        # less than 3 minutes): it is left out of the validation mean.
+        vals = {name: evaluate(model, data, s[1], args) for name, s in splits.items() if len(s[1])}
         val = {k: float(np.mean([v[k] for v in vals.values()])) for k in next(iter(vals.values()))}
         row = dict(epoch=epoch, lr=lr_at(args, epoch), train_loss=run["loss"] / nb, train_state_loss=run["veh"] / nb,
                    train_gmm_loss=run["gmm"] / nb, **{f"val_{k}": v for k, v in val.items()},

@@ -43,14 +43,10 @@ pub struct RecordArgs {
     #[arg(long)]
     pub ngsim_rows: Option<usize>,
     /// Read the complete NGSIM scenes of this folder (scenes.csv, tracks.csv; e.g.
-    /// ../shared/ngsim/us101_scenes) instead of running SUMO (source "ngsim-scenes"); needs
-    /// --split-reference.
-    #[arg(long, requires = "split_reference")]
+    /// ../shared/ngsim/us101_scenes) instead of running SUMO (source "ngsim-scenes"); split by
+    /// the same blocks of NGSIM's clock as the subset's dataset.
+    #[arg(long)]
     pub ngsim_scenes: Option<PathBuf>,
-    /// With --ngsim-scenes: the dataset recorded from us101_subset (`record --ngsim`) whose split
-    /// the scenes follow by vehicle: a vehicle held out there is held out in the scenes too.
-    #[arg(long, requires = "ngsim_scenes")]
-    pub split_reference: Option<PathBuf>,
     /// Egos need this many of the most recent history rows (0.2 s apart, of 20) observed
     /// (default 20, the full 3.8 s; 16, 3 s, with --ngsim-scenes).
     #[arg(long)]
@@ -78,7 +74,6 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
         ngsim: args.ngsim,
         ngsim_rows: args.ngsim_rows,
         ngsim_scenes: args.ngsim_scenes,
-        split_reference: args.split_reference,
         min_history_steps: args.min_history_steps,
         jobs: args.jobs,
         keep_runs: args.keep_runs,

@@ -17,8 +17,12 @@
 //! (our main lane 4) is y = 18.3, lane k (1..5) has its centre at y = (5 - k + 0.5) * 3.66, and
 //! lane 6 (the auxiliary lane) at y = -1.83. v = v_Vel, a = v_Acc. NGSIM has no heading:
 //! psi = atan2(dy, ds) over a centred window of +-5 frames (1 s), 0 below 1 m/s, clipped to
-//! +-0.3 rad. Frames are 0.1 s (time = Frame_ID * 0.1 s). A vehicle id whose frames have a gap
-//! is split into tracks `id`, `id#1`, ...
+//! +-0.3 rad. Frames are 0.1 s on NGSIM's one clock, Global_Time (time = Global_Time, in s since
+//! the Unix epoch): Frame_ID restarts in each of US-101's three 15-minute periods, so a file that
+//! holds several periods (the metric subset does) would otherwise put vehicles of different
+//! periods on the road together; Global_Time also places the complete scenes
+//! ([`super::scenes`]) on the same timeline, which the split by time block needs
+//! ([`super::split`]). A vehicle id whose frames have a gap is split into tracks `id`, `id#1`, ...
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -40,7 +44,10 @@ pub(crate) const FRAME_S: f64 = 0.1;
 #[derive(Debug, Clone, PartialEq)]
 pub struct NgsimRow {
     pub vehicle_id: i64,
+    /// Frame_ID as in the file (it restarts in each period; the recording's clock is `time_ms`).
     pub frame: i64,
+    /// NGSIM Global_Time (ms since the Unix epoch; a multiple of the 100 ms frame).
+    pub time_ms: i64,
     /// Lateral from the left edge (m).
     pub local_x_m: f64,
     /// Longitudinal front position (m).
@@ -58,7 +65,7 @@ enum Layout {
     /// 18 columns, feet.
     Standard,
     /// The metric subset: column indices of local_x, local_y, v, a.
-    Metric { x: usize, y: usize, v: usize, a: usize },
+    Metric { t: usize, x: usize, y: usize, v: usize, a: usize },
 }
 
 fn split_fields(line: &str) -> Vec<&str> {
@@ -81,8 +88,10 @@ pub fn read_rows(file: &Path, max_rows: Option<usize>) -> Result<Vec<NgsimRow>, 
         let names: Vec<String> = first_fields.iter().map(|f| f.to_ascii_lowercase()).collect();
         let find = |n: &str| names.iter().position(|x| x == n);
         lines.next();
-        if let (Some(x), Some(y), Some(v), Some(a)) = (find("local_x(m)"), find("local_y(m)"), find("v_vel(m)"), find("v_acc(m)")) {
-            Layout::Metric { x, y, v, a }
+        if let (Some(t), Some(x), Some(y), Some(v), Some(a)) =
+            (find("global_time"), find("local_x(m)"), find("local_y(m)"), find("v_vel(m)"), find("v_acc(m)"))
+        {
+            Layout::Metric { t, x, y, v, a }
         } else if names.len() >= 18 && find("local_x").is_some() && find("v_length").is_some() {
             Layout::Standard
         } else {
@@ -110,6 +119,7 @@ pub fn read_rows(file: &Path, max_rows: Option<usize>) -> Result<Vec<NgsimRow>, 
                 NgsimRow {
                     vehicle_id: num(0, "Vehicle_ID")? as i64,
                     frame: num(1, "Frame_ID")? as i64,
+                    time_ms: num(3, "Global_Time")? as i64,
                     local_x_m: num(4, "Local_X")? * FT_M,
                     local_y_m: num(5, "Local_Y")? * FT_M,
                     length_m: num(8, "v_Length")? * FT_M,
@@ -119,9 +129,10 @@ pub fn read_rows(file: &Path, max_rows: Option<usize>) -> Result<Vec<NgsimRow>, 
                     lane_id: Some(num(13, "Lane_ID")? as i64),
                 }
             }
-            Layout::Metric { x, y, v, a } => NgsimRow {
+            Layout::Metric { t, x, y, v, a } => NgsimRow {
                 vehicle_id: num(0, "Vehicle_ID")? as i64,
                 frame: num(1, "Frame_ID")? as i64,
+                time_ms: num(t, "Global_Time")? as i64,
                 local_x_m: num(x, "local_x(m)")?,
                 local_y_m: num(y, "local_y(m)")?,
                 length_m: DEFAULT_SIZE_M.0,
@@ -141,7 +152,13 @@ pub(crate) fn corridor_position(r: &NgsimRow) -> (f64, f64) {
     (r.local_y_m - 0.5 * r.length_m, LEFT_EDGE_Y_M - r.local_x_m)
 }
 
-/// Rows -> one recording (frames 0.1 s apart from the first to the last frame present).
+/// The 0.1 s frame of a row on NGSIM's clock (Global_Time / 100 ms, rounded).
+fn clock_frame(r: &NgsimRow) -> i64 {
+    (r.time_ms as f64 / (FRAME_S * 1000.0)).round() as i64
+}
+
+/// Rows -> one recording (frames 0.1 s apart from the first to the last frame present, on
+/// NGSIM's clock: `time_s` = Global_Time in s).
 pub fn recording(rows: &[NgsimRow], name: &str) -> Recording {
     // Tracks: per vehicle id, rows sorted by frame, split at gaps.
     let mut by_vehicle: BTreeMap<i64, Vec<&NgsimRow>> = BTreeMap::new();
@@ -150,12 +167,12 @@ pub fn recording(rows: &[NgsimRow], name: &str) -> Recording {
     }
     let mut per_frame: BTreeMap<i64, Vec<Observation>> = BTreeMap::new();
     for (id, mut rs) in by_vehicle {
-        rs.sort_by_key(|r| r.frame);
-        rs.dedup_by_key(|r| r.frame);
+        rs.sort_by_key(|r| clock_frame(r));
+        rs.dedup_by_key(|r| clock_frame(r));
         let mut segment = 0;
         let mut start = 0;
         for k in 0..rs.len() {
-            let end_of_segment = k + 1 == rs.len() || rs[k + 1].frame != rs[k].frame + 1;
+            let end_of_segment = k + 1 == rs.len() || clock_frame(rs[k + 1]) != clock_frame(rs[k]) + 1;
             if !end_of_segment {
                 continue;
             }
@@ -166,7 +183,7 @@ pub fn recording(rows: &[NgsimRow], name: &str) -> Recording {
                 let (lo, hi) = (j.saturating_sub(5), (j + 5).min(seg.len() - 1));
                 let (ds, dy) = (pos[hi].0 - pos[lo].0, pos[hi].1 - pos[lo].1);
                 let psi = if r.v_mps < 1.0 || hi == lo || ds <= 0.0 { 0.0 } else { dy.atan2(ds).clamp(-0.3, 0.3) };
-                per_frame.entry(r.frame).or_default().push(Observation {
+                per_frame.entry(clock_frame(r)).or_default().push(Observation {
                     id: track.clone(),
                     s: pos[j].0,
                     y: pos[j].1,

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use serde_json::{json, Map};
 
 use super::scenes::{read_scenes, vehicle_id_of_track};
-use super::split::SplitReference;
+use super::split::TimeBlocks;
 use super::sumo::{record_run, RecordRequest};
 use super::{ngsim, windows, write_dataset, DatasetError, Recording, Sample, WindowSettings};
 use crate::scene::TH;
@@ -44,9 +44,6 @@ pub struct DatasetRequest {
     /// Read the complete NGSIM scenes of this folder (`scenes.csv`, `tracks.csv`) instead of
     /// running SUMO (source "ngsim-scenes"; track id = the ego's Vehicle_ID).
     pub ngsim_scenes: Option<PathBuf>,
-    /// With `ngsim_scenes` (required there): the dataset recorded from the metric subset whose
-    /// split by vehicle the scenes follow ([`SplitReference`]).
-    pub split_reference: Option<PathBuf>,
     /// Egos need this many of the most recent history rows observed (1..=20; `None`: 20, the
     /// full 3.8 s, or 16, 3 s, for `ngsim_scenes`, whose scenes mostly last 8 s).
     pub min_history_steps: Option<usize>,
@@ -130,13 +127,6 @@ pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)
     if req.ngsim.is_some() && req.ngsim_scenes.is_some() {
         return Err(RecordError::Request("--ngsim and --ngsim-scenes: give one source".into()));
     }
-    if req.ngsim_scenes.is_some() != req.split_reference.is_some() {
-        return Err(RecordError::Request(
-            "--ngsim-scenes needs --split-reference DIR (the dataset recorded from us101_subset, whose held-out vehicles stay held out), and \
-             --split-reference is only for --ngsim-scenes"
-                .into(),
-        ));
-    }
     let min_history_steps = req.min_history_steps.unwrap_or(if req.ngsim_scenes.is_some() { 16 } else { TH });
     if !(1..=TH).contains(&min_history_steps) {
         return Err(RecordError::Request(format!("--min-history-steps must be in 1..={TH}, got {min_history_steps}")));
@@ -156,8 +146,8 @@ pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)
         let vehicle_ids: Vec<i64> = ids.iter().map(|t| vehicle_id_of_track(t).unwrap_or(-1)).collect();
         extra.insert("ngsim_track_vehicle_id".into(), json!(vehicle_ids));
         (samples, "ngsim")
-    } else if let (Some(dir), Some(reference)) = (&req.ngsim_scenes, &req.split_reference) {
-        (record_scenes(dir, reference, &world, &settings, &mut extra)?, "ngsim-scenes")
+    } else if let Some(dir) = &req.ngsim_scenes {
+        (record_scenes(dir, &world, &settings, &mut extra)?, "ngsim-scenes")
     } else {
         (record_sumo(req, &world, &settings, &mut extra, progress)?, "sumo-fcd")
     };
@@ -170,6 +160,9 @@ pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)
     extra_arrays.insert("length_m".into(), json!("float32 [S,7], vehicle length per slot (m), 0 for empty slots"));
     if ngsim_source {
         extra_arrays.insert("slot_vehicle_id".into(), json!("int64 [S,7], the NGSIM Vehicle_ID in each slot, -1 for empty slots"));
+        extra_arrays.insert("time_ms".into(), json!("int64 [S], the current time t of each sample on NGSIM's clock (Global_Time, ms)"));
+        // Both NGSIM sources are split by the same blocks of NGSIM's clock (src/dataset/split.rs).
+        extra.insert("split_rule".into(), TimeBlocks::ngsim(req.horizon).to_json());
     }
     extra.insert("extra_arrays".into(), json!(extra_arrays));
     write_dataset(&req.out, &samples, req.horizon, source, &extra)?;
@@ -180,30 +173,28 @@ pub fn record_dataset(req: &DatasetRequest, progress: &(dyn Fn(Progress) + Sync)
             samples.iter().flat_map(|s| s.slot_ids.iter().map(|id| id.as_deref().and_then(vehicle_id_of_track).unwrap_or(-1))).collect();
         let file = req.out.join("slot_vehicle_id.npy");
         super::npy::write_i64(&file, &[samples.len(), crate::dynamics::N_VEH], &ids).map_err(DatasetError::from)?;
+        let times: Vec<i64> = samples.iter().map(|s| (s.time_s * 1000.0).round() as i64).collect();
+        super::npy::write_i64(&req.out.join("time_ms.npy"), &[samples.len()], &times).map_err(DatasetError::from)?;
     }
     let tracks: BTreeSet<i64> = samples.iter().map(|s| s.track_id).collect();
     Ok(DatasetSummary { samples: samples.len(), tracks: tracks.len(), source })
 }
 
 /// The windows of every anchored scene of `dir` (track id = the ego's Vehicle_ID) and their
-/// manifest entries in `extra`, with the split reference read from the dataset `reference`.
+/// manifest entries in `extra`.
 fn record_scenes(
     dir: &Path,
-    reference: &Path,
     world: &World,
     settings: &WindowSettings,
     extra: &mut Map<String, serde_json::Value>,
 ) -> Result<Vec<Sample>, RecordError> {
-    let split = SplitReference::read(reference)?;
     let scenes = read_scenes(dir)?;
     let mut samples = Vec::new();
     let mut listed = Vec::new();
-    let mut vehicles = BTreeSet::new();
     for scene in &scenes.scenes {
         let rec = scene.recording();
         let s = windows(&world.corridor, &rec, settings, &|id| vehicle_id_of_track(id).unwrap_or(-1));
         let ids = rec.vehicle_ids();
-        vehicles.extend(ids.iter().filter_map(|t| vehicle_id_of_track(t)));
         let egos: BTreeSet<i64> = s.iter().map(|x| x.track_id).collect();
         listed.push(json!({"scene": scene.name, "frames": rec.frames.len(), "vehicles": ids.len(), "samples": s.len(), "egos": egos.len()}));
         samples.extend(s);
@@ -212,8 +203,6 @@ fn record_scenes(
     extra.insert("track_id".into(), json!("the ego's NGSIM Vehicle_ID"));
     extra.insert("scenes".into(), json!(listed));
     extra.insert("scenes_left_out".into(), json!({"not anchored (no NGSIM local metres)": scenes.left_out}));
-    extra.insert("vehicles_in_split_reference".into(), json!({"shared": split.shared_vehicles(&vehicles), "of": vehicles.len()}));
-    extra.insert("split_reference".into(), split.to_json());
     Ok(samples)
 }
 

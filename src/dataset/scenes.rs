@@ -8,7 +8,8 @@
 //! filled) carry NGSIM local metres (`local_x_m_est`, `local_y_m_est`: front-centre, x from the
 //! section's left edge); they are read, the others are left out and named ([`Scenes::left_out`]):
 //! without the anchor their lanes are unknown. A state becomes an [`NgsimRow`] (frame = the
-//! scene's `step`, 0.1 s apart; the vehicle's own length and width) and the scene a recording
+//! scene's `step`, 0.1 s apart, at NGSIM's Global_Time `t0_global_time_ms` + 100 ms x step, the
+//! subset's clock; the vehicle's own length and width) and the scene a recording
 //! through [`ngsim::recording`], so positions (s = local_y - length / 2, y = 18.3 - local_x) and
 //! headings (from the positions over +-0.5 s) follow exactly the rule of the subset's datasets.
 
@@ -83,8 +84,9 @@ pub fn read_scenes(dir: &Path) -> Result<Scenes, DatasetError> {
     // scenes.csv: the scene names and whether each is anchored.
     let mut lines = scenes_text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let (_, header) = lines.next().ok_or_else(|| DatasetError::Format { file: scenes_file.clone(), message: "empty file".into() })?;
-    let [c_scene, c_fit] = columns(&scenes_file, header, ["scene", "fit_vehicles"])?;
+    let [c_scene, c_fit, c_t0] = columns(&scenes_file, header, ["scene", "fit_vehicles", "t0_global_time_ms"])?;
     let mut anchored: BTreeMap<String, bool> = BTreeMap::new();
+    let mut t0_ms: BTreeMap<String, i64> = BTreeMap::new();
     let mut order = Vec::new();
     for (k, line) in lines {
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
@@ -95,6 +97,13 @@ pub fn read_scenes(dir: &Path) -> Result<Scenes, DatasetError> {
             if fit.is_empty() { false } else { fit.parse::<u32>().map_err(|_| bad(format!("column `fit_vehicles`: `{fit}` is not a count")))? >= 1 };
         if anchored.insert(name.to_string(), is_anchored).is_some() {
             return Err(bad(format!("scene `{name}` listed twice")));
+        }
+        if is_anchored {
+            let t0 = f.get(c_t0).copied().unwrap_or("");
+            let t0 = t0
+                .parse::<i64>()
+                .map_err(|_| bad(format!("column `t0_global_time_ms`: `{t0}` is not a Global_Time in ms (an anchored scene needs its start)")))?;
+            t0_ms.insert(name.to_string(), t0);
         }
         order.push(name.to_string());
     }
@@ -145,6 +154,7 @@ pub fn read_scenes(dir: &Path) -> Result<Scenes, DatasetError> {
         rows.entry(scene.to_string()).or_default().push(NgsimRow {
             vehicle_id: id,
             frame: step,
+            time_ms: t0_ms[scene] + 100 * step,
             local_x_m: num(c_lx)?,
             local_y_m: num(c_ly)?,
             length_m,

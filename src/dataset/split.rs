@@ -3,18 +3,19 @@
 //! computed by `scripts.model.dataset.split_directory` in the project Python
 //! ([`crate::tools::python`]), so the Rust evaluation uses exactly the training's test set.
 //!
-//! - A dataset without a split reference: by ego track id (unique ids sorted, permuted with
+//! - A dataset without a `split_rule`: by ego track id (unique ids sorted, permuted with
 //!   `numpy.random.default_rng(seed).permutation`, cut round(0.7 n) / round(0.1 n) / rest).
-//! - A dataset with one (the complete NGSIM scenes, [`super::scenes`]): by NGSIM vehicle, so that
-//!   a vehicle held out in the reference dataset (the metric subset's) is held out here too. The
-//!   manifest's `split_reference` lists the reference's ego track ids and their Vehicle_IDs
-//!   ([`SplitReference`]); the reference's own split of those track ids gives each of its
-//!   vehicles a part (test over validation over train where a vehicle has several tracks), the
-//!   dataset's samples (track id = Vehicle_ID) take their vehicle's part, and the vehicles the
-//!   reference does not have are split 70/10/20 among themselves by the same rule.
+//! - The NGSIM datasets (the metric subset and the complete scenes), whose manifests carry a
+//!   `split_rule`: by time block of NGSIM's clock ([`TimeBlocks`]), the same blocks for both, so
+//!   a held-out stretch of time is held out in both and no test window shares an instant with a
+//!   training window. (Until 2026-12-22 the subset was split by ego and the scenes by vehicle
+//!   after it; a held-out ego's neighbours, on which the errors are measured, were then mostly
+//!   training egos at the same time. Datasets recorded then still read with that rule: a
+//!   manifest's `split_reference`.)
+//!
+//! The SUMO datasets are split by ego track: their evaluation is on unseen seeds, whole.
 
-use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde_json::{json, Value};
 
@@ -56,68 +57,55 @@ pub(crate) fn split_indices(dir: &Path, seed: u64, part: Part) -> Result<Vec<usi
         .collect()
 }
 
-/// The reference of a split by vehicle: a dataset recorded from an NGSIM file (the metric
-/// subset), its distinct ego track ids and the NGSIM Vehicle_ID of each.
+/// The split of the NGSIM datasets (the metric subset and the complete scenes) by time block of
+/// NGSIM's clock, written into their manifests as `split_rule` and applied by
+/// `scripts.model.dataset.split` (module docs).
+///
+/// Global_Time is cut into blocks of [`Self::block_s`]; block b (= floor(t / block_s), t in s
+/// since the Unix epoch) belongs to part `pattern[(b + seed) mod 10]` (7 train, 1 validation, 2
+/// test in every 10 blocks, the two test blocks together, so the test time is spread over the
+/// recording and every 5 minutes hold all three parts). A window with current time t belongs to
+/// a part when everything it reads, [t - window_before_s, t + window_after_s], widened by half
+/// the guard on each side, lies in blocks of that part; a window across two parts is in none.
+/// So no instant of NGSIM's timeline is read by windows of two parts (and windows of two parts
+/// are at least `guard_s` apart): a test neighbour's future is never a training window's ego or
+/// neighbour at the same time, whichever dataset (subset or scenes) either comes from, which the
+/// split by ego vehicle did not give (the errors are measured on the neighbours).
 #[derive(Debug, Clone, PartialEq)]
-pub struct SplitReference {
-    /// The reference dataset directory, as given.
-    pub dataset: PathBuf,
-    /// Its distinct ego track ids, ascending.
-    pub track_id: Vec<i64>,
-    /// The Vehicle_ID of each of `track_id`.
-    pub vehicle_id: Vec<i64>,
+pub struct TimeBlocks {
+    /// Block length (s).
+    pub block_s: f64,
+    /// Least time between windows of two parts (s).
+    pub guard_s: f64,
+    /// History a window reads before its current time (s).
+    pub window_before_s: f64,
+    /// Future a window reads after its current time (s).
+    pub window_after_s: f64,
 }
 
-impl SplitReference {
-    /// Reads the reference from the dataset `dir` (its `track_id.npy` and the manifest's
-    /// `ngsim_track_vehicle_id`, the Vehicle_ID of each track id, written by `mpcformer record
-    /// --ngsim`). Fails naming the file where either is missing or they disagree.
-    pub fn read(dir: &Path) -> Result<Self, DatasetError> {
-        let man_file = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&man_file).map_err(|source| DatasetError::Io { file: man_file.clone(), source })?;
-        let man: Value =
-            serde_json::from_str(&text).map_err(|e| DatasetError::Parse { file: man_file.clone(), line: e.line(), message: e.to_string() })?;
-        let bad = |message: String| DatasetError::Format { file: man_file.clone(), message };
-        let vehicles: Vec<i64> = man
-            .get("ngsim_track_vehicle_id")
-            .and_then(Value::as_array)
-            .ok_or_else(|| {
-                bad("no `ngsim_track_vehicle_id` (the Vehicle_ID of each track id): a split reference is a dataset recorded from an NGSIM \
-                     file by `mpcformer record --ngsim FILE` of this version; record it again"
-                    .into())
-            })?
-            .iter()
-            .map(|v| v.as_i64().ok_or_else(|| bad(format!("`ngsim_track_vehicle_id` holds `{v}`, not a Vehicle_ID"))))
-            .collect::<Result<_, _>>()?;
-        let ids_file = dir.join("track_id.npy");
-        let ids = super::npy::read(&ids_file)?;
-        if ids.dtype != super::npy::Dtype::I64 {
-            return Err(DatasetError::Format { file: ids_file, message: "dtype is not int64".into() });
-        }
-        let tracks: BTreeSet<i64> = ids.i64().into_iter().collect();
-        let mut vehicle_id = Vec::with_capacity(tracks.len());
-        for &t in &tracks {
-            let v = usize::try_from(t).ok().and_then(|i| vehicles.get(i)).ok_or_else(|| {
-                bad(format!("track id {t} of {} has no entry in `ngsim_track_vehicle_id` ({} entries)", ids_file.display(), vehicles.len()))
-            })?;
-            vehicle_id.push(*v);
-        }
-        Ok(Self { dataset: dir.to_path_buf(), track_id: tracks.into_iter().collect(), vehicle_id })
+/// The parts of 10 consecutive blocks (rotated by the split seed).
+pub const TIME_BLOCK_PATTERN: [&str; 10] = ["train", "train", "train", "test", "test", "train", "train", "validation", "train", "train"];
+
+impl TimeBlocks {
+    /// The rule for windows of `horizon_steps` future steps and the full history: 30 s blocks,
+    /// an 8 s guard.
+    pub fn ngsim(horizon_steps: usize) -> Self {
+        let dt = crate::scene::MODEL_STEP_S;
+        Self { block_s: 30.0, guard_s: 8.0, window_before_s: (crate::scene::TH - 1) as f64 * dt, window_after_s: horizon_steps as f64 * dt }
     }
 
-    /// The manifest's `split_reference` object.
+    /// The manifest's `split_rule` object.
     pub fn to_json(&self) -> Value {
         json!({
-            "rule": "by NGSIM vehicle: the reference's split of its track ids gives its vehicles' parts; other vehicles are split 70/10/20 among themselves",
-            "dataset": self.dataset.display().to_string(),
-            "track_id": self.track_id,
-            "vehicle_id": self.vehicle_id,
+            "rule": "time-blocks",
+            "doc": "src/dataset/split.rs TimeBlocks: block b = floor(time / block_s) is in part pattern[(b + seed) % 10]; a window is in a part when \
+                    [t - window_before_s - guard_s / 2, t + window_after_s + guard_s / 2] lies in blocks of that part, else in none",
+            "time_array": "time_ms",
+            "block_s": self.block_s,
+            "guard_s": self.guard_s,
+            "window_before_s": self.window_before_s,
+            "window_after_s": self.window_after_s,
+            "pattern": TIME_BLOCK_PATTERN,
         })
-    }
-
-    /// How many distinct vehicles of `vehicles` the reference has.
-    pub fn shared_vehicles(&self, vehicles: &BTreeSet<i64>) -> usize {
-        let mine: BTreeSet<i64> = self.vehicle_id.iter().copied().collect();
-        vehicles.intersection(&mine).count()
     }
 }

@@ -95,12 +95,11 @@ def excerpt_vehicles(name, column):
         return {int(line.split(",")[column]) for line in list(f)[1:]}
 
 
-def test_the_complete_scenes_load_and_split_by_vehicle_after_the_subset():
+def test_the_complete_scenes_load_and_split_by_time_block():
     """The complete-scene dataset `mpcformer record --ngsim-scenes` writes from the excerpt
     (tests/fixtures/ngsim_scenes_dataset, kept current by tests/ngsim_scenes.rs): it loads under
-    the contract, its track ids are the egos' Vehicle_IDs, and for every seed a vehicle of the
-    subset's dataset (its split reference) is in the same part in both, the most held-out one
-    where it has several tracks; the others split 70/10/20 among themselves."""
+    the contract, its track ids are the egos' Vehicle_IDs, and its split follows the manifest's
+    time blocks of NGSIM's clock (split_directory reads time_ms.npy for it)."""
     man, a = dataset.load(SCENES_FIXTURE)
     assert man["source"] == "ngsim-scenes" and man["num_samples"] == len(a["track_id"]) >= 8
     scene_ids = excerpt_vehicles("us101_scenes/tracks.csv", 1)
@@ -113,33 +112,47 @@ def test_the_complete_scenes_load_and_split_by_vehicle_after_the_subset():
     slots = np.load(os.path.join(SCENES_FIXTURE, "slot_vehicle_id.npy"), allow_pickle=False)
     assert slots.shape == (man["num_samples"], 7) and (slots[:, 0] == a["track_id"]).all()
     assert ((slots >= 0) == a["mask"]).all() and set(slots[a["mask"]].tolist()) <= scene_ids
-    ref = man["split_reference"]
-    assert set(ref["vehicle_id"]) == excerpt_vehicles("us101_subset/trajectories.csv", 0) == {11, 31, 37, 40}
-    shared = set(a["track_id"].tolist()) & set(ref["vehicle_id"])
-    assert shared, "the excerpts share egos"
-    held_out = trained = 0
-    for seed in range(20):
-        parts = dataset.split(man, a["track_id"], seed)
-        assert sorted(np.concatenate(parts).tolist()) == list(range(man["num_samples"]))
-        assert [p.tolist() for p in parts] == [p.tolist() for p in dataset.split_directory(SCENES_FIXTURE, seed)]
-        part_of_sample = np.empty(man["num_samples"], dtype=int)
+    # time_ms: the scenes' start (scenes.csv t0_global_time_ms) plus whole 100 ms frames.
+    t = dataset.load_times(SCENES_FIXTURE, man)
+    assert man["split_rule"]["rule"] == "time-blocks" and (t % 100 == 0).all()
+    assert ((t >= 1118847000400) & (t <= 1118847148600)).all()
+    in_some = 0
+    for seed in range(10):
+        parts = dataset.split_directory(SCENES_FIXTURE, seed)
+        assert [p.tolist() for p in parts] == [p.tolist() for p in dataset.split_by_time_blocks(t, man["split_rule"], seed)]
+        assert len(set(np.concatenate(parts).tolist())) == len(np.concatenate(parts))
+        in_some += len(np.concatenate(parts))
+    assert in_some > 0
+    with pytest.raises(dataset.DatasetError, match="needs the samples' times"):
+        dataset.split(man, a["track_id"], 0)
+
+
+def test_the_time_blocks_keep_windows_of_two_parts_apart():
+    """split_by_time_blocks: a window is in the part of every block its span (plus half the guard
+    each side) touches, or in none; windows of two parts are at least the window length plus the
+    guard apart; the seed rotates the pattern, and over the 10 rotations every block is test twice."""
+    rule = {"rule": "time-blocks", "block_s": 30.0, "guard_s": 8.0, "window_before_s": 3.8, "window_after_s": 5.0,
+            "pattern": ["train", "train", "train", "test", "test", "train", "train", "validation", "train", "train"]}
+    t = np.arange(0, 1200_000, 100, dtype=np.int64) + 1118846978900
+    test_count = np.zeros(len(t), dtype=int)
+    for seed in range(10):
+        parts = dataset.split_by_time_blocks(t, rule, seed)
+        part = np.full(len(t), -1)
         for p, idx in enumerate(parts):
-            part_of_sample[idx] = p
-        # The reference's own split of its track ids, by vehicle.
-        ref_part = {}
-        for p, idx in enumerate(dataset.split_by_track(np.array(ref["track_id"]), seed)):
-            for v in np.array(ref["vehicle_id"])[idx].tolist():
-                ref_part[v] = max(ref_part.get(v, 0), p)
-        for v in shared:
-            got = set(part_of_sample[a["track_id"] == v].tolist())
-            assert got == {ref_part[v]}, (seed, v, got, ref_part[v])
-            held_out += ref_part[v] == 2
-            trained += ref_part[v] == 0
-        others = ~np.isin(a["track_id"], list(ref["vehicle_id"]))
-        want = dataset.split_by_track(a["track_id"][others], seed)
-        for p, idx in enumerate(want):
-            assert set(part_of_sample[np.flatnonzero(others)[idx]].tolist()) <= {p}
-    assert held_out and trained
+            assert (part[idx] == -1).all()
+            part[idx] = p
+        test_count[parts[2]] += 1
+        for p in range(3):
+            for q in range(3):
+                if p != q and len(parts[p]) and len(parts[q]):
+                    gap = np.abs(t[parts[p]][:, None] - t[parts[q]][None, ::50]).min()
+                    assert gap > (3.8 + 5.0 + 8.0) * 1000, (seed, p, q, gap)
+        # The shares: 7 / 1 / 2 of the blocks, less what the boundaries cost.
+        share = np.array([len(x) for x in parts]) / len(t)
+        assert 0.5 < share[0] < 0.7 and 0.0 < share[1] < 0.1 and 0.05 < share[2] < 0.2, share
+        assert (part == -1).mean() < 0.3
+    # Each time far from a boundary is a test window under exactly 2 of the 10 rotations.
+    assert test_count.max() == 2
 
 
 def test_a_split_reference_with_a_vehicle_in_two_parts_holds_it_out():
