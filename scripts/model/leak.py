@@ -59,13 +59,20 @@ def _splits(loaded, rule, seed):
     return out
 
 
-def leak(dirs, rule="recorded", seed=0):
-    """Per dataset: test neighbour points, those on training egos, those inside a training window."""
+def leak(dirs, rule="recorded", seed=0, train_rule=None):
+    """Per dataset: test neighbour points, those on training egos, those inside a training window.
+    The test parts follow `rule`, the training parts `train_rule` (default: the same), e.g. to ask
+    how much of the time-block test set a model trained under the by-ego rule has seen."""
     loaded = [_load(d) for d in dirs]
     splits = _splits(loaded, rule, seed)
+    train_splits = splits if train_rule in (None, rule) else _splits(loaded, train_rule, seed)
     train_egos = set()
     spans = {}  # vehicle id -> list of (start_ms, end_ms) of training windows it is in
-    for (man, arr), (tr, _, _) in zip(loaded, splits):
+    test_egos_trained = {}
+    for d, (man, arr), (tr, _, _), (_, _, te) in zip(dirs, loaded, train_splits, splits):
+        # Test windows that are themselves training windows (same ego, same time).
+        trained = set(zip(arr["track_id"][tr].tolist(), arr["time_ms"][tr].tolist()))
+        test_egos_trained[d] = sum((k, t) in trained for k, t in zip(arr["track_id"][te].tolist(), arr["time_ms"][te].tolist()))
         t = arr["time_ms"][tr]
         after_ms = int(round(man["horizon_steps"] * 0.2 * 1000))
         ids = arr["slot_vehicle_id"][tr]
@@ -104,7 +111,8 @@ def leak(dirs, rule="recorded", seed=0):
             pos = np.searchsorted(lo, tau[sel], side="right") - 1
             ok = pos >= 0
             inside[sel[ok]] = tau[sel[ok]] <= hi[pos[ok]]
-        report[d] = dict(rule=rule, seed=seed, train=len(tr), validation=len(va), test=len(te),
+        report[d] = dict(rule=rule, train_rule=train_rule or rule, seed=seed, validation=len(va), test=len(te),
+                         test_windows_that_are_training_windows=test_egos_trained[d],
                          test_neighbour_points=int(len(v)), on_training_egos=int(on_ego.sum()),
                          inside_training_windows=int(inside.sum()),
                          share_on_training_egos=float(on_ego.mean()) if len(v) else 0.0,
@@ -116,12 +124,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", nargs="+", required=True, help="NGSIM dataset directories (subset and scenes)")
     ap.add_argument("--rule", choices=["recorded", "by-ego"], default="recorded")
+    ap.add_argument("--train-rule", choices=["recorded", "by-ego"], help="the training parts' rule (default: --rule)")
     ap.add_argument("--seed", type=int, default=0, help="split seed")
     ap.add_argument("--out", help="write the report as JSON here too")
     args = ap.parse_args(argv)
-    rep = leak(args.data, args.rule, args.seed)
+    rep = leak(args.data, args.rule, args.seed, args.train_rule)
     for d, r in rep.items():
-        print(f"{d} ({r['rule']}, seed {r['seed']}): {r['train']} / {r['validation']} / {r['test']} samples; "
+        print(f"{d} (test: {r['rule']}, training: {r['train_rule']}, seed {r['seed']}): {r['validation']} validation / "
+              f"{r['test']} test samples, {r['test_windows_that_are_training_windows']} of them training windows; "
               f"{r['test_neighbour_points']} test neighbour points, {r['on_training_egos']} "
               f"({100 * r['share_on_training_egos']:.1f} %) on training egos, {r['inside_training_windows']} "
               f"({100 * r['share_inside_training_windows']:.1f} %) inside a training window")
