@@ -178,3 +178,32 @@ def test_stop_after_epoch_keeps_the_schedule_and_resumes(synthetic_dir, tmp_path
     rest = args_for(synthetic_dir, str(tmp_path / "cut"), epochs=2, seed=5, schedule="cosine", resume=True)
     _, resumed = train.train(rest, log=lambda m: None)
     assert [h["val_ade"] for h in resumed["history"]] == [h["val_ade"] for h in full["history"]]
+
+
+def test_a_time_block_dataset_without_validation_time_trains_and_is_left_out_of_the_validation_mean(synthetic_dir, tmp_path):
+    """A dataset split by time blocks (the NGSIM datasets' split_rule) whose times fall in training
+    and test blocks only (the complete scenes span less than 3 minutes) trains with the others;
+    the validation mean is over the datasets that have validation samples."""
+    import numpy as np
+
+    from scripts.model import synthetic
+
+    other = str(tmp_path / "blocks")
+    arrays = synthetic.generate(episodes=30, windows=3, seed=9)
+    rule = {"rule": "time-blocks", "block_s": 30.0, "guard_s": 8.0, "window_before_s": 3.8, "window_after_s": 5.0,
+            "pattern": ["train", "train", "train", "test", "test", "train", "train", "validation", "train", "train"]}
+    dataset.write(other, arrays, "synthetic", {"synthetic": True, "split_rule": rule})
+    s = len(arrays["track_id"])
+    # Half the samples mid-way through block 0 (train), half mid-way through block 3 (test).
+    times = np.where(np.arange(s) % 2 == 0, 15_000, 3 * 30_000 + 15_000).astype(np.int64)
+    np.save(os.path.join(other, "time_ms.npy"), times)
+    _, _, splits = train.load_datasets([synthetic_dir, other], 0)
+    tr, va, te = splits["blocks (synthetic)"]
+    assert len(tr) == (s + 1) // 2 and len(va) == 0 and len(te) == s // 2
+    a = args_for(synthetic_dir, str(tmp_path / "mix"), epochs=1, seed=2)
+    a.data = [synthetic_dir, other]
+    _, result = train.train(a, log=lambda m: None)
+    per = result["history"][0]["val_per_dataset"]
+    assert list(per) == [f"{os.path.basename(synthetic_dir)} (synthetic)"]
+    assert abs(result["history"][0]["val_ade"] - next(iter(per.values()))["ade"]) < 1e-12
+    assert len(result["test_per_dataset"]) == 2
