@@ -407,6 +407,19 @@ fn on_all<T: Send>(sessions: &mut [&mut Session], f: impl Fn(usize, &mut Session
     })
 }
 
+/// One case and one seed per listed environment, or an error naming `call` and the lengths.
+fn check_episode_lists(call: &str, indices: &[usize], cases: &[String], seeds: &[u64]) -> PyResult<()> {
+    if cases.len() != indices.len() || seeds.len() != indices.len() {
+        return Err(PyValueError::new_err(format!(
+            "{call}: {} indices, {} cases and {} seeds (one of each per environment)",
+            indices.len(),
+            cases.len(),
+            seeds.len()
+        )));
+    }
+    Ok(())
+}
+
 /// Several off-ramp sessions, one SUMO each, stepped together: one call steps every environment
 /// on its own thread with the GIL released, so the SUMOs compute at the same time (no worker
 /// processes, no pipes). The vector environment `mpcformer.OffRampVectorEnv` wraps it.
@@ -549,14 +562,7 @@ impl VecEpisodeCore {
     /// Starts an episode in each environment `indices[k]` with `cases[k]` and `seeds[k]`, all
     /// at once; returns their first observations `[len(indices), OBS_LEN]` and outcomes.
     fn reset<'py>(&mut self, py: Python<'py>, indices: Vec<usize>, cases: Vec<String>, seeds: Vec<u64>) -> PyResult<VecObserved<'py>> {
-        if cases.len() != indices.len() || seeds.len() != indices.len() {
-            return Err(PyValueError::new_err(format!(
-                "reset: {} indices, {} cases and {} seeds (one of each per environment to reset)",
-                indices.len(),
-                cases.len(),
-                seeds.len()
-            )));
-        }
+        check_episode_lists("reset", &indices, &cases, &seeds)?;
         for &seed in &seeds {
             check_seed(seed)?;
         }
@@ -607,17 +613,12 @@ impl VecEpisodeCore {
     /// standby still preparing something else goes on to this one when that is done (that
     /// episode dropped); the call does not wait.
     fn prepare(&mut self, indices: Vec<usize>, cases: Vec<String>, seeds: Vec<u64>) -> PyResult<()> {
-        if cases.len() != indices.len() || seeds.len() != indices.len() {
-            return Err(PyValueError::new_err(format!(
-                "prepare: {} indices, {} cases and {} seeds (one of each per environment)",
-                indices.len(),
-                cases.len(),
-                seeds.len()
-            )));
-        }
+        check_episode_lists("prepare", &indices, &cases, &seeds)?;
         for ((&i, case), &seed) in indices.iter().zip(&cases).zip(&seeds) {
             check_seed(seed)?;
             self.session(i)?.check_case(case)?;
+        }
+        for ((&i, case), &seed) in indices.iter().zip(&cases).zip(&seeds) {
             let standby = match self.standbys[i].take() {
                 Some(standby) => standby,
                 None => Standby::Idle(Box::new(Session::new(self.sessions[i].scenario, self.warm_states.as_deref(), false)?)),

@@ -229,27 +229,26 @@ def load_times(directory, man):
     rule = man.get("split_rule")
     if rule is None:
         return None
-    path = os.path.join(directory, rule.get("time_array", "time_ms") + ".npy")
+    return _load_sample_int64(directory, rule.get("time_array", "time_ms"), man, "the manifest's split_rule needs it")
+
+
+def _load_sample_int64(directory, name, man, why):
+    """`name`.npy of a dataset directory, one int64 per sample; a missing file is an error saying `why` it is needed."""
+    path = os.path.join(directory, name + ".npy")
     try:
-        t = np.load(path, allow_pickle=False)
+        a = np.load(path, allow_pickle=False)
     except FileNotFoundError:
-        raise DatasetError(f"{path}: missing (the manifest's split_rule needs it)") from None
-    _expect(t.dtype == np.int64 and t.shape == (man["num_samples"],), path,
-            f"dtype/shape is {t.dtype}/{t.shape}, expected int64/({man['num_samples']},)")
-    return t
+        raise DatasetError(f"{path}: missing ({why})") from None
+    _expect(a.dtype == np.int64 and a.shape == (man["num_samples"],), path,
+            f"dtype/shape is {a.dtype}/{a.shape}, expected int64/({man['num_samples']},)")
+    return a
 
 
 def split_directory(directory, seed):
     """split() of a dataset directory, reading only its manifest and track_id.npy (what the Rust
     evaluation calls, src/dataset/split.rs)."""
     man = read_manifest(directory)
-    path = os.path.join(directory, "track_id.npy")
-    try:
-        track_id = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: missing (array 'track_id' is required)") from None
-    _expect(track_id.dtype == np.int64 and track_id.shape == (man["num_samples"],), path,
-            f"dtype/shape is {track_id.dtype}/{track_id.shape}, expected int64/({man['num_samples']},)")
+    track_id = _load_sample_int64(directory, "track_id", man, "array 'track_id' is required")
     return split(man, track_id, seed, time_ms=load_times(directory, man))
 
 
