@@ -14,6 +14,7 @@ pub mod metrics;
 pub mod model;
 pub mod mpc;
 pub mod planner;
+pub mod plot_font;
 pub mod report;
 pub mod rng;
 pub mod road;

@@ -22,7 +22,7 @@ pub enum PlotError {
 }
 
 pub(crate) fn ensure_font() -> Result<(), PlotError> {
-    crate::tools::register_plot_font().map_err(|looked| PlotError::NoFont { looked })
+    crate::plot_font::register_plot_font().map_err(|looked| PlotError::NoFont { looked })
 }
 
 fn draw_err(file: &Path) -> impl Fn(String) -> PlotError + '_ {

@@ -27,7 +27,7 @@ pub(crate) const DIAGRAM_MAX_KMH: f64 = 100.0;
 /// rename): `left` and `right` (m/s) with their titles, time in minutes to the right, position
 /// in metres up (the direction of travel), one colour bar in km/h for both panels.
 pub(crate) fn diagram_png(file: &Path, left: &Field, left_title: &str, right: &Field, right_title: &str, cols: usize) -> Result<(), String> {
-    crate::tools::register_plot_font()
+    crate::plot_font::register_plot_font()
         .map_err(|looked| format!("no font for plot text (looked for {looked}); install fonts-dejavu-core or set MPCFORMER_FONT"))?;
     let (w, h) = (1500u32, 620u32);
     let draw = |tmp: &Path| -> Result<(), String> {
@@ -116,7 +116,7 @@ const PROFILE_MAX_KMH: f64 = 140.0;
 /// position along the section (m), y the mean cell speed (km/h), one line per `lines` (the first
 /// in black: NGSIM), sd bars where a point has one; non-finite points are left out.
 pub(crate) fn sixths_png(file: &Path, title: &str, lines: &[ProfileLine]) -> Result<(), String> {
-    crate::tools::register_plot_font()
+    crate::plot_font::register_plot_font()
         .map_err(|looked| format!("no font for plot text (looked for {looked}); install fonts-dejavu-core or set MPCFORMER_FONT"))?;
     let length_m = 104.0 * MACRO_CELL_M;
     let draw = |tmp: &Path| -> Result<(), String> {
