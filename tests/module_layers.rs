@@ -8,8 +8,9 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// Every top-level module of `src/` and its layer, lowest first. A new module gets a line here.
-const LAYERS: [(&str, u8); 20] = [
+const LAYERS: [(&str, u8); 21] = [
     ("tools", 0),
+    ("plot_font", 0),
     ("dynamics", 0),
     ("metrics", 0),
     ("cleanup", 0),
