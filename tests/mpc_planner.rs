@@ -401,6 +401,32 @@ fn a_cut_in_inside_the_margins_gets_the_minimal_risk_plan_instead_of_braking_in_
 }
 
 #[test]
+fn the_minimal_risk_plan_keeps_the_ego_in_its_lane_behind_a_slower_leader() {
+    // Five lanes; the ego in lane 2 at 20 m/s, its leader 11 m ahead (centre to centre) at
+    // 12 m/s: braking at the comfort bound (6 m/s^2) cannot keep the nominal 6.8 m, and the
+    // lanes beside are closed by vehicles alongside, so the nominal problem is infeasible. Lane
+    // 3's vehicle is 5.5 m ahead, so the ego's centre may go 2.2 m left of the leader's (the
+    // minimal-risk lateral reference) without meeting it: a plan could pass the leader beside it
+    // with 0.3 m between the bodies, half over the lane line. The minimal-risk plan must brake in
+    // its lane instead: every planned position of the ego's body inside lane 2.
+    let settings = MpcSettings { deadline_ms: 0.0, parallel: false, ..MpcSettings::default() };
+    let mut vehicles = only_ego(car(50.0, 20.0, lane_centre(2)));
+    vehicles[1] = Some(car(61.0, 12.0, lane_centre(2))); // FV
+    vehicles[3] = Some(car(55.5, 20.0, lane_centre(3))); // LFV
+    vehicles[5] = Some(car(50.5, 20.0, lane_centre(1))); // RFV
+    let scene = corridor_scene(vehicles, lane_centre(2), false);
+    let mut p = MpcFormerPlanner::physics(settings.clone()).unwrap();
+    let out = p.plan(&scene);
+    assert!(matches!(out.status, PlanStatus::MinimalRisk { .. }), "{:?}", out.status);
+    let half_free = 0.5 * (LANE_W - 1.9);
+    for (k, x) in out.planned_ego.iter().enumerate() {
+        let off = (x[Y] - lane_centre(2)).abs();
+        assert!(off <= half_free + 1e-3, "step {}: the body {:.3} m off the lane centre, more than {half_free:.3}", k + 1, off);
+    }
+    assert!(out.control[0] < -1.0, "brakes: {:?}", out.control);
+}
+
+#[test]
 fn same_scene_same_plan() {
     let mut s1 = SceneSampler::new(4);
     let scene = s1.sample();

@@ -798,9 +798,10 @@ mod tests {
     }
 
     /// The fast solver's plan (no deadline) and the exact optimum of `scene`'s MIQP, with the
-    /// cheapest plan of the enumeration stage alone.
+    /// cheapest plan of the enumeration stage alone. Without the merge speed: the scenes were
+    /// found hard (by `bench mpc-gap`) under the cost of the plain desired speed.
     fn fast_and_exact(scene: &Scene) -> (CandidateResult, f64, f64) {
-        let settings = MpcSettings { parallel: false, ..MpcSettings::default() };
+        let settings = MpcSettings { parallel: false, merge_speed_margin_mps: None, ..MpcSettings::default() };
         let n = settings.horizon_steps;
         let u_ref = vec![Control::zeros(); n];
         let pred = PhysicsModel::default().predict(scene, std::slice::from_ref(&u_ref)).unwrap();

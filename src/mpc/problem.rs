@@ -14,7 +14,9 @@
 //! Targets in the off-ramp task ([`Targets`]): y_des is the centre of the lane the ego should
 //! be in next (the adjacent lane towards the route's off-ramp lane, or the current lane once on
 //! it; the current lane with `MpcSettings::keep_lane`, the minimal-risk re-solve's aborted lane
-//! change); v_des is the desired speed (the speed limit unless configured); s_des,k is a longitudinal
+//! change); v_des is the desired speed (the speed limit unless configured), while a lane change
+//! towards the route is still to come capped at the merge speed (that lane's traffic plus
+//! `MpcSettings::merge_speed_margin_mps`); s_des,k is a longitudinal
 //! target moving from the current speed towards v_des at a comfortable acceleration, i.e. "where
 //! the ego would be if it drove at the desired speed profile", so the s term rewards progress
 //! without pulling to a fixed point.
@@ -31,7 +33,7 @@ use crate::dynamics::{HorizonPrediction, EGO, N_VEH, PSI, S, V, Y};
 use crate::scene::Scene;
 
 use super::active_set::SparseRow;
-use super::settings::MpcSettings;
+use super::settings::{MpcSettings, MERGE_LANE_RANGE_M};
 
 /// One linear inequality g . U <= h.
 #[derive(Debug, Clone, PartialEq)]
@@ -154,10 +156,14 @@ impl Targets {
     pub fn for_scene(scene: &Scene, settings: &MpcSettings) -> Self {
         let ego = scene.ego();
         let lanes = &scene.road.lanes;
-        let v_des = scene.road.desired_speed_mps(settings.v_des_mps);
         let lane_now = lanes.index_of(ego.state[Y]);
         let lane_route = lanes.index_of(scene.road.route_lane_y_m);
         let lane_next = if settings.keep_lane { lane_now } else { lane_now + (lane_route - lane_now).clamp(-1, 1) };
+        let v_des = scene.road.desired_speed_mps(settings.v_des_mps);
+        let v_des = match settings.merge_speed_margin_mps {
+            Some(margin) if lane_route != lane_now => merge_lane_speed(scene, lane_route < lane_now).map_or(v_des, |v| v_des.min(v + margin)),
+            _ => v_des,
+        };
         let half = 0.5 * ego.width_m;
         let y_des = lanes
             .centre_y(lane_next)
@@ -173,6 +179,20 @@ impl Targets {
         }
         Self { s_des, v_des, y_des, delta_prev: None }
     }
+}
+
+/// The mean speed (m/s) of the vehicles in the front and rear slots of the lane beside the ego
+/// on its right (`right`) or left, those within [`MERGE_LANE_RANGE_M`]; `None` if there are none.
+fn merge_lane_speed(scene: &Scene, right: bool) -> Option<f64> {
+    let (front, rear) = crate::scene::slot::beside(!right);
+    let s_ego = scene.ego().state[S];
+    let speeds: Vec<f64> = [front, rear]
+        .into_iter()
+        .filter_map(|j| scene.vehicles[j].as_ref())
+        .filter(|sv| (sv.state[S] - s_ego).abs() <= MERGE_LANE_RANGE_M)
+        .map(|sv| sv.state[V])
+        .collect();
+    (!speeds.is_empty()).then(|| speeds.iter().sum::<f64>() / speeds.len() as f64)
 }
 
 /// The condensed MIQP of one planning step for one linearisation / model answer.
@@ -368,8 +388,14 @@ impl MpcProblem {
         // to return at the rate the controls allow, instead of making the QP infeasible.
         let v_max = scene.road.speed_limit_mps * settings.speed_limit_factor;
         let half_w = 0.5 * ego.width_m;
-        let y_lo = scene.road.y_right_edge_m + half_w;
-        let y_hi = (scene.road.y_left_edge_m - half_w).max(y_lo);
+        let (mut y_lo, mut y_hi) = (scene.road.y_right_edge_m, scene.road.y_left_edge_m);
+        if settings.stay_in_lane && !scene.road.lanes.is_empty() {
+            let lane = scene.ego_lane();
+            let (centre, half_lane) = (scene.road.lanes.centre_y(lane), 0.5 * scene.road.lanes.width(lane));
+            (y_lo, y_hi) = (y_lo.max(centre - half_lane), y_hi.min(centre + half_lane));
+        }
+        let y_lo = y_lo + half_w;
+        let y_hi = (y_hi - half_w).max(y_lo);
         let x0 = &ego.state;
         let v_rec = -settings.a_min * settings.dt();
         let psi_rec = settings.dt() * x0[V].abs().max(1.0) / wb * settings.delta_max.min(settings.a_lat_max * wb / x0[V].abs().max(1.0).powi(2));

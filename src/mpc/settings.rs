@@ -105,9 +105,11 @@ pub struct MpcSettings {
     /// scenes that need 600-660 nodes got a 9.9 % worse plan or none (see [`crate::mpc::fast`]).
     /// With Clarabel nodes (about 3 ms each) the budgets were (200, 20).
     pub coupled_nodes: (usize, usize),
-    /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 6 (= -a_min: when no
-    /// plan is feasible the ego is already too close, and braking as hard as the plans may is
-    /// the safe choice).
+    /// Deceleration of the fallback manoeuvre (m/s^2, positive). Default 9, the physical limit
+    /// (`physical_decel_mps2`): the last resort comes when not even the minimal-risk re-solve,
+    /// which may brake that hard, found a plan, so the ego is already too close (with 6, the
+    /// comfort bound -a_min, an ego of case 3 braked so for five steps and still ran at 4.6 m/s
+    /// into a vehicle that had just changed into its lane).
     pub fallback_decel: f64,
     /// Keep the social model's blocks acting on the ego itself (its rows of C and B_surr in
     /// eq. 13: how a human driver in its place would react to the neighbours) in the MPC's
@@ -133,6 +135,17 @@ pub struct MpcSettings {
     /// Target the centre of the lane the ego is in (its lane change aborted) instead of the next
     /// lane towards the route. Set by [`MpcSettings::minimal_risk`]; default false.
     pub keep_lane: bool,
+    /// Merge speed: while the ego still has to change lanes towards its route, v_des is capped
+    /// at the mean speed of the vehicles of the next lane towards it (its front and rear slots,
+    /// those within [`MERGE_LANE_RANGE_M`] of the ego) plus this (m/s), so that the ego meets
+    /// that lane's traffic at a speed it can enter at (a gap passed at 15 m/s closing speed
+    /// changes every planning step). `None`: off. Default 3.
+    pub merge_speed_margin_mps: Option<f64>,
+    /// Keep the ego's body inside the lane its centre is in (the lateral range is that lane's
+    /// edges less half the ego's width, not the road's), so that no neighbour of the lane is
+    /// passed beside it. Set by [`MpcSettings::minimal_risk`], whose reduced lateral margin
+    /// would otherwise let a plan squeeze past a slower leader within 0.3 m; default false.
+    pub stay_in_lane: bool,
     /// Node limit of the exact branch and bound. Default 20000.
     pub bnb_node_limit: usize,
     /// Solve the fast solver's candidate QPs in parallel with rayon. Default true.
@@ -176,12 +189,14 @@ impl Default for MpcSettings {
             polish_nodes: 400,
             exact_first_nodes: 200,
             coupled_nodes: (1000, 400),
-            fallback_decel: 6.0,
+            fallback_decel: 9.0,
             ego_social_rows: false,
             minimal_risk: true,
             physical_decel_mps2: 9.0,
             minimal_risk_margins_m: (0.5, 0.3),
             keep_lane: false,
+            merge_speed_margin_mps: Some(3.0),
+            stay_in_lane: false,
             bnb_node_limit: 20_000,
             parallel: true,
             deadline_ms: 50.0,
@@ -189,6 +204,10 @@ impl Default for MpcSettings {
         }
     }
 }
+
+/// How far ahead or behind the ego (m, centre to centre) a vehicle of the next lane towards
+/// the route counts for the merge speed ([`MpcSettings::merge_speed_margin_mps`]).
+pub const MERGE_LANE_RANGE_M: f64 = 60.0;
 
 /// A setting out of range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -217,13 +236,15 @@ impl MpcSettings {
     }
 
     /// The settings of the minimal-risk re-solve (the fallback's first try when nothing is
-    /// feasible): the lane change aborted (`keep_lane`), braking allowed down to the physical
+    /// feasible): the lane change aborted (`keep_lane`), the body kept in its lane
+    /// (`stay_in_lane`), braking allowed down to the physical
     /// limit, the safety margins reduced to `minimal_risk_margins_m`, one model round, and the
     /// deadline `deadline_ms` (the caller passes what is left of the step).
     pub(crate) fn minimal_risk(&self, deadline_ms: f64) -> Self {
         let (s_margin_m, y_margin_m) = self.minimal_risk_margins_m;
         Self {
             keep_lane: true,
+            stay_in_lane: true,
             a_min: self.a_min.min(-self.physical_decel_mps2),
             s_margin_m: s_margin_m.min(self.s_margin_m),
             y_margin_m: y_margin_m.min(self.y_margin_m),
@@ -286,6 +307,9 @@ impl MpcSettings {
         let (ms, my) = self.minimal_risk_margins_m;
         if !(ms >= 0.0 && my >= 0.0 && ms.is_finite() && my.is_finite()) {
             return err("minimal_risk_margins_m", "must be finite and non-negative (m)");
+        }
+        if self.merge_speed_margin_mps.is_some_and(|m| !(m.is_finite() && m >= 0.0)) {
+            return err("merge_speed_margin_mps", "must be finite and non-negative (m/s)");
         }
         if !(self.fallback_decel > 0.0) {
             return err("fallback_decel", "must be positive");
