@@ -4,7 +4,7 @@
 use mpcformer::dynamics::{bicycle, Control, SocialMatrices, N_VEH, PSI, S, V, Y};
 use mpcformer::model::{ModelError, PhysicsModel, SocialModel, SocialPrediction};
 use mpcformer::mpc::fast::cheapest;
-use mpcformer::mpc::{linearise, solve_exact, ExactStatus, FastSolver, MpcSettings, QpWorkspace, Targets};
+use mpcformer::mpc::{linearise, solve_exact, ExactStatus, FastSolver, MpcSettings, QpWorkspace, Targets, MERGE_LANE_RANGE_M};
 use mpcformer::planner::{FallbackReason, MpcFormerPlanner, PlanStatus, Planner};
 use mpcformer::scene::synthetic::{car, corridor_scene, lane_centre, SceneSampler, LANE_W, SPEED_LIMIT};
 use mpcformer::scene::{Scene, SceneVehicle};
@@ -137,12 +137,13 @@ fn blocked_target_lane_never_violates_collision_constraints() {
 }
 
 /// Two cars on a one-lane road, N = 2, by hand. The FV ahead is slower than the ego and
-/// reacts by the IDM free-road rule (no leader); the ego wants the speed limit. Eq. 13 (forward
+/// reacts by the IDM free-road rule (no leader); the ego wants the speed limit (the merge
+/// speed off: with it the ego would want the leader's speed + 3 m/s and the cap not bind). Eq. 13 (forward
 /// Euler) gives s_2 = s_0 + 2 dt v_0 + dt^2 a_0, so s_FV,2 - s_2 >= s_ref caps a_0; a_1 only
 /// moves v_2 and then minimises 1/2 [w_v (v_0 + dt a_0 + dt a_1 - v_des)^2 + w_a a_1^2].
 #[test]
 fn two_cars_one_lane_matches_hand_solution() {
-    let settings = MpcSettings { horizon_steps: 2, ..MpcSettings::default() };
+    let settings = MpcSettings { horizon_steps: 2, merge_speed_margin_mps: None, ..MpcSettings::default() };
     let dt = settings.dt();
     let (v0, v_fv, gap0) = (25.0, 20.0, 8.85);
     let mut vehicles = only_ego(car(0.0, v0, lane_centre(0)));
@@ -427,6 +428,36 @@ fn the_minimal_risk_plan_keeps_the_ego_in_its_lane_behind_a_slower_leader() {
 }
 
 #[test]
+fn the_desired_speed_is_capped_at_the_speed_of_the_lane_the_ego_heads_for() {
+    let settings = MpcSettings::default();
+    let margin = settings.merge_speed_margin_mps.expect("on by default");
+    let v_des =
+        |vehicles: [Option<SceneVehicle>; N_VEH], route_y: f64| Targets::for_scene(&corridor_scene(vehicles, route_y, false), &settings).v_des;
+    let ego = car(100.0, 25.0, lane_centre(2));
+    // A change to the right is to come: the right lane's front and rear slots, averaged.
+    let mut v = only_ego(ego);
+    v[5] = Some(car(120.0, 10.0, lane_centre(1)));
+    v[6] = Some(car(90.0, 14.0, lane_centre(1)));
+    assert!((v_des(v, lane_centre(0)) - (12.0 + margin)).abs() < 1e-9);
+    // Beyond the range a vehicle does not count; with none left, the limit.
+    v[5] = Some(car(100.0 + MERGE_LANE_RANGE_M + 1.0, 10.0, lane_centre(1)));
+    assert!((v_des(v, lane_centre(0)) - (14.0 + margin)).abs() < 1e-9);
+    v[6] = None;
+    assert_eq!(v_des(v, lane_centre(0)), SPEED_LIMIT);
+    // On the route lane: its leader; the lanes beside do not count.
+    let mut v = only_ego(ego);
+    v[1] = Some(car(140.0, 8.0, lane_centre(2)));
+    v[5] = Some(car(110.0, 2.0, lane_centre(1)));
+    assert!((v_des(v, lane_centre(2)) - (8.0 + margin)).abs() < 1e-9);
+    // A fast lane never raises it above the limit; off, the limit whatever the traffic.
+    v[1] = Some(car(140.0, 28.0, lane_centre(2)));
+    assert_eq!(v_des(v, lane_centre(2)), SPEED_LIMIT);
+    v[1] = Some(car(140.0, 8.0, lane_centre(2)));
+    let off = MpcSettings { merge_speed_margin_mps: None, ..settings.clone() };
+    assert_eq!(Targets::for_scene(&corridor_scene(v, lane_centre(2), false), &off).v_des, SPEED_LIMIT);
+}
+
+#[test]
 fn same_scene_same_plan() {
     let mut s1 = SceneSampler::new(4);
     let scene = s1.sample();
@@ -516,6 +547,9 @@ fn refinement_with_one_survivor_solves_the_relinearised_problem() {
         horizon_steps: 10,
         exact_first_nodes: 0,
         polish_nodes: 0,
+        // A half-plane-search plan is not the QP of its manoeuvre's rows alone (it moves single
+        // pairs' sides): off, like the searches above, so that the check below is about the refinement.
+        side_search_moves: 0,
         refine_top: 1,
         model_iterations: 2,
         parallel: false,
@@ -544,7 +578,14 @@ fn refinement_with_one_survivor_solves_the_relinearised_problem() {
         }
         moved_scenes += 1;
         let off = dist(&fresh.u, &chosen.solution.u);
-        assert!(off < 1e-3, "refined plan is {off} away from the re-linearised optimum (the round-0 plan returned?)");
+        assert!(
+            off < 1e-3,
+            "refined plan is {off} away from the re-linearised optimum (the round-0 plan returned?); chosen {:?} {:?}, round 0 {:?} {:?}",
+            chosen.origin,
+            chosen.manoeuvre,
+            round0.origin,
+            round0.manoeuvre
+        );
     }
     eprintln!("{moved_scenes} scenes where re-linearising moved the optimum");
     assert!(moved_scenes >= 2, "test set-up: only {moved_scenes} scenes where re-linearising moves the optimum");

@@ -35,4 +35,4 @@ pub use exact::{solve_exact, BranchAndBound, ExactSolution, ExactStatus};
 pub use fast::{plan_fast, FastOutcome, FastSolver, FastStats};
 pub use problem::{linearise, MpcProblem, Side, Targets};
 pub use qp::{QpSolution, QpStatus, QpWorkspace};
-pub use settings::{CostWeights, MpcSettings, SettingsError};
+pub use settings::{CostWeights, MpcSettings, SettingsError, MERGE_LANE_RANGE_M};

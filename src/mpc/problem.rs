@@ -14,9 +14,9 @@
 //! Targets in the off-ramp task ([`Targets`]): y_des is the centre of the lane the ego should
 //! be in next (the adjacent lane towards the route's off-ramp lane, or the current lane once on
 //! it; the current lane with `MpcSettings::keep_lane`, the minimal-risk re-solve's aborted lane
-//! change); v_des is the desired speed (the speed limit unless configured), while a lane change
-//! towards the route is still to come capped at the merge speed (that lane's traffic plus
-//! `MpcSettings::merge_speed_margin_mps`); s_des,k is a longitudinal
+//! change); v_des is the desired speed (the speed limit unless configured) capped at the speed
+//! of the lane the ego heads for plus `MpcSettings::merge_speed_margin_mps` (the next lane
+//! towards the route while a change is to come, else its leader); s_des,k is a longitudinal
 //! target moving from the current speed towards v_des at a comfortable acceleration, i.e. "where
 //! the ego would be if it drove at the desired speed profile", so the s term rewards progress
 //! without pulling to a fixed point.
@@ -161,8 +161,8 @@ impl Targets {
         let lane_next = if settings.keep_lane { lane_now } else { lane_now + (lane_route - lane_now).clamp(-1, 1) };
         let v_des = scene.road.desired_speed_mps(settings.v_des_mps);
         let v_des = match settings.merge_speed_margin_mps {
-            Some(margin) if lane_route != lane_now => merge_lane_speed(scene, lane_route < lane_now).map_or(v_des, |v| v_des.min(v + margin)),
-            _ => v_des,
+            Some(margin) => heading_lane_speed(scene, lane_route, lane_now).map_or(v_des, |v| v_des.min(v + margin)),
+            None => v_des,
         };
         let half = 0.5 * ego.width_m;
         let y_des = lanes
@@ -181,14 +181,20 @@ impl Targets {
     }
 }
 
-/// The mean speed (m/s) of the vehicles in the front and rear slots of the lane beside the ego
-/// on its right (`right`) or left, those within [`MERGE_LANE_RANGE_M`]; `None` if there are none.
-fn merge_lane_speed(scene: &Scene, right: bool) -> Option<f64> {
-    let (front, rear) = crate::scene::slot::beside(!right);
+/// The speed (m/s) of the traffic of the lane the ego heads for: while a lane change towards
+/// the route (lane `route`; the ego is in `now`) is to come, the mean speed of the next lane's
+/// front and rear slots; on the route lane, its leader's. Only vehicles within
+/// [`MERGE_LANE_RANGE_M`] count; `None` if there are none.
+fn heading_lane_speed(scene: &Scene, route: i32, now: i32) -> Option<f64> {
+    let slots: &[usize] = match route.cmp(&now) {
+        std::cmp::Ordering::Less => &[crate::scene::slot::RFV, crate::scene::slot::RRV],
+        std::cmp::Ordering::Greater => &[crate::scene::slot::LFV, crate::scene::slot::LRV],
+        std::cmp::Ordering::Equal => &[crate::scene::slot::FV],
+    };
     let s_ego = scene.ego().state[S];
-    let speeds: Vec<f64> = [front, rear]
-        .into_iter()
-        .filter_map(|j| scene.vehicles[j].as_ref())
+    let speeds: Vec<f64> = slots
+        .iter()
+        .filter_map(|&j| scene.vehicles[j].as_ref())
         .filter(|sv| (sv.state[S] - s_ego).abs() <= MERGE_LANE_RANGE_M)
         .map(|sv| sv.state[V])
         .collect();

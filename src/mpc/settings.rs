@@ -135,11 +135,12 @@ pub struct MpcSettings {
     /// Target the centre of the lane the ego is in (its lane change aborted) instead of the next
     /// lane towards the route. Set by [`MpcSettings::minimal_risk`]; default false.
     pub keep_lane: bool,
-    /// Merge speed: while the ego still has to change lanes towards its route, v_des is capped
-    /// at the mean speed of the vehicles of the next lane towards it (its front and rear slots,
-    /// those within [`MERGE_LANE_RANGE_M`] of the ego) plus this (m/s), so that the ego meets
-    /// that lane's traffic at a speed it can enter at (a gap passed at 15 m/s closing speed
-    /// changes every planning step). `None`: off. Default 3.
+    /// Merge speed: v_des is capped at the speed of the lane the ego heads for plus this (m/s).
+    /// While the ego still has to change lanes towards its route, that is the mean speed of the
+    /// next lane's front and rear slots, so that it meets that lane's traffic at a speed it can
+    /// enter at (a gap passed at 15 m/s closing speed changes every planning step); on the route
+    /// lane, its leader's, so that it follows instead of passing a slower leader beside it.
+    /// Vehicles within [`MERGE_LANE_RANGE_M`] of the ego count. `None`: off. Default 3.
     pub merge_speed_margin_mps: Option<f64>,
     /// Keep the ego's body inside the lane its centre is in (the lateral range is that lane's
     /// edges less half the ego's width, not the road's), so that no neighbour of the lane is
@@ -205,8 +206,7 @@ impl Default for MpcSettings {
     }
 }
 
-/// How far ahead or behind the ego (m, centre to centre) a vehicle of the next lane towards
-/// the route counts for the merge speed ([`MpcSettings::merge_speed_margin_mps`]).
+/// How far ahead or behind the ego (m, centre to centre) a vehicle counts for the merge speed ([`MpcSettings::merge_speed_margin_mps`]).
 pub const MERGE_LANE_RANGE_M: f64 = 60.0;
 
 /// A setting out of range.
