@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use super::footprint::Footprint;
 use super::forensics::History;
-use super::spec::OffRampScenario;
+use super::spec::{EpisodeStart, OffRampScenario};
 use super::warm::{self, WarmKey, WarmStates};
 use crate::dynamics::{bicycle, Control, State, VehicleGeometry};
 use crate::metrics::collision::{STATUS_DEADLINE, STATUS_FALLBACK, STATUS_MINIMAL_RISK, STATUS_SOLVED};
@@ -464,14 +464,15 @@ impl<'s> EpisodeRunner<'s> {
         }
     }
 
-    /// Writes the route file of (case, seed) and returns the SUMO arguments.
-    fn prepare(&self, case_name: &str, seed: u64) -> Result<Vec<String>, EpisodeError> {
+    /// Writes the route file of (case, seed) and returns the SUMO arguments and where the
+    /// episode starts ([`OffRampScenario::episode_start`]).
+    fn prepare(&self, case_name: &str, seed: u64) -> Result<(Vec<String>, EpisodeStart), EpisodeError> {
         let world = &self.scenario.world;
         let case = world.case(case_name)?;
         let ep = &self.scenario.spec.episode;
-        let end = ep.warmup_s + ep.insert_timeout_s + ep.time_limit_s + 30.0;
-        let purpose = RunPurpose::Episode { lateral_resolution_m: ep.lateral_resolution_m };
-        Ok(WorldRun::of_case(world, case, seed, end, purpose).prepare(&self.dir)?.args())
+        let start = self.scenario.episode_start(seed);
+        let purpose = RunPurpose::Episode { lateral_resolution_m: ep.lateral_resolution_m, timeline_preroll_s: start.timeline_preroll_s };
+        Ok((WorldRun::of_case(world, case, seed, start.demand_end_s(ep), purpose).prepare(&self.dir)?.args(), start))
     }
 
     fn client(&mut self, args: &[String]) -> Result<&mut Client, EpisodeError> {
@@ -499,15 +500,15 @@ impl<'s> EpisodeRunner<'s> {
         Ok(self.client.as_mut().expect("client present"))
     }
 
-    /// The warm-state key of (case, seed) run with `args` (asks SUMO its version once).
-    fn warm_key(&mut self, case: &str, seed: u64, args: &[String], cache: &WarmStates) -> Result<WarmKey, EpisodeError> {
+    /// The warm-state key of (case, seed) warmed up for `warmup_s` (the whole warm-up, so the
+    /// start on the timeline is in it) with `args` (asks SUMO its version once).
+    fn warm_key(&mut self, case: &str, seed: u64, warmup_s: f64, args: &[String], cache: &WarmStates) -> Result<WarmKey, EpisodeError> {
         if self.sumo_version.is_none() {
             let v = self.client(args)?.version()?;
             self.sumo_version = Some(v.sumo);
         }
         let version = self.sumo_version.clone().unwrap_or_default();
-        WarmKey::new(&version, case, seed, self.scenario.spec.episode.warmup_s, args)
-            .map_err(|source| EpisodeError::Io { file: cache.dir().to_path_buf(), source })
+        WarmKey::new(&version, case, seed, warmup_s, args).map_err(|source| EpisodeError::Io { file: cache.dir().to_path_buf(), source })
     }
 
     /// The SUMO command line, without TraCI, that simulates what an episode of (case, seed)
@@ -516,21 +517,21 @@ impl<'s> EpisodeRunner<'s> {
     /// that cache saved it). The route files stay in this runner's folder.
     pub fn sumo_alone_args(&mut self, case: &str, seed: u64, sim_s: f64) -> anyhow::Result<Vec<String>> {
         let cache = self.warm_states.clone().ok_or_else(|| anyhow::anyhow!("SUMO alone runs from warm states: none set"))?;
-        let args = self.prepare(case, seed)?;
-        let key = self.warm_key(case, seed, &args, &cache)?;
+        let (args, start) = self.prepare(case, seed)?;
+        let warmup_s = start.warmup_s;
+        let key = self.warm_key(case, seed, warmup_s, &args, &cache)?;
         let warm::Lookup::Hit(state) = cache.lookup(&key) else {
             anyhow::bail!("no warm state of case {case}, seed {seed} in {}", cache.dir().display());
         };
-        let warmup_s = self.scenario.spec.episode.warmup_s;
         let mut out = warm::load_args(&args, &state, warmup_s);
         warm::set_option(&mut out, "--end", &(warmup_s + sim_s).to_string());
         Ok(out)
     }
 
-    /// Loads the traffic of `args` warmed up to the scenario's warm-up time: by running the
-    /// warm-up, or, with warm states, from the state of (case, seed), saved first if missing.
-    fn warm_up(&mut self, case: &str, seed: u64, args: &[String]) -> Result<(), EpisodeError> {
-        let warmup_s = self.scenario.spec.episode.warmup_s;
+    /// Loads the traffic of `args` warmed up to `warmup_s` (the episode's whole warm-up, SUMO
+    /// time): by running the warm-up, or, with warm states, from the state of (case, seed),
+    /// saved first if missing.
+    fn warm_up(&mut self, case: &str, seed: u64, warmup_s: f64, args: &[String]) -> Result<(), EpisodeError> {
         let io = |file: PathBuf| move |source| EpisodeError::Io { file, source };
         let Some(cache) = self.warm_states.clone() else {
             // Without a cache the warm-up still goes through a saved state: SUMO's state does not
@@ -548,7 +549,7 @@ impl<'s> EpisodeRunner<'s> {
             std::fs::remove_file(&state).map_err(io(state.clone()))?;
             return Ok(());
         };
-        let key = self.warm_key(case, seed, args, &cache)?;
+        let key = self.warm_key(case, seed, warmup_s, args, &cache)?;
         let rebuild = match cache.lookup(&key) {
             warm::Lookup::Hit(state) => Ok(state),
             warm::Lookup::Miss => Err(None),
@@ -675,12 +676,12 @@ impl<'s> EpisodeRunner<'s> {
     /// [`EpisodeRunner::scene`]), or to its outcome if it ends before that.
     pub fn reset(&mut self, case: &str, seed: u64) -> Result<(), EpisodeError> {
         self.episode = None;
-        let args = self.prepare(case, seed)?;
+        let (args, start) = self.prepare(case, seed)?;
         let scenario = self.scenario;
         let ep = scenario.spec.episode;
         let corridor = &scenario.world.corridor;
         let step = scenario.world.spec.step_length_s;
-        self.warm_up(case, seed, &args)?;
+        self.warm_up(case, seed, start.warmup_s, &args)?;
         let mut x = self.insert_ego()?;
         let client = self.client.as_mut().expect("client started");
         let (ego_length, ego_width) = (client.vehicle_length(EGO_ID)?, client.vehicle_width(EGO_ID)?);

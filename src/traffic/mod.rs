@@ -12,6 +12,7 @@ pub mod measure;
 pub mod plots;
 pub mod scenario;
 pub mod search;
+pub mod settle;
 pub mod sim;
 pub mod world_run;
 
