@@ -304,6 +304,22 @@ fn try_insert(
     Ok(None)
 }
 
+/// The longest stretch of simulated time (s) one TraCI call of a warm-up advances: a warm-up on
+/// the timeline lasts up to about 3200 s, which a loaded machine does not simulate within the
+/// client's read timeout in one call. The stretches run the same steps as one call would.
+const WARM_UP_CALL_S: f64 = 60.0;
+
+/// Runs the simulation from where it stands to `until_s` (s) in calls of at most [`WARM_UP_CALL_S`].
+fn warm_up_to(client: &mut Client, until_s: f64) -> Result<(), EpisodeError> {
+    let mut out = StepResults::new();
+    let mut t = client.time()?;
+    while t < until_s {
+        t = (t + WARM_UP_CALL_S).min(until_s);
+        client.step_into(t, &mut out)?;
+    }
+    Ok(())
+}
+
 /// The ego's centre state (s, v, y, psi 0) as SUMO has it now.
 fn ego_state_now(client: &mut Client, corridor: &Corridor) -> Result<State, EpisodeError> {
     let (px, py) = client.vehicle_position(EGO_ID)?;
@@ -542,7 +558,7 @@ impl<'s> EpisodeRunner<'s> {
             warm_args.extend(warm::SAVE_ARGS.iter().map(|s| s.to_string()));
             let state = self.dir.join("warm_up.state.xml.gz");
             let client = self.client(&warm_args)?;
-            client.step_into(warmup_s, &mut StepResults::new())?;
+            warm_up_to(client, warmup_s)?;
             client.save_state(&state)?;
             let client = self.client(&warm::load_args(args, &state, warmup_s))?;
             client.step_into(warmup_s, &mut StepResults::new())?;
@@ -564,7 +580,7 @@ impl<'s> EpisodeRunner<'s> {
                 let mut warm_args = args.to_vec();
                 warm_args.extend(warm::SAVE_ARGS.iter().map(|s| s.to_string()));
                 let client = self.client(&warm_args)?;
-                client.step_into(warmup_s, &mut StepResults::new())?;
+                warm_up_to(client, warmup_s)?;
                 let scratch = cache.scratch_file(&key).map_err(io(cache.dir().to_path_buf()))?;
                 let at = scratch.path().to_path_buf();
                 client.save_state(&at)?;
