@@ -95,6 +95,48 @@ fn the_ego_starts_at_its_seeds_time_on_the_timeline_and_the_same_seed_gives_the_
     runner.close();
 }
 
+/// One SUMO for episodes that start at different times: an episode loaded from its warm state
+/// after one that started later in the same SUMO starts at its own time and is the episode a
+/// fresh SUMO gives. (SUMO ran such a load on to the later episode's start before it answered,
+/// then ignored one-step commands up to there: the ego was never inserted, `NoRoomForEgo`.)
+#[test]
+fn an_episode_after_one_that_started_later_in_the_same_sumo_is_a_fresh_sumos_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc = OffRampScenario::load(&scenario_with_start(dir.path(), "start_time = { from_s = 200.0, to_s = 900.0 }")).unwrap();
+    let ep = sc.spec.episode;
+    let case = "case2";
+    let (later, earlier) = if sc.episode_start(1).timeline_s > sc.episode_start(2).timeline_s { (1, 2) } else { (2, 1) };
+    let start = sc.episode_start(earlier);
+    assert!(sc.episode_start(later).warmup_s > start.warmup_s + 10.0);
+    let cache = tempfile::tempdir().unwrap();
+    let work = tempfile::tempdir().unwrap();
+    let mut shared = EpisodeRunner::new(&sc, work.path());
+    shared.warm_states = Some(WarmStates::new(cache.path()));
+    shared.record_trace = true;
+    // The states saved first: saving a missing one after a load takes a new SUMO.
+    for seed in [later, earlier] {
+        shared.reset(case, seed).unwrap();
+    }
+    let mut pas = PasPlanner::default();
+    shared.run(case, later, &mut pas).unwrap();
+    let pid = shared.sumo_pid();
+    let reused = shared.run(case, earlier, &mut pas).unwrap();
+    assert_eq!(shared.sumo_pid(), pid, "the episode ran in the SUMO of the one before it");
+    shared.close();
+    let inserted = reused.trace.first().expect("a trace").time_s;
+    assert!(inserted >= start.warmup_s && inserted <= start.warmup_s + ep.insert_timeout_s + 1.0, "inserted at {inserted} s: {start:?}");
+    let work = tempfile::tempdir().unwrap();
+    let mut fresh = EpisodeRunner::new(&sc, work.path());
+    fresh.warm_states = Some(WarmStates::new(cache.path()));
+    fresh.record_trace = true;
+    let want = fresh.run(case, earlier, &mut PasPlanner::default()).unwrap();
+    fresh.close();
+    assert_eq!(format!("{:?}", reused.metrics), format!("{:?}", want.metrics));
+    let times =
+        |r: &mpcformer::episode::EpisodeResult| -> Vec<(f64, String)> { r.trace.iter().map(|t| (t.time_s, format!("{:?}", t.ego))).collect() };
+    assert_eq!(times(&reused), times(&want), "the same ego trace at the same times");
+}
+
 /// A start on the timeline is a scenario option: absent, the fixed warm-up (the ego `warmup_s`
 /// after the empty road); bad values are refused at load naming the file and the field.
 #[test]

@@ -86,6 +86,9 @@ pub enum EpisodeError {
     NotRunning,
     #[error("SUMO found no room for the ego at s = {s_m:.0} m (main lane {lane}) within {waited_s:.0} s, also after moving the start upstream")]
     NoRoomForEgo { s_m: f64, lane: u8, waited_s: f64 },
+    /// SUMO started a loaded warm state elsewhere on its clock than where the state was saved.
+    #[error("SUMO stands at {at_s} s after loading the warm state {state}, saved at {saved_s} s")]
+    StateTime { state: PathBuf, saved_s: f64, at_s: f64 },
 }
 
 /// One planning decision for [`EpisodeRunner::step`]: the control held until the next decision
@@ -539,7 +542,7 @@ impl<'s> EpisodeRunner<'s> {
         let warm::Lookup::Hit(state) = cache.lookup(&key) else {
             anyhow::bail!("no warm state of case {case}, seed {seed} in {}", cache.dir().display());
         };
-        let mut out = warm::load_args(&args, &state, warmup_s);
+        let mut out = warm::load_args(&args, &state);
         warm::set_option(&mut out, "--end", &(warmup_s + sim_s).to_string());
         Ok(out)
     }
@@ -560,8 +563,7 @@ impl<'s> EpisodeRunner<'s> {
             let client = self.client(&warm_args)?;
             warm_up_to(client, warmup_s)?;
             client.save_state(&state)?;
-            let client = self.client(&warm::load_args(args, &state, warmup_s))?;
-            client.step_into(warmup_s, &mut StepResults::new())?;
+            self.load_state(&state, warmup_s, args)?;
             std::fs::remove_file(&state).map_err(io(state.clone()))?;
             return Ok(());
         };
@@ -587,10 +589,19 @@ impl<'s> EpisodeRunner<'s> {
                 cache.commit(&key, scratch).map_err(io(at))?
             }
         };
-        let client = self.client(&warm::load_args(args, &state, warmup_s))?;
-        // A load keeps TraCI's step target of the previous simulation; a step to the state's own
-        // time resets it without advancing (else the next one-step commands do nothing).
-        client.step_into(warmup_s, &mut StepResults::new())?;
+        self.load_state(&state, warmup_s, args)
+    }
+
+    /// Starts the simulation of `args` from `state`, saved at `saved_s` (s): in this runner's
+    /// SUMO if one runs (a TraCI load), else in a new one. Fails if SUMO does not stand at the
+    /// state's time (see [`warm::load_args`]: a load over a simulation that began later once ran
+    /// on to that begin before the ego was inserted).
+    fn load_state(&mut self, state: &Path, saved_s: f64, args: &[String]) -> Result<(), EpisodeError> {
+        let step = self.scenario.world.spec.step_length_s;
+        let at_s = self.client(&warm::load_args(args, state))?.time()?;
+        if (at_s - saved_s).abs() > 0.5 * step {
+            return Err(EpisodeError::StateTime { state: state.to_path_buf(), saved_s, at_s });
+        }
         Ok(())
     }
 
