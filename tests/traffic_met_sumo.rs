@@ -4,9 +4,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use mpcformer::sweep::{read_rows, SCHEMA_VERSION};
-
-mod common;
+use mpcformer::sweep::read_rows;
 
 const BIN: &str = env!("CARGO_BIN_EXE_mpcformer");
 
@@ -19,8 +17,8 @@ const BIN: &str = env!("CARGO_BIN_EXE_mpcformer");
 fn a_sweep_records_the_traffic_the_ego_met_and_the_report_shows_it() {
     let d = tempfile::tempdir().unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    // The fixed 180 s warm-up (the start on the timeline is tests/start_time_sumo.rs's).
-    let text = common::with_fixed_warmup(&std::fs::read_to_string(root.join("scenarios/offramp.toml")).unwrap(), 180.0)
+    let text = std::fs::read_to_string(root.join("scenarios/offramp.toml"))
+        .unwrap()
         .replace("world = \"us101_world.toml\"", &format!("world = \"{}\"", root.join("scenarios/us101_world.toml").display()))
         .replace("time_limit_s = 90.0", "time_limit_s = 30.0");
     let sc = d.path().join("short.toml");
@@ -40,7 +38,7 @@ fn a_sweep_records_the_traffic_the_ego_met_and_the_report_shows_it() {
     assert_eq!(rows.len(), 4);
     let mut by_case: std::collections::BTreeMap<&str, Vec<(f64, f64)>> = Default::default();
     for r in &rows {
-        assert_eq!(r.schema, SCHEMA_VERSION);
+        assert_eq!(r.schema, 4);
         let m = r.ok_metrics().unwrap_or_else(|| panic!("{} #{}: {:?}", r.case, r.episode, r.error));
         let t = m.traffic.as_ref().expect("what the ego met");
         eprintln!(
