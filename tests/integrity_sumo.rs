@@ -4,8 +4,6 @@
 //! corridor pointing at the project's networks), sweeps of PAS on case 3 (with a shorter
 //! warm-up and time limit, so each test takes seconds).
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -31,7 +29,9 @@ fn setup(dir: &Path, edit_world: impl Fn(String) -> String, edit_scenario: impl 
         .replace("corridor = \"../", &format!("corridor = \"{}/", repo("").display()))
         .replace("calibrated = \"", &format!("calibrated = \"{}/", repo("scenarios").display()));
     std::fs::write(s.join("us101_world.toml"), edit_world(world)).unwrap();
-    let scenario = common::with_fixed_warmup(&std::fs::read_to_string(repo("scenarios/offramp.toml")).unwrap(), 60.0)
+    let scenario = std::fs::read_to_string(repo("scenarios/offramp.toml"))
+        .unwrap()
+        .replace("warmup_s = 180.0", "warmup_s = 60.0")
         .replace("time_limit_s = 90.0", "time_limit_s = 25.0");
     std::fs::write(s.join("offramp.toml"), edit_scenario(scenario)).unwrap();
     s.join("offramp.toml")

@@ -1,8 +1,6 @@
 //! Issue 29: a v/c x aggressive-share grid end to end with the real binary and real SUMO: the
 //! cells generated, run, resumed, reported as a matrix, and replayed; bad grids named.
 
-mod common;
-
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -15,8 +13,10 @@ const BIN: &str = env!("CARGO_BIN_EXE_mpcformer");
 fn short_scenario(dir: &Path) -> PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let world = root.join("scenarios/us101_world.toml");
-    let text = common::with_fixed_warmup(&std::fs::read_to_string(root.join("scenarios/offramp.toml")).unwrap(), 60.0)
+    let text = std::fs::read_to_string(root.join("scenarios/offramp.toml"))
+        .unwrap()
         .replace("world = \"us101_world.toml\"", &format!("world = \"{}\"", world.display()))
+        .replace("warmup_s = 180.0", "warmup_s = 60.0")
         .replace("time_limit_s = 90.0", "time_limit_s = 25.0");
     let f = dir.join("short.toml");
     std::fs::write(&f, text).unwrap();

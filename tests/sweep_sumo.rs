@@ -19,10 +19,11 @@ fn short_scenario(dir: &Path) -> PathBuf {
 /// The shipped scenario with a 25 s time limit and the given warm-up (s).
 fn scenario_with_warmup(dir: &Path, warmup_s: f64) -> PathBuf {
     let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/us101_world.toml");
-    let text =
-        common::with_fixed_warmup(&std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/offramp.toml")).unwrap(), warmup_s)
-            .replace("world = \"us101_world.toml\"", &format!("world = \"{}\"", world.display()))
-            .replace("time_limit_s = 90.0", "time_limit_s = 25.0");
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/offramp.toml"))
+        .unwrap()
+        .replace("world = \"us101_world.toml\"", &format!("world = \"{}\"", world.display()))
+        .replace("warmup_s = 180.0", &format!("warmup_s = {warmup_s:.1}"))
+        .replace("time_limit_s = 90.0", "time_limit_s = 25.0");
     let f = dir.join("short.toml");
     std::fs::write(&f, text).unwrap();
     f

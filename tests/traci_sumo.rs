@@ -410,48 +410,6 @@ fn load_restarts_the_simulation() {
     assert!((c.time().unwrap() - 0.1).abs() < 1e-9);
 }
 
-/// A warm state loaded by TraCI over a simulation that began later (SUMO's fact behind
-/// `episode::warm::load_args`): with the state's time as `--begin`, SUMO leaves TraCI's step
-/// target at the previous simulation's begin and runs on to it before it answers; a load that
-/// names no `--begin` starts at the state's time (SUMO takes it from the state and moves the
-/// target there), one step advances one step, and the traffic is a fresh SUMO's from the state.
-#[test]
-fn a_state_loaded_over_a_later_simulation_starts_at_its_own_time() {
-    let road = StraightRoad { lanes: 2, length_m: 600.0, flow_veh_h: 2400.0, flow_end_s: 200.0, ..StraightRoad::default() };
-    let (d, built) = build(&road);
-    let (early, late) = (d.path().join("early.xml"), d.path().join("late.xml"));
-    let files = format!("{},{}", early.display(), late.display());
-    let mut c = start(&built, 3, &["--save-state.times", "20,60", "--save-state.files", &files]);
-    c.step_into(61.0, &mut StepResults::new()).unwrap();
-    c.close().unwrap();
-    let with_state = |state: &std::path::Path, begin: Option<&str>| {
-        let mut args = built.sumo_args(3);
-        if let Some(b) = begin {
-            args.extend(["--begin".to_string(), b.to_string()]);
-        }
-        args.extend(["--load-state".to_string(), state.display().to_string()]);
-        args
-    };
-    let mut fresh = mpcformer::traci::launch(&LaunchOptions::new(with_state(&early, None)).unwrap()).unwrap();
-    fresh.step().unwrap();
-    let want = fresh.vehicle_ids().unwrap();
-    fresh.close().unwrap();
-    let mut c = mpcformer::traci::launch(&LaunchOptions::new(with_state(&late, None)).unwrap()).unwrap();
-    assert_eq!(c.time().unwrap(), 60.0);
-    c.step_into(90.0, &mut StepResults::new()).unwrap();
-    c.load(&with_state(&early, None)).unwrap();
-    assert_eq!(c.time().unwrap(), 20.0, "without --begin, SUMO starts at the state's time");
-    c.step().unwrap();
-    assert!((c.time().unwrap() - 20.1).abs() < 1e-9, "one step: {}", c.time().unwrap());
-    assert!(!want.is_empty());
-    assert_eq!(c.vehicle_ids().unwrap(), want, "the traffic a fresh SUMO gives from the state");
-    c.load(&with_state(&late, None)).unwrap();
-    c.step_into(90.0, &mut StepResults::new()).unwrap();
-    c.load(&with_state(&early, Some("20"))).unwrap();
-    assert_eq!(c.time().unwrap(), 60.0, "with --begin, SUMO runs on to the previous simulation's begin");
-    c.close().unwrap();
-}
-
 #[test]
 fn dropping_the_client_kills_sumo() {
     let (_d, built) = build(&empty_road(1, 100.0));

@@ -2,9 +2,8 @@
 //! and compares with NGSIM (its measured field and Table 7, the macro speed field, per-lane
 //! densities, net gaps); `--all-cases` runs every case of the world into OUT/<case>/ and writes
 //! OUT/cases.csv, cases.md and speed_sixths.png (resumable); `--search` tunes the world's
-//! `[search]` parameters with Nelder-Mead and writes the best to the calibrated file;
-//! `--settle` measures when the study section settles from an empty road (the case, or every
-//! case with `--all-cases`: OUT/settle.csv, settle.md) ([`crate::traffic::calibration_report`]).
+//! `[search]` parameters with Nelder-Mead and writes the best to the calibrated file
+//! ([`crate::traffic::calibration_report`]).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -12,7 +11,7 @@ use std::process::ExitCode;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::traffic::calibration_report::{
-    all_cases_report, calibration_report, calibration_search, ngsim_reference_note, ngsim_summary, settle_report, CalibrateRequest,
+    all_cases_report, calibration_report, calibration_search, ngsim_reference_note, ngsim_summary, CalibrateRequest,
 };
 use crate::traffic::search::Evaluation;
 
@@ -52,11 +51,6 @@ pub struct CalibrateArgs {
     /// write OUT/cases.csv, cases.md and speed_sixths.png.
     #[arg(long, conflicts_with = "case")]
     pub all_cases: bool,
-    /// Measure when the study section settles instead (`--duration-s` from an empty road with
-    /// the boundary held at its first value; the case, or every case with --all-cases):
-    /// OUT/settle.csv and settle.md.
-    #[arg(long, conflicts_with = "search")]
-    pub settle: bool,
     /// Nelder-Mead iterations for --search.
     #[arg(long, default_value_t = 30)]
     pub max_iters: u64,
@@ -127,12 +121,6 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
             outcome.replayed,
             outcome.written.display()
         );
-        return Ok(ExitCode::SUCCESS);
-    }
-    if args.settle {
-        let command = std::env::args().collect::<Vec<_>>().join(" ");
-        let bars = super::progress_bars("{bar:30} {pos}/{len} SUMO runs {elapsed_precise} (eta {eta})", true);
-        print!("{}", settle_report(&req, args.all_cases, &command, &bars)?);
         return Ok(ExitCode::SUCCESS);
     }
     if args.all_cases {

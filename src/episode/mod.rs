@@ -12,5 +12,5 @@ pub mod warm;
 
 pub use footprint::Footprint;
 pub use run::{observation, route_lane_y, route_outcome, Decision, EpisodeError, EpisodeResult, EpisodeRunner, TraceStep, EGO_ID};
-pub use spec::{offramp_scenario_file, DesiredSpeed, EpisodeSpec, EpisodeStart, OffRampScenario, OffRampSpec, ScenarioError, StartTimeSpec};
+pub use spec::{offramp_scenario_file, DesiredSpeed, EpisodeSpec, OffRampScenario, OffRampSpec, ScenarioError};
 pub use warm::WarmStates;

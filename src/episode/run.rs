@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use super::footprint::Footprint;
 use super::forensics::History;
-use super::spec::{EpisodeStart, OffRampScenario};
+use super::spec::OffRampScenario;
 use super::warm::{self, WarmKey, WarmStates};
 use crate::dynamics::{bicycle, Control, State, VehicleGeometry};
 use crate::metrics::collision::{STATUS_DEADLINE, STATUS_FALLBACK, STATUS_MINIMAL_RISK, STATUS_SOLVED};
@@ -86,9 +86,6 @@ pub enum EpisodeError {
     NotRunning,
     #[error("SUMO found no room for the ego at s = {s_m:.0} m (main lane {lane}) within {waited_s:.0} s, also after moving the start upstream")]
     NoRoomForEgo { s_m: f64, lane: u8, waited_s: f64 },
-    /// SUMO started a loaded warm state elsewhere on its clock than where the state was saved.
-    #[error("SUMO stands at {at_s} s after loading the warm state {state}, saved at {saved_s} s")]
-    StateTime { state: PathBuf, saved_s: f64, at_s: f64 },
 }
 
 /// One planning decision for [`EpisodeRunner::step`]: the control held until the next decision
@@ -307,22 +304,6 @@ fn try_insert(
     Ok(None)
 }
 
-/// The longest stretch of simulated time (s) one TraCI call of a warm-up advances: a warm-up on
-/// the timeline lasts up to about 3200 s, which a loaded machine does not simulate within the
-/// client's read timeout in one call. The stretches run the same steps as one call would.
-const WARM_UP_CALL_S: f64 = 60.0;
-
-/// Runs the simulation from where it stands to `until_s` (s) in calls of at most [`WARM_UP_CALL_S`].
-fn warm_up_to(client: &mut Client, until_s: f64) -> Result<(), EpisodeError> {
-    let mut out = StepResults::new();
-    let mut t = client.time()?;
-    while t < until_s {
-        t = (t + WARM_UP_CALL_S).min(until_s);
-        client.step_into(t, &mut out)?;
-    }
-    Ok(())
-}
-
 /// The ego's centre state (s, v, y, psi 0) as SUMO has it now.
 fn ego_state_now(client: &mut Client, corridor: &Corridor) -> Result<State, EpisodeError> {
     let (px, py) = client.vehicle_position(EGO_ID)?;
@@ -483,15 +464,14 @@ impl<'s> EpisodeRunner<'s> {
         }
     }
 
-    /// Writes the route file of (case, seed) and returns the SUMO arguments and where the
-    /// episode starts ([`OffRampScenario::episode_start`]).
-    fn prepare(&self, case_name: &str, seed: u64) -> Result<(Vec<String>, EpisodeStart), EpisodeError> {
+    /// Writes the route file of (case, seed) and returns the SUMO arguments.
+    fn prepare(&self, case_name: &str, seed: u64) -> Result<Vec<String>, EpisodeError> {
         let world = &self.scenario.world;
         let case = world.case(case_name)?;
         let ep = &self.scenario.spec.episode;
-        let start = self.scenario.episode_start(seed);
-        let purpose = RunPurpose::Episode { lateral_resolution_m: ep.lateral_resolution_m, timeline_preroll_s: start.timeline_preroll_s };
-        Ok((WorldRun::of_case(world, case, seed, start.demand_end_s(ep), purpose).prepare(&self.dir)?.args(), start))
+        let end = ep.warmup_s + ep.insert_timeout_s + ep.time_limit_s + 30.0;
+        let purpose = RunPurpose::Episode { lateral_resolution_m: ep.lateral_resolution_m };
+        Ok(WorldRun::of_case(world, case, seed, end, purpose).prepare(&self.dir)?.args())
     }
 
     fn client(&mut self, args: &[String]) -> Result<&mut Client, EpisodeError> {
@@ -519,15 +499,15 @@ impl<'s> EpisodeRunner<'s> {
         Ok(self.client.as_mut().expect("client present"))
     }
 
-    /// The warm-state key of (case, seed) warmed up for `warmup_s` (the whole warm-up, so the
-    /// start on the timeline is in it) with `args` (asks SUMO its version once).
-    fn warm_key(&mut self, case: &str, seed: u64, warmup_s: f64, args: &[String], cache: &WarmStates) -> Result<WarmKey, EpisodeError> {
+    /// The warm-state key of (case, seed) run with `args` (asks SUMO its version once).
+    fn warm_key(&mut self, case: &str, seed: u64, args: &[String], cache: &WarmStates) -> Result<WarmKey, EpisodeError> {
         if self.sumo_version.is_none() {
             let v = self.client(args)?.version()?;
             self.sumo_version = Some(v.sumo);
         }
         let version = self.sumo_version.clone().unwrap_or_default();
-        WarmKey::new(&version, case, seed, warmup_s, args).map_err(|source| EpisodeError::Io { file: cache.dir().to_path_buf(), source })
+        WarmKey::new(&version, case, seed, self.scenario.spec.episode.warmup_s, args)
+            .map_err(|source| EpisodeError::Io { file: cache.dir().to_path_buf(), source })
     }
 
     /// The SUMO command line, without TraCI, that simulates what an episode of (case, seed)
@@ -536,21 +516,21 @@ impl<'s> EpisodeRunner<'s> {
     /// that cache saved it). The route files stay in this runner's folder.
     pub fn sumo_alone_args(&mut self, case: &str, seed: u64, sim_s: f64) -> anyhow::Result<Vec<String>> {
         let cache = self.warm_states.clone().ok_or_else(|| anyhow::anyhow!("SUMO alone runs from warm states: none set"))?;
-        let (args, start) = self.prepare(case, seed)?;
-        let warmup_s = start.warmup_s;
-        let key = self.warm_key(case, seed, warmup_s, &args, &cache)?;
+        let args = self.prepare(case, seed)?;
+        let key = self.warm_key(case, seed, &args, &cache)?;
         let warm::Lookup::Hit(state) = cache.lookup(&key) else {
             anyhow::bail!("no warm state of case {case}, seed {seed} in {}", cache.dir().display());
         };
-        let mut out = warm::load_args(&args, &state);
+        let warmup_s = self.scenario.spec.episode.warmup_s;
+        let mut out = warm::load_args(&args, &state, warmup_s);
         warm::set_option(&mut out, "--end", &(warmup_s + sim_s).to_string());
         Ok(out)
     }
 
-    /// Loads the traffic of `args` warmed up to `warmup_s` (the episode's whole warm-up, SUMO
-    /// time): by running the warm-up, or, with warm states, from the state of (case, seed),
-    /// saved first if missing.
-    fn warm_up(&mut self, case: &str, seed: u64, warmup_s: f64, args: &[String]) -> Result<(), EpisodeError> {
+    /// Loads the traffic of `args` warmed up to the scenario's warm-up time: by running the
+    /// warm-up, or, with warm states, from the state of (case, seed), saved first if missing.
+    fn warm_up(&mut self, case: &str, seed: u64, args: &[String]) -> Result<(), EpisodeError> {
+        let warmup_s = self.scenario.spec.episode.warmup_s;
         let io = |file: PathBuf| move |source| EpisodeError::Io { file, source };
         let Some(cache) = self.warm_states.clone() else {
             // Without a cache the warm-up still goes through a saved state: SUMO's state does not
@@ -561,13 +541,14 @@ impl<'s> EpisodeRunner<'s> {
             warm_args.extend(warm::SAVE_ARGS.iter().map(|s| s.to_string()));
             let state = self.dir.join("warm_up.state.xml.gz");
             let client = self.client(&warm_args)?;
-            warm_up_to(client, warmup_s)?;
+            client.step_into(warmup_s, &mut StepResults::new())?;
             client.save_state(&state)?;
-            self.load_state(&state, warmup_s, args)?;
+            let client = self.client(&warm::load_args(args, &state, warmup_s))?;
+            client.step_into(warmup_s, &mut StepResults::new())?;
             std::fs::remove_file(&state).map_err(io(state.clone()))?;
             return Ok(());
         };
-        let key = self.warm_key(case, seed, warmup_s, args, &cache)?;
+        let key = self.warm_key(case, seed, args, &cache)?;
         let rebuild = match cache.lookup(&key) {
             warm::Lookup::Hit(state) => Ok(state),
             warm::Lookup::Miss => Err(None),
@@ -582,26 +563,17 @@ impl<'s> EpisodeRunner<'s> {
                 let mut warm_args = args.to_vec();
                 warm_args.extend(warm::SAVE_ARGS.iter().map(|s| s.to_string()));
                 let client = self.client(&warm_args)?;
-                warm_up_to(client, warmup_s)?;
+                client.step_into(warmup_s, &mut StepResults::new())?;
                 let scratch = cache.scratch_file(&key).map_err(io(cache.dir().to_path_buf()))?;
                 let at = scratch.path().to_path_buf();
                 client.save_state(&at)?;
                 cache.commit(&key, scratch).map_err(io(at))?
             }
         };
-        self.load_state(&state, warmup_s, args)
-    }
-
-    /// Starts the simulation of `args` from `state`, saved at `saved_s` (s): in this runner's
-    /// SUMO if one runs (a TraCI load), else in a new one. Fails if SUMO does not stand at the
-    /// state's time (see [`warm::load_args`]: a load over a simulation that began later once ran
-    /// on to that begin before the ego was inserted).
-    fn load_state(&mut self, state: &Path, saved_s: f64, args: &[String]) -> Result<(), EpisodeError> {
-        let step = self.scenario.world.spec.step_length_s;
-        let at_s = self.client(&warm::load_args(args, state))?.time()?;
-        if (at_s - saved_s).abs() > 0.5 * step {
-            return Err(EpisodeError::StateTime { state: state.to_path_buf(), saved_s, at_s });
-        }
+        let client = self.client(&warm::load_args(args, &state, warmup_s))?;
+        // A load keeps TraCI's step target of the previous simulation; a step to the state's own
+        // time resets it without advancing (else the next one-step commands do nothing).
+        client.step_into(warmup_s, &mut StepResults::new())?;
         Ok(())
     }
 
@@ -703,12 +675,12 @@ impl<'s> EpisodeRunner<'s> {
     /// [`EpisodeRunner::scene`]), or to its outcome if it ends before that.
     pub fn reset(&mut self, case: &str, seed: u64) -> Result<(), EpisodeError> {
         self.episode = None;
-        let (args, start) = self.prepare(case, seed)?;
+        let args = self.prepare(case, seed)?;
         let scenario = self.scenario;
         let ep = scenario.spec.episode;
         let corridor = &scenario.world.corridor;
         let step = scenario.world.spec.step_length_s;
-        self.warm_up(case, seed, start.warmup_s, &args)?;
+        self.warm_up(case, seed, &args)?;
         let mut x = self.insert_ego()?;
         let client = self.client.as_mut().expect("client started");
         let (ego_length, ego_width) = (client.vehicle_length(EGO_ID)?, client.vehicle_width(EGO_ID)?);

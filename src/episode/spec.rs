@@ -28,16 +28,8 @@ pub struct OffRampSpec {
 #[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EpisodeSpec {
-    /// Simulated time from the empty road before the ego is inserted (s): traffic reaches the
-    /// case's state. With [`Self::start_time`], the pre-roll before the world's timeline starts
-    /// (the downstream boundary at the timeline's first value), at least the measured settle
-    /// time (scenarios/README.md); the ego then starts at its drawn time on the timeline.
+    /// Simulated time before the ego is inserted (s): traffic reaches steady state.
     pub warmup_s: f64,
-    /// Where on the world's timeline (the downstream boundary's measured series) the ego starts,
-    /// drawn per seed ([`StartTimeSpec::draw`]); absent: the ego starts `warmup_s` after the empty
-    /// road, on a stretch of the series drawn from the seed (the fixed warm-up).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub start_time: Option<StartTimeSpec>,
     /// Longest time from the ego's insertion to reaching the off-ramp (s).
     pub time_limit_s: f64,
     /// Planning interval (s); must equal the model step [`crate::scene::MODEL_STEP_S`] (0.2 s).
@@ -60,49 +52,6 @@ pub struct EpisodeSpec {
     /// Use SUMO's sublane model (`--lateral-resolution`, m); 0 = off.
     #[serde(default)]
     pub lateral_resolution_m: f64,
-}
-
-/// `episode.start_time = { from_s, to_s }`: the ego's start on the world's timeline (s after the
-/// start of the boundary's measured series, NGSIM's 07:50), drawn per seed uniformly over
-/// [`from_s`, `to_s`] in whole seconds after `from_s`. Its warm-up is the pre-roll
-/// (`episode.warmup_s`) plus the start: every episode meets the traffic the world has at that
-/// time of the morning, its history included.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct StartTimeSpec {
-    /// The earliest start (s on the timeline, >= 0).
-    pub from_s: f64,
-    /// The latest start (s on the timeline, >= `from_s`; with the time limit within the timeline).
-    pub to_s: f64,
-}
-
-impl StartTimeSpec {
-    /// The start of the episodes of `seed` (s on the timeline): `from_s` plus a whole number of
-    /// seconds drawn uniformly (its own random stream, so the draw shifts no other number).
-    pub fn draw(&self, seed: u64) -> f64 {
-        let u = crate::rng::Rng::new(seed, "start_time").uniform();
-        self.from_s + (u * (self.to_s - self.from_s)).floor()
-    }
-}
-
-/// Where the episodes of a seed start ([`OffRampScenario::episode_start`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpisodeStart {
-    /// SUMO time of the ego's insertion, counted from the empty road (s): the whole warm-up.
-    pub warmup_s: f64,
-    /// The ego's start on the world's timeline (s after the start of the boundary's series).
-    pub timeline_s: f64,
-    /// With `episode.start_time`: the pre-roll before the timeline (s); `None`: a stretch of
-    /// the series drawn from the seed (the fixed warm-up).
-    pub timeline_preroll_s: Option<f64>,
-}
-
-impl EpisodeStart {
-    /// Until when the episode's demand departs (SUMO time, s): past the warm-up, the longest
-    /// insertion wait and the time limit, with 30 s to spare.
-    pub fn demand_end_s(&self, ep: &EpisodeSpec) -> f64 {
-        self.warmup_s + ep.insert_timeout_s + ep.time_limit_s + 30.0
-    }
 }
 
 /// The scenario's desired-speed setting (`episode.ego_desired_speed_mps`): the road's speed
@@ -255,19 +204,6 @@ impl OffRampScenario {
         if ep.context_range_m <= ep.neighbour_range_m {
             return Err(field("episode.context_range_m", "must exceed episode.neighbour_range_m".into()));
         }
-        if let Some(st) = ep.start_time {
-            for (name, v) in [("episode.start_time.from_s", st.from_s), ("episode.start_time.to_s", st.to_s)] {
-                if !(v.is_finite() && v >= 0.0) {
-                    return Err(field(name, format!("must be a time on the world's timeline, a number of s >= 0, got {v}")));
-                }
-            }
-            if st.to_s < st.from_s {
-                return Err(field(
-                    "episode.start_time.to_s",
-                    format!("must be at least episode.start_time.from_s ({} s), got {}", st.from_s, st.to_s),
-                ));
-            }
-        }
         if spec.episodes_per_case == 0 {
             return Err(field("episodes_per_case", "must be at least 1".into()));
         }
@@ -288,27 +224,6 @@ impl OffRampScenario {
                 return Err(field(
                     "episode.lateral_resolution_m",
                     format!("the sublane model needs lane-change model SL2015, but style `{name}` of {} uses LC2013", world_file.display()),
-                ));
-            }
-        }
-        if let Some(st) = ep.start_time {
-            let Some(b) = &world.spec.boundary else {
-                return Err(field(
-                    "episode.start_time",
-                    format!("the world {} has no timeline (no [boundary] with a measured series)", world_file.display()),
-                ));
-            };
-            let end = world.boundary_series.last().map_or(0.0, |&(t, _)| t);
-            if st.to_s + ep.time_limit_s > end {
-                return Err(field(
-                    "episode.start_time.to_s",
-                    format!(
-                        "the latest start {} s plus the time limit {} s passes the end of the world's timeline, {end} s (the last time of {}); at most {} s",
-                        st.to_s,
-                        ep.time_limit_s,
-                        b.speed_file,
-                        end - ep.time_limit_s
-                    ),
                 ));
             }
         }
@@ -370,27 +285,6 @@ impl OffRampScenario {
         crate::planner::PlannerContext {
             desired_speed_setting_mps: self.spec.episode.ego_desired_speed_mps.setting_mps(),
             policy_observation: self.policy_observation(),
-        }
-    }
-
-    /// Where the episodes of `seed` start: with `episode.start_time`, at the drawn time on the
-    /// world's timeline after the pre-roll `warmup_s`; without, `warmup_s` after the empty road on
-    /// the stretch of the boundary's series drawn from the seed (its timeline time is where that
-    /// stretch stands at the ego's insertion).
-    pub fn episode_start(&self, seed: u64) -> EpisodeStart {
-        use crate::traffic::world_run::{series_time_at_zero, BoundaryClock};
-        let ep = &self.spec.episode;
-        match ep.start_time {
-            Some(st) => {
-                let t = st.draw(seed);
-                EpisodeStart { warmup_s: ep.warmup_s + t, timeline_s: t, timeline_preroll_s: Some(ep.warmup_s) }
-            }
-            None => {
-                let mut start = EpisodeStart { warmup_s: ep.warmup_s, timeline_s: 0.0, timeline_preroll_s: None };
-                let clock = BoundaryClock::Episode { seed, length_s: start.demand_end_s(ep) };
-                start.timeline_s = series_time_at_zero(&self.world, clock) + ep.warmup_s;
-                start
-            }
         }
     }
 
@@ -474,73 +368,6 @@ mod tests {
         // Serialised as written (the fingerprint's case part follows the setting).
         assert_eq!(serde_json::to_string(&DesiredSpeed::Limit).unwrap(), "\"limit\"");
         assert_eq!(serde_json::to_string(&DesiredSpeed::Mps(15.0)).unwrap(), "15.0");
-    }
-
-    /// Issue 28: with `episode.start_time` the ego starts at a time of the world's timeline drawn
-    /// from the seed (the same for a seed, different between seeds, within the range), after the
-    /// pre-roll `warmup_s`; without it, `warmup_s` after the empty road (the fixed warm-up);
-    /// values off the timeline are refused naming the field and the file.
-    #[test]
-    fn the_start_time_is_drawn_per_seed_on_the_timeline_and_bad_values_are_refused() {
-        let dir = tempfile::tempdir().unwrap();
-        let f = dir.path().join("s.toml");
-        let good = std::fs::read_to_string(offramp_scenario_file()).unwrap();
-        let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/us101_world.toml");
-        let text = good.replace("world = \"us101_world.toml\"", &format!("world = \"{}\"", world.display()));
-        let line = text.lines().find(|l| l.starts_with("start_time")).expect("the shipped file sets it").to_string();
-        let with = |setting: &str| {
-            std::fs::write(&f, text.replace(&line, setting)).unwrap();
-            OffRampScenario::load(&f)
-        };
-        let s = with("start_time = { from_s = 600.0, to_s = 1200.0 }").unwrap();
-        let ep = s.spec.episode;
-        let starts: Vec<EpisodeStart> = (1..=40).map(|seed| s.episode_start(seed)).collect();
-        assert_eq!(starts[0], s.episode_start(1), "same seed, same start");
-        for st in &starts {
-            assert!((600.0..=1200.0).contains(&st.timeline_s) && st.timeline_s.fract() == 0.0, "{st:?}");
-            assert_eq!((st.warmup_s, st.timeline_preroll_s), (ep.warmup_s + st.timeline_s, Some(ep.warmup_s)));
-        }
-        let distinct: std::collections::BTreeSet<u64> = starts.iter().map(|st| st.timeline_s as u64).collect();
-        assert!(distinct.len() > 30, "different seeds, different starts: {distinct:?}");
-        assert!(starts.iter().any(|st| st.timeline_s < 750.0) && starts.iter().any(|st| st.timeline_s > 1050.0), "over the range");
-        // A range of one time is a fixed start on the timeline.
-        let fixed = with("start_time = { from_s = 900.0, to_s = 900.0 }").unwrap();
-        assert!((1..=5).all(|seed| fixed.episode_start(seed).timeline_s == 900.0));
-        // Without it the fixed warm-up: warmup_s after the empty road, on the seed's stretch.
-        let stretch = with("").unwrap();
-        assert_eq!(stretch.spec.episode.start_time, None);
-        let st = stretch.episode_start(7);
-        assert_eq!((st.warmup_s, st.timeline_preroll_s), (stretch.spec.episode.warmup_s, None));
-        let end = crate::traffic::world_run::series_time_at_zero(
-            &stretch.world,
-            crate::traffic::world_run::BoundaryClock::Episode { seed: 7, length_s: st.demand_end_s(&stretch.spec.episode) },
-        );
-        assert_eq!(st.timeline_s, end + st.warmup_s);
-        // Off the timeline, negative, not finite, reversed, or not a range.
-        let last = s.world.boundary_series.last().unwrap().0;
-        let cases = [
-            ("start_time = { from_s = -5.0, to_s = 100.0 }", "episode.start_time.from_s", "must be a time on the world's timeline"),
-            ("start_time = { from_s = 0.0, to_s = nan }", "episode.start_time.to_s", "got NaN"),
-            ("start_time = { from_s = inf, to_s = inf }", "episode.start_time.from_s", "got inf"),
-            ("start_time = { from_s = 500.0, to_s = 400.0 }", "episode.start_time.to_s", "must be at least episode.start_time.from_s (500 s)"),
-            ("start_time = { from_s = 0.0, to_s = 2650.0 }", "episode.start_time.to_s", "passes the end of the world's timeline"),
-        ];
-        for (setting, name, says) in cases {
-            let e = with(setting).unwrap_err().to_string();
-            assert!(e.contains("s.toml") && e.contains(&format!("field `{name}`")) && e.contains(says), "{setting}: {e}");
-        }
-        let e = with("start_time = { from_s = 0.0, to_s = 2650.0 }").unwrap_err().to_string();
-        assert!(e.contains(&format!("{last} s")) && e.contains(&format!("at most {} s", last - ep.time_limit_s)), "{e}");
-        // Not a range: the parser names the line and what it expected.
-        for (setting, says) in [
-            ("start_time = 600.0", "expected struct StartTimeSpec"),
-            ("start_time = { from_s = 0.0 }", "missing field `to_s`"),
-            ("start_time = { from_s = 0.0, to_s = 1.0, at = 2.0 }", "unknown field `at`"),
-        ] {
-            let e = with(setting).unwrap_err().to_string();
-            let line_no = text.lines().position(|l| l == line).unwrap() + 1;
-            assert!(e.contains(&format!("s.toml:{line_no}:")) && e.contains(says), "{setting}: {e}");
-        }
     }
 
     #[test]

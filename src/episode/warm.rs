@@ -125,22 +125,10 @@ pub(crate) fn set_option(args: &mut Vec<String>, name: &str, value: &str) {
     }
 }
 
-/// Removes SUMO option `name` and its value from `args` wherever it is given.
-fn remove_option(args: &mut Vec<String>, name: &str) {
-    while let Some(i) = args.iter().position(|a| a == name) {
-        args.drain(i..(i + 2).min(args.len()));
-    }
-}
-
-/// `args` with the simulation starting from `state` at the time it was saved. They name no
-/// `--begin`: SUMO then takes the state's time for it and moves TraCI's step target there. With
-/// a `--begin` given, a TraCI load leaves the target at the previous simulation's begin (SUMO
-/// resets it before it reads the new options): a simulation loaded at an earlier time runs on
-/// unasked to that begin, one loaded at a later time ignores one-step commands until the target
-/// catches up (tests/traci_sumo.rs `a_state_loaded_over_a_later_simulation_starts_at_its_own_time`).
-pub(crate) fn load_args(args: &[String], state: &Path) -> Vec<String> {
+/// `args` with the simulation starting from `state` at `time_s` (its save time).
+pub(crate) fn load_args(args: &[String], state: &Path, time_s: f64) -> Vec<String> {
     let mut out = args.to_vec();
-    remove_option(&mut out, "--begin");
+    set_option(&mut out, "--begin", &time_s.to_string());
     out.extend(SAVE_ARGS.iter().map(|s| s.to_string()));
     out.extend(["--load-state".to_string(), state.display().to_string()]);
     out
@@ -308,11 +296,10 @@ mod tests {
     }
 
     #[test]
-    fn load_args_leave_the_begin_time_to_the_state() {
+    fn load_args_replace_the_begin_time() {
         let args: Vec<String> = ["-n", "net.xml", "--begin", "0", "--seed", "3"].iter().map(|s| s.to_string()).collect();
-        let l = load_args(&args, Path::new("/s/state.xml.gz"));
-        assert_eq!(&l[..4], &["-n", "net.xml", "--seed", "3"]);
-        assert!(!l.iter().any(|a| a == "--begin"), "{l:?}");
+        let l = load_args(&args, Path::new("/s/state.xml.gz"), 180.0);
+        assert_eq!(&l[..6], &["-n", "net.xml", "--begin", "180", "--seed", "3"]);
         assert!(l.ends_with(&["--load-state".to_string(), "/s/state.xml.gz".to_string()]));
     }
 }

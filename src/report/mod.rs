@@ -258,7 +258,6 @@ mod tests {
             planner: "pas".into(),
             episode: 0,
             seed: 1,
-            start_time_s: 180.0,
             config: "ab".into(),
             attempts: 1,
             wall_s: 1.0,

@@ -1,8 +1,7 @@
 //! Every row of a results file checked before a report or a resumed sweep uses it: against the
 //! schema ([`super::results::row_problem`]), against the configuration its fingerprint stands
 //! for in `sweep.json` (the row's v/c, style and aggressive share are its case's; its seed is
-//! the one the sweep derives for its case and episode; its start time, under
-//! `episode.start_time`, the one its seed draws), and against the other rows of the same
+//! the one the sweep derives for its case and episode), and against the other rows of the same
 //! episode (two finished rows that disagree are refused, as `merge` refuses them). What is left
 //! out is named, with its line and why; a resumed sweep reruns it.
 
@@ -70,20 +69,6 @@ fn config_problem(row: &EpisodeRow, fp: &str, config: &RunConfig) -> Option<Stri
     if let Some(vc) = case.get("vc").and_then(|v| v.as_f64()) {
         if (vc - row.vc).abs() > 1e-9 {
             return Some(format!("v/c {} contradicts its case's v/c {vc} (sweep.json, configuration {fp})", row.vc));
-        }
-    }
-    // With `episode.start_time` the start follows from the seed (a fixed warm-up's start
-    // depends on the world's series as well and is not checked here).
-    let start_rule = case.get("episode").and_then(|e| e.get("start_time"));
-    if let (Some(rule), Some(t)) =
-        (start_rule.and_then(|r| serde_json::from_value::<crate::episode::StartTimeSpec>(r.clone()).ok()), row.start_time_s)
-    {
-        let want = rule.draw(row.seed);
-        if t != want {
-            return Some(format!(
-                "start time {t} s is not the start of its seed ({want} s: episode.start_time {} to {} s; sweep.json, configuration {fp})",
-                rule.from_s, rule.to_s
-            ));
         }
     }
     if let Some(mix) = case.get("mix").and_then(|m| m.as_object()) {
@@ -240,32 +225,6 @@ mod tests {
 
     fn v(r: &EpisodeRow) -> serde_json::Value {
         serde_json::to_value(r).unwrap()
-    }
-
-    /// Issue 28: under `episode.start_time` a row's start time is the one its seed draws; a row
-    /// with another is left out, naming both.
-    #[test]
-    fn a_start_time_that_is_not_its_seeds_is_left_out() {
-        let d = tempfile::tempdir().unwrap();
-        let mut rec = record();
-        let rule = crate::episode::StartTimeSpec { from_s: 100.0, to_s: 2000.0 };
-        let parts = &mut rec.configs.get_mut("c0ffee").unwrap().parts;
-        parts.insert("case".into(), serde_json::json!({"vc": 0.4, "mix": {"aggressive": 1.0}, "episode": {"start_time": rule}}).to_string());
-        let with_start = |episode: u32, t: f64| {
-            let mut r = row(episode, Outcome::Success);
-            r.start_time_s = Some(t);
-            v(&r)
-        };
-        let seed = |episode: u32| episode_seed_of_key(7, 0, episode);
-        let good = with_start(1, rule.draw(seed(1)));
-        let wrong = with_start(2, rule.draw(seed(2)) + 1.0);
-        let checked = check_results(&file_of(d.path(), &[good, wrong]), &rec).unwrap();
-        assert_eq!(checked.rows.iter().map(|r| r.episode).collect::<Vec<_>>(), vec![1]);
-        let why = &checked.left_out[0].reason;
-        assert!(
-            why.starts_with(&format!("start time {} s is not the start of its seed ({} s", rule.draw(seed(2)) + 1.0, rule.draw(seed(2)))),
-            "{why}"
-        );
     }
 
     /// Issue 27, probes 2 and 4: rows with an unknown or missing outcome, without their

@@ -75,10 +75,6 @@ impl CaseInfo for OffRampScenario {
     fn aggressive_share(&self, case: &str) -> Option<f64> {
         self.grid_cell(case).map(|c| c.aggressive_share)
     }
-
-    fn start_time_s(&self, seed: u64) -> f64 {
-        self.episode_start(seed).timeline_s
-    }
 }
 
 struct OffRampWorker<'s> {

@@ -34,12 +34,6 @@
 //! `lane_change_front_gaps_m` and `lane_change_rear_gaps_m` (m; `null` entries where the target
 //! lane had no leader or follower within 100 m). Rows of versions 1-3 have none of them and
 //! are read and written back as they were; from version 4 on a row with metrics must have them.
-//! 5 (issue 28) added `start_time_s`, beside `seed`: the ego's start on the world's timeline (s
-//! after the start of the downstream boundary's measured series; `episode.start_time` draws it
-//! per seed, [`crate::episode::OffRampScenario::episode_start`]), in every row, error rows
-//! too (it follows from the seed before the episode runs). Rows of versions 1-4 have none and
-//! are read and written back as they were; a row of version 5 without it, or with a negative
-//! or non-finite one, is left out, naming why.
 //!
 //! A row is written with one `write` and flushed; a line cut short by a kill is cut off on the
 //! next open for appending, and reported (not silently skipped) by readers. A row that does not
@@ -58,9 +52,9 @@ use serde::{Deserialize, Serialize};
 use super::job::JobKey;
 use crate::metrics::{CollisionForensics, EpisodeMetrics, PlannerStats};
 
-pub const SCHEMA_VERSION: u32 = 5;
+pub const SCHEMA_VERSION: u32 = 4;
 /// Older schema versions this program still reads.
-pub(crate) const READABLE_SCHEMAS: [u32; 5] = [1, 2, 3, 4, 5];
+pub(crate) const READABLE_SCHEMAS: [u32; 4] = [1, 2, 3, 4];
 
 /// One line of `episodes.jsonl`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -77,9 +71,6 @@ pub struct EpisodeRow {
     pub planner: String,
     pub episode: u32,
     pub seed: u64,
-    /// The ego's start on the world's timeline (s; schema 5, `None` in older rows).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub start_time_s: Option<f64>,
     /// Fingerprint of the configuration (schema 2; `None` in schema-1 rows).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub config: Option<String>,
@@ -166,8 +157,6 @@ pub struct RowContext {
     pub planner: String,
     pub episode: u32,
     pub seed: u64,
-    /// The ego's start on the world's timeline (s; [`crate::episode::EpisodeStart::timeline_s`]).
-    pub start_time_s: f64,
     /// Configuration fingerprint.
     pub config: String,
     pub attempts: u32,
@@ -185,7 +174,6 @@ impl EpisodeRow {
             planner: c.planner.clone(),
             episode: c.episode,
             seed: c.seed,
-            start_time_s: Some(c.start_time_s),
             config: Some(c.config.clone()),
             status: status.into(),
             attempts: c.attempts,
@@ -364,7 +352,7 @@ pub(crate) fn row_problem(row: &EpisodeRow, v: &serde_json::Value) -> Option<Str
                 return Some(format!("the traffic fields do not parse: {why}"));
             }
             None if row.schema >= 4 => {
-                return Some(format!("a schema-{} row with metrics but without what the ego met (`traffic_density_veh_per_km`, ...)", row.schema))
+                return Some("a schema-4 row with metrics but without what the ego met (`traffic_density_veh_per_km`, ...)".into())
             }
             Some(t) => {
                 if let Some(why) = t.problem(m.lane_change_distances_m.len()) {
@@ -383,11 +371,6 @@ pub(crate) fn row_problem(row: &EpisodeRow, v: &serde_json::Value) -> Option<Str
     }
     if row.seed >= 1 << 31 {
         return Some(format!("seed {} is not an episode seed (they are below 2^31)", row.seed));
-    }
-    match row.start_time_s {
-        None if row.schema >= 5 => return Some("a schema-5 row without `start_time_s`".into()),
-        Some(t) if !(t.is_finite() && t >= 0.0) => return Some(format!("start time {t} s is not a time on the world's timeline (>= 0)")),
-        _ => {}
     }
     let missing = |keys: &[&str]| -> Option<String> {
         let absent: Vec<String> = keys.iter().filter(|k| !has(k)).map(|k| format!("`{k}`")).collect();
@@ -515,7 +498,6 @@ impl RowContext {
             planner: planner.into(),
             episode: 0,
             seed: 1,
-            start_time_s: 180.0,
             config: "c0ffee".into(),
             attempts: 1,
             wall_s: 1.0,
@@ -624,8 +606,7 @@ mod tests {
     }
 
     /// The row's own fields: what and where (its context), its status and its run.
-    const CONTEXT_KEYS: [&str; 12] =
-        ["schema", "case", "vc", "style", "planner", "episode", "seed", "start_time_s", "config", "status", "attempts", "wall_s"];
+    const CONTEXT_KEYS: [&str; 11] = ["schema", "case", "vc", "style", "planner", "episode", "seed", "config", "status", "attempts", "wall_s"];
 
     #[test]
     fn a_rows_keys_are_its_context_and_the_metrics_and_planner_keys() {
@@ -659,48 +640,6 @@ mod tests {
         assert!(row.metrics.is_none() && row.planner_stats.is_none() && row.error.is_some());
     }
 
-    /// Issue 28: rows of schema 5 carry the ego's start on the world's timeline, error rows
-    /// too; older rows, without it, are still valid and written back without it; a schema-5 row
-    /// without it or with a negative or non-finite one is left out, naming why.
-    #[test]
-    fn the_start_time_is_required_from_schema_5_and_checked() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("e.jsonl");
-        let c = RowContext { start_time_s: 1234.0, ..ctx(0) };
-        let mut rec = EpisodeRecorder::new(MetricSettings::default());
-        let sample = crate::metrics::TrafficSample { vehicles: 3, lane_km: 0.2, speed_sum_mps: 45.0, target_gap: None };
-        for i in 0..20 {
-            rec.push_with_traffic(i as f64, 15.0, Some(10.0), 1, 0.0, &sample);
-        }
-        let m = rec.finish(Outcome::Failure(crate::metrics::FailureReason::Timeout));
-        let rows = [EpisodeRow::ok(&c, &m, &PlannerStats { plans: 5, ..PlannerStats::default() }), EpisodeRow::error(&c, "SUMO exited")];
-        for row in rows {
-            let v = serde_json::to_value(&row).unwrap();
-            assert_eq!((v["schema"].as_u64(), v["start_time_s"].as_f64()), (Some(5), Some(1234.0)), "{v}");
-            let edited = |edit: &dyn Fn(&mut serde_json::Value)| {
-                let mut r = v.clone();
-                edit(&mut r);
-                std::fs::write(&p, format!("{r}\n")).unwrap();
-                read_results(&p).unwrap()
-            };
-            let good = edited(&|_| {});
-            assert_eq!((good.rows.len(), good.invalid.len(), good.rows[0].start_time_s), (1, 0, Some(1234.0)));
-            let reason = |f: &ResultsFile| f.invalid.first().map(|r| r.reason.clone()).unwrap_or_default();
-            let missing = edited(&|r| {
-                r.as_object_mut().unwrap().remove("start_time_s");
-            });
-            assert_eq!(reason(&missing), "a schema-5 row without `start_time_s`");
-            let negative = edited(&|r| r["start_time_s"] = (-1.0).into());
-            assert!(reason(&negative).contains("start time -1 s is not a time on the world's timeline"), "{}", reason(&negative));
-            let old = edited(&|r| {
-                r.as_object_mut().unwrap().remove("start_time_s");
-                r["schema"] = 4.into();
-            });
-            assert_eq!((old.rows.len(), old.invalid.len(), old.rows[0].start_time_s), (1, 0, None), "a schema-4 row has none");
-            assert_eq!(serde_json::to_value(&old.rows[0]).unwrap().get("start_time_s"), None, "and is written back without it");
-        }
-    }
-
     #[test]
     fn the_shipped_results_are_written_byte_for_byte_as_read() {
         let file = crate::tools::project_root().unwrap().join("scenarios/results/table9/episodes.jsonl");
@@ -726,7 +665,7 @@ mod tests {
         }
         let m = rec.finish(Outcome::Failure(crate::metrics::FailureReason::Timeout));
         let row = serde_json::to_value(EpisodeRow::ok(&ctx(0), &m, &PlannerStats { plans: 5, ..PlannerStats::default() })).unwrap();
-        assert_eq!(row["schema"], SCHEMA_VERSION);
+        assert_eq!(row["schema"], 4);
         assert_eq!((row["traffic_speed_mps"].as_f64(), row["traffic_density_veh_per_km"].as_f64()), (Some(15.0), Some(15.0)));
         assert_eq!(row["lane_change_gaps_m"], serde_json::json!([]));
         let edited = |edit: &dyn Fn(&mut serde_json::Value)| {
@@ -753,7 +692,7 @@ mod tests {
         assert_eq!((old.rows.len(), old.rows[0].metrics.as_ref().map(|m| m.traffic.is_none())), (1, Some(true)), "a schema-3 row has none");
         assert_eq!(serde_json::to_value(&old.rows[0]).unwrap().get("traffic_speed_mps"), None, "and is written back without them");
         let missing = edited(&strip);
-        assert!(reason(&missing).contains("schema-5 row with metrics but without what the ego met"), "{}", reason(&missing));
+        assert!(reason(&missing).contains("schema-4 row with metrics but without what the ego met"), "{}", reason(&missing));
         let bad = edited(&|r| r["traffic_density_veh_per_km"] = "dense".into());
         assert!(reason(&bad).contains("the traffic fields do not parse"), "{}", reason(&bad));
         let negative = edited(&|r| r["traffic_speed_mps"] = (-2.0).into());

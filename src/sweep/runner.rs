@@ -51,9 +51,6 @@ pub trait CaseInfo: Sync {
     fn aggressive_share(&self, _case: &str) -> Option<f64> {
         None
     }
-
-    /// The ego's start on the world's timeline for an episode of `seed` (s).
-    fn start_time_s(&self, seed: u64) -> f64;
 }
 
 /// How episodes are judged and when the sweep gives up.
@@ -252,7 +249,6 @@ where
                         planner: job.planner.clone(),
                         episode: job.episode,
                         seed: job.seed,
-                        start_time_s: cases.start_time_s(job.seed),
                         config: job.config.clone(),
                         attempts,
                         wall_s: t0.elapsed().as_secs_f64(),

@@ -4,8 +4,7 @@
 //! speed_field.csv, speed_by_time.csv, lane_density.csv, case.csv, field.png and
 //! speed_sixths.png), every case of the world ([`super::cases`]) and the parameter search
 //! ([`super::search`]: Nelder-Mead over the world's `[search]` parameters, the best written to
-//! the calibrated file), and when the study section settles ([`super::settle`]: OUT/settle.csv
-//! and settle.md).
+//! the calibrated file).
 
 use std::path::{Path, PathBuf};
 
@@ -17,7 +16,6 @@ use super::cases::{CaseFileError, CaseSummary, Cases, CASE_FILE};
 use super::field::{sixth_centres_m, COARSE_CELL_M};
 use super::plots::{diagram_png, sixths_png, ProfileLine};
 use super::search::{search, search_dir, Evaluation, SearchError, SearchOutcome, SearchSettings};
-use super::settle::{section_series, settle_csv, settle_markdown, SectionSeries};
 use super::sim::{run_seeds, RunRequest, SimError, MACRO_CELL_S, MACRO_ROWS};
 use super::{CaseSpec, World, WorldError};
 use crate::metrics::stats::mean_sd;
@@ -282,45 +280,6 @@ pub fn all_cases_report(req: &CalibrateRequest, progress: &(dyn Fn(Progress) + S
     write(&req.out.join("cases.md"), md.as_bytes())?;
     sixths_png(&req.out.join("speed_sixths.png"), "Speed by sixth of the study section, every case", &table.lines())
         .map_err(CalibrateError::Drawing)?;
-    Ok(md)
-}
-
-/// Measures when the study section settles ([`super::settle`]) for the case of `req` (all the
-/// world's cases with `all_cases`), each for `req`'s seeds over `req.duration_s` from an empty
-/// road, in parallel, and writes OUT/settle.csv and OUT/settle.md (returned); `command` is
-/// named in it. `progress` hears of the SUMO runs.
-pub fn settle_report(req: &CalibrateRequest, all_cases: bool, command: &str, progress: &(dyn Fn(Progress) + Sync)) -> Result<String, CalibrateError> {
-    use rayon::prelude::*;
-    let s = setup(req)?;
-    let cases: Vec<&CaseSpec> = if all_cases { s.world.spec.cases.iter().collect() } else { vec![&s.case] };
-    let jobs: Vec<(&CaseSpec, u64)> = cases.iter().flat_map(|c| s.seeds.iter().map(move |&seed| (*c, seed))).collect();
-    progress(Progress::Start { steps: jobs.len() as u64 });
-    let runs = req.out.join("settle_runs");
-    let series: Vec<Result<SectionSeries, SimError>> = s.pool.install(|| {
-        jobs.par_iter()
-            .map(|(case, seed)| {
-                let dir = runs.join(format!("{}_seed_{seed}", case.name));
-                let registered = crate::cleanup::register_dir(&dir);
-                let r = section_series(&s.world, case, *seed, req.duration_s, &dir);
-                drop(registered);
-                progress(Progress::Step);
-                r
-            })
-            .collect()
-    });
-    progress(Progress::Done);
-    let series: Vec<SectionSeries> = series.into_iter().collect::<Result<_, _>>()?;
-    let _ = std::fs::remove_dir(&runs);
-    write(&req.out.join("settle.csv"), settle_csv(&series).as_bytes())?;
-    let described: Vec<(&CaseSpec, String)> = cases
-        .iter()
-        .map(|c| {
-            let styles: Vec<&String> = c.mix.iter().filter(|(_, v)| **v > 0.0).map(|(n, _)| n).collect();
-            (*c, if styles.len() == 1 { styles[0].clone() } else { "mixed".into() })
-        })
-        .collect();
-    let md = settle_markdown(&described, &series, req.duration_s, command);
-    write(&req.out.join("settle.md"), md.as_bytes())?;
     Ok(md)
 }
 

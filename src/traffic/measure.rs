@@ -82,15 +82,9 @@ pub(crate) fn additional_xml(corridor: &Corridor, e1_file: &str, edge_file: &str
         let _ =
             writeln!(x, "    <inductionLoop id=\"{}\" lane=\"{}\" pos=\"{:.2}\" period=\"{period_s}\" file=\"{e1_file}\"/>", l.id, l.lane, l.pos_m);
     }
-    x.push_str(&edge_data_xml(edge_file, end_s - begin_s, begin_s, end_s));
+    let _ = writeln!(x, "    <edgeData id=\"study\" file=\"{edge_file}\" begin=\"{begin_s}\" end=\"{end_s}\" period=\"{}\"/>", end_s - begin_s);
     x.push_str("</additional>\n");
     x
-}
-
-/// The `edgeData` element of every edge's data from `begin_s` to `end_s` in intervals of
-/// `period_s` (s), written to `edge_file`.
-pub(crate) fn edge_data_xml(edge_file: &str, period_s: f64, begin_s: f64, end_s: f64) -> String {
-    format!("    <edgeData id=\"study\" file=\"{edge_file}\" begin=\"{begin_s}\" end=\"{end_s}\" period=\"{period_s}\"/>\n")
 }
 
 /// One E1 aggregation interval.

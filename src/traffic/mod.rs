@@ -12,7 +12,6 @@ pub mod measure;
 pub mod plots;
 pub mod scenario;
 pub mod search;
-pub mod settle;
 pub mod sim;
 pub mod world_run;
 

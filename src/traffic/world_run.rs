@@ -28,16 +28,9 @@ pub(crate) enum RunPurpose {
     Recording { fcd_begin_s: f64 },
     /// A closed-loop episode, stepped over TraCI (no `--end`). Its boundary runs on a stretch of
     /// the measured series drawn from the seed ([`BoundaryClock::Episode`]), so episodes meet
-    /// the whole morning, or, with `timeline_preroll_s`, on the world's timeline from its
-    /// start after that pre-roll ([`BoundaryClock::Timeline`]: the ego's start is a time on
-    /// it, `episode.start_time`); `lateral_resolution_m` > 0 turns on SUMO's sublane model (the
+    /// the whole morning; `lateral_resolution_m` > 0 turns on SUMO's sublane model (the
     /// scenario loader refuses it with LC2013 drivers).
-    Episode { lateral_resolution_m: f64, timeline_preroll_s: Option<f64> },
-    /// `mpcformer calibrate --settle`: a plain process to `end_s` from an empty road with the
-    /// boundary held at the series' first value (a stationary world) and the study section's
-    /// edge data every `period_s` from time 0, to measure when the section settles
-    /// ([`super::settle`]).
-    Settle { period_s: f64 },
+    Episode { lateral_resolution_m: f64 },
 }
 
 /// The options every run of the world gets, whatever its purpose. None of them changes the
@@ -141,14 +134,11 @@ impl WorldRun<'_> {
     }
 
     /// The boundary's clock: calibration and recordings measure from the end of the warm-up,
-    /// an episode runs on a stretch drawn from its seed or on the timeline after its pre-roll,
-    /// a settle run holds the first value throughout.
+    /// an episode runs on a stretch drawn from its seed.
     pub(crate) fn clock(&self) -> BoundaryClock {
         match self.purpose {
             RunPurpose::Calibration { .. } | RunPurpose::Recording { .. } => BoundaryClock::AfterWarmup,
-            RunPurpose::Episode { timeline_preroll_s: None, .. } => BoundaryClock::Episode { seed: self.seed, length_s: self.end_s },
-            RunPurpose::Episode { timeline_preroll_s: Some(preroll_s), .. } => BoundaryClock::Timeline { preroll_s },
-            RunPurpose::Settle { .. } => BoundaryClock::Timeline { preroll_s: self.end_s },
+            RunPurpose::Episode { .. } => BoundaryClock::Episode { seed: self.seed, length_s: self.end_s },
         }
     }
 
@@ -199,14 +189,7 @@ impl WorldRun<'_> {
                 push(&["--fcd-output", "fcd.xml", "--device.fcd.begin", &fcd_begin_s.to_string()]);
                 push(&["--fcd-output.attributes", "id,x,y,angle,type,speed,acceleration,lane"]);
             }
-            RunPurpose::Settle { period_s } => {
-                let edges = dir.join("edgedata.add.xml");
-                let xml = super::measure::edge_data_xml("edgedata.xml", *period_s, 0.0, self.end_s);
-                write(&edges, &format!("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<additional>\n{xml}</additional>\n"))?;
-                additional.push(edges);
-                push(&["--end", &self.end_s.to_string(), "--no-warnings", "true"]);
-            }
-            RunPurpose::Episode { lateral_resolution_m, .. } => {
+            RunPurpose::Episode { lateral_resolution_m } => {
                 push(&["--no-warnings", "true"]);
                 if *lateral_resolution_m > 0.0 {
                     push(&["--lateral-resolution", &lateral_resolution_m.to_string()]);
@@ -275,16 +258,12 @@ pub(crate) enum BoundaryClock {
     /// An episode of `length_s`: it runs on a stretch of the measured period drawn from the
     /// seed (uniform over the stretches that fit), so episodes see the whole morning.
     Episode { seed: u64, length_s: f64 },
-    /// The world's timeline after a pre-roll: the measured period starts at SUMO time
-    /// `preroll_s` (s), before which the sign shows its first value.
-    Timeline { preroll_s: f64 },
 }
 
 /// The measured-series time at SUMO time 0 for a clock (s).
 pub(crate) fn series_time_at_zero(world: &World, clock: BoundaryClock) -> f64 {
     match clock {
         BoundaryClock::AfterWarmup => -world.spec.warmup_s,
-        BoundaryClock::Timeline { preroll_s } => -preroll_s,
         BoundaryClock::Episode { seed, length_s } => {
             let span = world.boundary_series.last().map_or(0.0, |&(t, _)| t);
             let room = (span - length_s).max(0.0);
@@ -360,16 +339,6 @@ mod tests {
         assert!(ep.windows(2).all(|p| p[0].0 < p[1].0));
         let xml = boundary_xml(&w, &ep);
         assert!(xml.contains("lanes=\"down_0 down_1 down_2 down_3 down_4\"") && xml.matches("<step ").count() == ep.len());
-        // On the timeline after a pre-roll: the first value until it ends, then every measured
-        // value at its time + the pre-roll; a pre-roll past the run holds the first value.
-        let preroll = 450.0;
-        let tl = boundary_steps(&w, series_time_at_zero(&w, BoundaryClock::Timeline { preroll_s: preroll }));
-        assert_eq!((tl[0], tl.len()), (steps[0], series.len() + 1));
-        for (&(t, _), &(st, _)) in series.iter().zip(&tl[1..]) {
-            assert_eq!(st, t + preroll);
-        }
-        let held = boundary_steps(&w, series_time_at_zero(&w, BoundaryClock::Timeline { preroll_s: 1e5 }));
-        assert!(held[1..].iter().all(|&(t, _)| t >= 1e5) && held[0] == steps[0], "{:?}", &held[..2]);
     }
 
     /// Calibration, recordings and episodes: the same world arguments (network, routes with the
@@ -384,9 +353,7 @@ mod tests {
         let purposes = [
             RunPurpose::Calibration { speed_field: true },
             RunPurpose::Recording { fcd_begin_s: 56.0 },
-            RunPurpose::Episode { lateral_resolution_m: 0.0, timeline_preroll_s: None },
-            RunPurpose::Episode { lateral_resolution_m: 0.0, timeline_preroll_s: Some(120.0) },
-            RunPurpose::Settle { period_s: 60.0 },
+            RunPurpose::Episode { lateral_resolution_m: 0.0 },
         ];
         let runs: Vec<PreparedRun> = purposes
             .iter()
@@ -398,7 +365,7 @@ mod tests {
             let dir = r.dir.display().to_string();
             r.world_args
                 .iter()
-                .map(|a| a.split(',').filter(|f| !f.ends_with("detectors.add.xml") && !f.ends_with("edgedata.add.xml")).collect::<Vec<_>>().join(","))
+                .map(|a| a.split(',').filter(|f| !f.ends_with("detectors.add.xml")).collect::<Vec<_>>().join(","))
                 .map(|a| a.replace(&dir, "DIR"))
                 .collect()
         };
@@ -429,10 +396,5 @@ mod tests {
         assert_eq!(boundary(&runs[0]), boundary(&runs[1]));
         let zero = series_time_at_zero(&w, BoundaryClock::Episode { seed: 7, length_s: 400.0 });
         assert_eq!(boundary(&runs[2]), boundary_xml(&w, &boundary_steps(&w, zero)));
-        // An episode on the timeline: the series after its pre-roll; a settle run: the first value.
-        assert_eq!(boundary(&runs[3]), boundary_xml(&w, &boundary_steps(&w, -120.0)));
-        assert_eq!(boundary(&runs[4]), boundary_xml(&w, &boundary_steps(&w, -400.0)));
-        let edge_data = std::fs::read_to_string(runs[4].dir.join("edgedata.add.xml")).unwrap();
-        assert!(edge_data.contains("begin=\"0\" end=\"400\" period=\"60\""), "{edge_data}");
     }
 }

@@ -63,17 +63,3 @@ pub fn full_ngsim(file: &str, test: &str, fixture_test: &str) -> Option<std::pat
         None
     }
 }
-
-/// The text of an off-ramp scenario file with the fixed warm-up `warmup_s` (s): its `warmup_s`
-/// line set and its `start_time` line (the ego's start drawn on the world's timeline, whose
-/// warm-up lasts up to the timeline's end) removed, for tests of other things that need short
-/// warm-ups. Panics if the text sets no warm-up.
-pub fn with_fixed_warmup(scenario: &str, warmup_s: f64) -> String {
-    assert!(scenario.lines().any(|l| l.starts_with("warmup_s = ")), "the scenario sets no warmup_s");
-    let lines: Vec<String> = scenario
-        .lines()
-        .filter(|l| !l.starts_with("start_time"))
-        .map(|l| if l.starts_with("warmup_s = ") { format!("warmup_s = {warmup_s:.1}") } else { l.to_string() })
-        .collect();
-    lines.join("\n") + "\n"
-}
